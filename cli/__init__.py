@@ -1,0 +1,37 @@
+"""The ``laserline`` command line: thin click commands over the library.
+
+Each command parses options, calls one library function and reports. Library errors
+(LaserlineError: a bad file, a foreign output directory, ...) are shown as one clear line.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from laserline import __version__
+from laserline.errors import LaserlineError
+
+
+class _Group(click.Group):
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except LaserlineError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+
+@click.group(cls=_Group)
+@click.version_option(__version__, prog_name="laserline")
+def main() -> None:
+    """laserline: training data and evaluation for depth estimation guided by one laser line."""
+
+
+from . import demo as _demo  # noqa: E402,F401  (commands register themselves on main)
+from . import inspect as _inspect  # noqa: E402,F401
+from . import prep as _prep  # noqa: E402,F401
+from . import synth as _synth  # noqa: E402,F401
+
+__all__ = ["main"]

@@ -1,0 +1,23 @@
+"""``laserline demo``: the pipeline on built-in synthetic data, in a few minutes on 2 cores."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from . import main
+
+
+@main.command("demo")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("laserline-demo"), show_default=True)
+@click.option("--frames", type=click.IntRange(2), default=12, show_default=True)
+@click.option("--workers", type=click.IntRange(1), default=2, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+def demo_cmd(out: Path, frames: int, workers: int, seed: int) -> None:
+    """Synthesise a small NYU-format set, prepare records at 0.8 m (plus a 0.4 m overlay and a
+    320x256 copy), and write previews; prints where everything went."""
+    from laserline.demo import run_demo
+
+    for line in run_demo(out, frames, workers, seed, echo=click.echo):
+        click.echo(line)

@@ -1,0 +1,90 @@
+"""``laserline inspect``: print a record set's manifest and write PNG previews of samples."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from . import main
+
+
+def _parse_samples(text: str, n: int) -> list[int]:
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-"))
+                out.extend(range(a, b + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise click.BadParameter(f"{part!r} is not a sample number or range", param_hint="--samples") from None
+    bad = [i for i in out if not 0 <= i < n]
+    if bad:
+        raise click.BadParameter(f"sample(s) {bad[:5]} outside 0..{n - 1}", param_hint="--samples")
+    return out
+
+
+def manifest_lines(manifest: dict) -> list[str]:
+    """A readable summary of a manifest."""
+    p = manifest.get("params", {})
+    lines = [
+        f"dataset {manifest.get('dataset')}  split {manifest.get('split')}  kind {manifest.get('kind')}  "
+        f"schema {manifest.get('schema_version')}  laserline {manifest.get('laserline_version')}",
+        f"samples {manifest.get('samples')} in {len(manifest.get('shards', []))} shard(s); image {manifest.get('image_size')}; "
+        f"resized copies {manifest.get('sizes') or 'none'}",
+        f"laser height {manifest.get('laser_height_m')} m; overlays {manifest.get('overlays') or 'none'}",
+    ]
+    sensor = p.get("sensor")
+    if sensor:
+        lines.append(
+            f"sensor {sensor['name']}: fov {sensor['fov_deg']} deg, {sensor['resolution_deg']} deg/beam, "
+            f"{sensor['min_range_m']}-{sensor['max_range_m']} m, noise {sensor['range_noise_m']} m, dropout {sensor['dropout']}"
+        )
+    other = {k: v for k, v in p.items() if k not in ("sensor",)}
+    lines.append("params: " + ", ".join(f"{k}={v}" for k, v in sorted(other.items())))
+    lines.append(f"fingerprint {manifest.get('fingerprint')}")
+    skipped = [s for e in manifest.get("shards", []) for s in e.get("skipped", [])]
+    for e in manifest.get("shards", []):
+        lines.append(f"  {e['file']}: {e['samples']} samples, sha256 {e['sha256'][:16]}...")
+    if skipped:
+        lines.append(f"skipped frames: {len(skipped)}")
+        for s in skipped[:10]:
+            lines.append(f"  {s['frame_id']}: {s['reason']}: {s['problem']}")
+    return lines
+
+
+@main.command("inspect")
+@click.argument("records", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--samples", default="0", show_default=True, help="Sample numbers to preview, e.g. 0,3,5-7.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where to write PNGs (default RECORDS/previews).")
+@click.option("--overlay", default=None, help="Overlay set to preview (e.g. laser-0.40m).")
+@click.option("--verify/--no-verify", default=False, help="Check every shard's sha256 first.")
+def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | None, verify: bool) -> None:
+    """Print the manifest of RECORDS readably and write one PNG preview per chosen sample."""
+    import cv2
+
+    from laserline.records import RecordSet
+    from laserline.viz.previews import sample_preview
+
+    rs = RecordSet(records, verify=verify, overlay=records / overlay if overlay else None)
+    for line in manifest_lines(rs.manifest):
+        click.echo(line)
+    if verify:
+        click.echo("all shard checksums match the manifest")
+    if len(rs) == 0:
+        click.echo("no samples to preview")
+        return
+    out = out or records / "previews"
+    out.mkdir(parents=True, exist_ok=True)
+    max_depth = float(rs.manifest.get("params", {}).get("max_depth_m", 10.0))
+    for i in _parse_samples(samples, len(rs)):
+        panel = sample_preview(rs.sample(i), max_depth)
+        path = out / f"sample-{i:05d}{'-' + overlay if overlay else ''}.png"
+        cv2.imwrite(str(path), panel[..., ::-1])
+        click.echo(f"wrote {path}")

@@ -1,0 +1,41 @@
+"""Option parsers shared by several commands."""
+
+from __future__ import annotations
+
+import click
+
+from laserline.geometry.scan import SENSOR_PRESETS, SensorModel
+
+
+class SizeType(click.ParamType):
+    name = "WxH"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        try:
+            w, h = (int(x) for x in str(value).lower().split("x"))
+        except ValueError:
+            self.fail(f"{value!r} is not WIDTHxHEIGHT (e.g. 320x256)", param, ctx)
+        if w < 8 or h < 8:
+            self.fail(f"{value!r} is too small", param, ctx)
+        return (w, h)
+
+
+def sensor_from_option(value: str) -> SensorModel:
+    """A preset name, or key=value pairs over the paper preset (fov_deg=270,resolution_deg=0.5,...)."""
+    if value in SENSOR_PRESETS:
+        return SENSOR_PRESETS[value]
+    fields = dict(SENSOR_PRESETS["paper"].__dict__)
+    fields["name"] = "custom"
+    for part in value.split(","):
+        if "=" not in part:
+            raise click.BadParameter(f"{value!r}: a preset ({', '.join(SENSOR_PRESETS)}) or key=value,... pairs")
+        k, v = part.split("=", 1)
+        if k not in fields or k == "name":
+            raise click.BadParameter(f"unknown sensor field {k!r}; fields: {', '.join(f for f in fields if f != 'name')}")
+        fields[k] = float(v)
+    try:
+        return SensorModel(**fields)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc

@@ -1,0 +1,65 @@
+"""The demo pipeline: synth -> prep -> inspect, on built-in synthetic data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from .datasets.synthetic import GroundTruth, synth_nyu
+from .geometry.gravity import angle_between_deg
+from .prep.nyu import NyuPrepOptions, prep_nyu
+from .records import RecordSet
+from .viz.previews import sample_preview
+
+__all__ = ["run_demo"]
+
+
+def run_demo(out: Path, frames: int = 12, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print) -> list[str]:
+    """Run the demo into out; returns the closing report lines."""
+    out = Path(out)
+    data = out / "synthetic-nyu"
+    records = out / "records-test"
+    echo(f"[1/3] synthesising {frames} frames -> {data}")
+    synth_nyu(data, frames=frames, seed=seed, progress=True)
+    echo(f"[2/3] preparing the test split -> {records}")
+    summary = prep_nyu(
+        data / "nyu_depth_v2_labeled.mat",
+        records,
+        NyuPrepOptions(split="test", heights_m=(0.8, 0.4), sizes=((320, 256),), shard_size=4),
+        data / "splits.mat",
+        workers=workers,
+    )
+    for line in summary.lines():
+        echo("  " + line)
+    echo(f"[3/3] previews -> {records / 'previews'}")
+    rs = RecordSet(records, verify=True)
+    gt = GroundTruth(data / "ground_truth.h5")
+    (records / "previews").mkdir(exist_ok=True)
+    grav, height = [], []
+    paths = []
+    for i in range(len(rs)):
+        s = rs.sample(i)
+        k = int(s["frame_id"]) - 1
+        grav.append(angle_between_deg(s["gravity_cam"], gt.data["gravity_cam"][k]))
+        height.append(abs(float(s["camera_height_m"]) - gt.data["camera_height_m"][k]))
+        if i < 4:
+            p = records / "previews" / f"sample-{i:05d}.png"
+            cv2.imwrite(str(p), sample_preview(s)[..., ::-1])
+            paths.append(p)
+    report = [
+        "done.",
+        f"  synthetic NYU set:   {data} (nyu_depth_v2_labeled.mat, splits.mat, ground_truth.h5)",
+        f"  records (0.8 m):     {records} ({len(rs)} samples, checksums verified)",
+        f"  overlay (0.4 m):     {records / 'laser-0.40m'}",
+        f"  previews:            {', '.join(str(p) for p in paths)}",
+    ]
+    if grav:
+        report.append(
+            f"  against ground truth: gravity error median {np.median(grav):.2f} deg, "
+            f"camera height error median {100 * np.median(height):.1f} cm"
+        )
+    report.append(f"  look inside:         laserline inspect {records} --samples 0-{min(3, len(rs) - 1)}")
+    return report

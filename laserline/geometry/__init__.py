@@ -1,0 +1,1 @@
+"""Pure geometry: numpy/scipy only, no file I/O, no torch."""

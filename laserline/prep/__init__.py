@@ -1,0 +1,1 @@
+"""Frame -> sample pipelines, per-shard tasks, executors and resume."""

@@ -1,0 +1,103 @@
+"""Read a record set: lazy per-process HDF5 handles, checksums verified on request."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..errors import InputFileError
+from .manifest import Manifest, file_sha256
+
+__all__ = ["RecordSet"]
+
+
+class RecordSet:
+    """A record set on disk. ``len()`` samples; ``sample(i)`` a dict of arrays; ``verify()``
+    checks every shard's sha256 against the manifest. Shard files are opened on first use in
+    each process (safe to hand to DataLoader workers), and an overlay set (another laser height)
+    can be layered over its base with ``RecordSet(base, overlay=dir)``."""
+
+    def __init__(self, directory: str | os.PathLike, verify: bool = False, overlay: str | os.PathLike | None = None):
+        self.directory = Path(directory)
+        self.manifest = Manifest.load(self.directory)
+        self.shards = self.manifest["shards"]
+        counts = [s["samples"] for s in self.shards]
+        self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._handles: dict[int, h5py.File] = {}
+        self._pid = os.getpid()
+        self.overlay = RecordSet(overlay) if overlay is not None else None
+        if self.overlay is not None:
+            base = self.overlay.manifest.get("base", {})
+            if base.get("fingerprint") != self.manifest["fingerprint"]:
+                raise InputFileError(self.overlay.directory, "overlay was not made from this base record set")
+        if verify:
+            self.verify()
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_handles"] = {}
+        return state
+
+    def verify(self) -> None:
+        """Raise InputFileError for the first shard missing or whose sha256 differs."""
+        for s in self.shards:
+            p = self.directory / s["file"]
+            if not p.exists():
+                raise InputFileError(p, "shard listed in the manifest is missing")
+            if file_sha256(p) != s["sha256"]:
+                raise InputFileError(p, "sha256 does not match the manifest: the shard is corrupt or was changed")
+        if self.overlay is not None:
+            self.overlay.verify()
+
+    def _shard(self, k: int) -> h5py.File:
+        if self._pid != os.getpid():
+            self._handles, self._pid = {}, os.getpid()
+        if k not in self._handles:
+            p = self.directory / self.shards[k]["file"]
+            try:
+                self._handles[k] = h5py.File(p, "r")
+            except OSError as exc:
+                raise InputFileError(p, f"cannot open shard: {exc}") from exc
+        return self._handles[k]
+
+    def locate(self, i: int) -> tuple[int, int]:
+        if not 0 <= i < len(self):
+            raise IndexError(f"sample {i} outside 0..{len(self) - 1}")
+        k = int(np.searchsorted(self._starts, i, side="right") - 1)
+        return k, i - int(self._starts[k])
+
+    def keys(self) -> list[str]:
+        k = next((j for j, s in enumerate(self.shards) if s["samples"] > 0), 0)
+        names = sorted(self._shard(k).keys())
+        if self.overlay is not None:
+            names = sorted(set(names) | set(self.overlay.keys()))
+        return names
+
+    def sample(self, i: int, keys: list[str] | None = None) -> dict[str, np.ndarray | str]:
+        """Sample i as {name: array (or str)}; keys restricts what is read."""
+        k, j = self.locate(i)
+        f = self._shard(k)
+        over = self.overlay._shard(k) if self.overlay is not None else None
+        out: dict = {}
+        for name in keys or self.keys():
+            src = over if over is not None and name in over else f
+            if name not in src:
+                raise KeyError(f"{self.directory}: no dataset {name!r} (has {sorted(src.keys())})")
+            ds = src[name]
+            if ds.shape and ds.shape[0] == self.shards[k]["samples"] and name != "scan_angles":
+                v = ds[j]
+                out[name] = v.decode() if isinstance(v, bytes) else v
+            else:
+                out[name] = ds[()]
+        return out
+
+    def close(self) -> None:
+        for h in self._handles.values():
+            h.close()
+        self._handles = {}

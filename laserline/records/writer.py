@@ -1,0 +1,43 @@
+"""Write one shard atomically and reproducibly."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .manifest import file_sha256
+
+__all__ = ["write_shard"]
+
+
+def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray], attrs: dict | None = None) -> str:
+    """Write arrays (name -> array stacked on axis 0, or str list) to path; return its sha256.
+
+    Numeric arrays with a per-sample axis are chunked one sample per chunk and lzf-compressed;
+    lists of str become variable-length UTF-8 strings. No timestamps are stored, so the same
+    arrays give the same bytes. The file appears under its name only when complete.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
+        for name in sorted(arrays):
+            value = arrays[name]
+            if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "OU"):
+                data = np.array([str(v) for v in value], dtype=object)
+                f.create_dataset(name, data=data, dtype=h5py.string_dtype(), track_times=False)
+                continue
+            value = np.ascontiguousarray(value)
+            if value.ndim >= 2 and value.shape[0] > 0:
+                f.create_dataset(
+                    name, data=value, chunks=(1,) + value.shape[1:], compression="lzf", track_times=False
+                )
+            else:
+                f.create_dataset(name, data=value, track_times=False)
+        for key, val in sorted((attrs or {}).items()):
+            f.attrs[key] = val
+    digest = file_sha256(tmp)
+    os.replace(tmp, path)
+    return digest

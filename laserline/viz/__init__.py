@@ -1,0 +1,1 @@
+"""Previews of records: images, depth colour maps, scan overlays and top views (cv2 only)."""
