@@ -23,7 +23,7 @@ def run_demo(out: Path, frames: int = 12, workers: int = 2, seed: int = 0, echo:
     data = out / "synthetic-nyu"
     records = out / "records-test"
     echo(f"[1/3] synthesising {frames} frames -> {data}")
-    synth_nyu(data, frames=frames, seed=seed, progress=True)
+    synth_nyu(data, frames=frames, seed=seed, frames_per_room=2, progress=True)
     echo(f"[2/3] preparing the test split -> {records}")
     summary = prep_nyu(
         data / "nyu_depth_v2_labeled.mat",

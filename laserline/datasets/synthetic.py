@@ -118,8 +118,8 @@ def synth_nyu(
     rooms = np.array(room_of_frame)
     n_rooms = len(rooms_json)
     test_rooms = np.arange(n_rooms)[np.random.default_rng(seed + 1).random(n_rooms) < test_fraction]
-    if n_rooms > 1 and len(test_rooms) in (0, n_rooms):
-        test_rooms = np.array([n_rooms - 1])
+    if len(test_rooms) == 0 or (n_rooms > 1 and len(test_rooms) == n_rooms):
+        test_rooms = np.array([n_rooms - 1])  # at least one test room, and one train room if there are two
     is_test = np.isin(rooms, test_rooms)
     write_nyu_splits(out / "splits.mat", np.flatnonzero(~is_test), np.flatnonzero(is_test))
 

@@ -156,7 +156,7 @@ def run_shard_job(
     manifest = Manifest(
         {
             **base,
-            "shards": [{k: v for k, v in s.items() if k != "overlays"} for s in shards],
+            "shards": shards,
             "overlays": sorted(overlays or {}),
             "samples": sum(s["samples"] for s in shards),
         }

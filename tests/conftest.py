@@ -1,0 +1,27 @@
+"""Shared fixtures: a small synthetic NYU set (made once per session) and ../shared."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared, or skip the test with the reason."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"{p} is absent (../shared/fixtures is laid beside the project in CI and dev sessions only)")
+    return p
+
+
+@pytest.fixture(scope="session")
+def synth_set(tmp_path_factory) -> Path:
+    """8 synthetic frames, 2 per room, with the true laser at 0.8 m and 0.4 m."""
+    from laserline.datasets.synthetic import synth_nyu
+
+    out = tmp_path_factory.mktemp("synth")
+    return synth_nyu(out, frames=8, seed=3, frames_per_room=2, laser_heights_m=(0.8, 0.4))

@@ -1,0 +1,49 @@
+"""The synthetic sets are the ground truth: check they are what they claim to be."""
+
+import numpy as np
+import pytest
+
+from laserline.datasets.nyu import NyuLabeled, read_nyu_splits
+from laserline.datasets.synthetic import GroundTruth
+from laserline.geometry.gravity import R_level_cam_from_gravity
+
+
+def test_files_load_through_the_real_readers(synth_set):
+    d = NyuLabeled(synth_set / "nyu_depth_v2_labeled.mat")
+    s = read_nyu_splits(synth_set / "splits.mat", len(d))
+    assert len(d) == 8 and len(s["train"]) + len(s["test"]) == 8 and len(s["test"]) > 0
+    f = d.frame(0)
+    assert f.rgb.dtype == np.uint8 and f.rgb.std() > 10  # textured
+    assert 0 < (f.raw_depth_m == 0).mean() < 0.5  # Kinect-like holes
+    valid = f.raw_depth_m > 0
+    assert np.median(np.abs(f.raw_depth_m - f.depth_m)[valid]) < 0.02
+
+
+def test_depth_agrees_with_the_true_pose(synth_set):
+    d = NyuLabeled(synth_set / "nyu_depth_v2_labeled.mat")
+    gt = GroundTruth(synth_set / "ground_truth.h5")
+    for i in range(len(d)):
+        f = d.frame(i)
+        view = gt.view(i)
+        # every pixel's 3D point lies inside the room: between the floor (z = 0) and the ceiling
+        points_world = view.position_world + (f.camera.back_project(f.depth_m) @ view.R_world_cam.T)
+        room = gt.rooms[int(gt.data["room_index"][i])]
+        assert points_world[..., 2].min() > -1e-3
+        assert points_world[..., 2].max() < room["size"][2] + 1e-3
+        assert gt.data["camera_height_m"][i] == pytest.approx(view.position_world[2])
+        assert gt.data["gravity_cam"][i] == pytest.approx(view.R_world_cam.T @ [0, 0, -1])
+
+
+def test_true_laser_is_horizontal_at_the_height(synth_set):
+    gt = GroundTruth(synth_set / "ground_truth.h5")
+    r = gt.data["laser_ranges_m"][0, 0]
+    assert np.isfinite(r).mean() > 0.9
+    assert gt.true_scan(0, 0.8) == pytest.approx(r, nan_ok=True)
+    # a beam's end point, in world coordinates, is at the laser height
+    view = gt.view(0)
+    R_wl = view.R_world_cam @ R_level_cam_from_gravity(view.gravity_cam).T
+    theta = np.radians(0.0)
+    k = len(r) // 2
+    p = view.position_world + R_wl @ np.array([np.cos(theta), np.sin(theta), 0.0]) * r[k]
+    assert p[2] == pytest.approx(view.position_world[2])  # horizontal from the camera's axis...
+    assert gt.data["laser_heights_m"].tolist() == [0.8, 0.4]

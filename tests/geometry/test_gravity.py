@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from laserline.geometry.camera import PinholeCamera
+from laserline.geometry.gravity import (
+    R_level_cam_from_gravity,
+    angle_between_deg,
+    estimate_gravity,
+    gupta_gravity,
+)
+from laserline.geometry.normals import gupta_normals
+
+from .helpers import box_room_depth, rotation
+
+CAM = PinholeCamera(260.0, 260.0, 159.5, 119.5, 320, 240)
+
+
+def room_view(pitch_deg, roll_deg, position=(1.0, 2.0, 1.4), size=(5.0, 4.0, 2.8)):
+    R = rotation(pitch_deg, roll_deg)
+    depth = box_room_depth(CAM, R, np.array(position), size)
+    return depth, R.T @ np.array([0.0, 0.0, -1.0])
+
+
+class TestGuptaGravity:
+    @pytest.mark.parametrize("pitch,roll", [(0, 0), (-30, 5), (-15, -10), (8, 3), (-35, 10)])
+    def test_box_room_known_answer(self, pitch, roll):
+        depth, g_true = room_view(pitch, roll)
+        N = gupta_normals(depth, None, CAM, radius=10)
+        g = gupta_gravity(N)
+        # windows straddling the room's corners fit mixed normals: Gupta's own small bias
+        assert angle_between_deg(g, g_true) < 0.2
+        assert g @ g_true > 0  # points down, not up
+
+    def test_rotating_the_normals_rotates_the_answer(self):
+        depth, _ = room_view(-20, 4)
+        N = gupta_normals(depth, None, CAM, radius=10)
+        g = gupta_gravity(N)
+        a = np.radians(7.0)
+        Q = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+        g_rot = gupta_gravity(N @ Q.T)
+        assert angle_between_deg(g_rot, Q @ g) < 0.01
+
+    def test_too_few_normals_raises(self):
+        with pytest.raises(ValueError, match="needs"):
+            gupta_gravity(np.full((4, 4, 3), np.nan))
+
+
+class TestEstimateGravity:
+    def test_sound_answer_kept(self):
+        depth, g_true = room_view(-25, 6)
+        est = estimate_gravity(gupta_normals(depth, None, CAM, radius=10))
+        assert est.rule == "gupta" and not est.flags
+        assert angle_between_deg(est.gravity_cam, g_true) < 0.2
+
+    def test_single_wall_is_flagged(self):
+        # A fronto-parallel wall only: gravity can turn freely about its normal.
+        depth = np.full((CAM.height, CAM.width), 2.0)
+        est = estimate_gravity(gupta_normals(depth, None, CAM, radius=10))
+        assert "gravity_unreliable" in est.flags
+
+    def test_corner_without_floor_is_sound(self):
+        # Two walls meeting in a corner pin gravity down even with no floor or ceiling in view.
+        depth, g_true = room_view(0, 3, position=(3.5, 3.5, 1.4), size=(5.0, 4.0, 2.8))
+        rows = slice(90, 150)  # a horizontal band of the image: walls only
+        N = gupta_normals(depth, None, CAM, radius=10)[rows]
+        est = estimate_gravity(N)
+        assert not est.flags
+        assert angle_between_deg(est.gravity_cam, g_true) < 0.5
+
+
+class TestLevelFrame:
+    @pytest.mark.parametrize("pitch,roll", [(0, 0), (-30, 8), (10, -10)])
+    def test_axes(self, pitch, roll):
+        _, g = room_view(pitch, roll)
+        R = R_level_cam_from_gravity(g)
+        assert R @ R.T == pytest.approx(np.eye(3), abs=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert R @ g == pytest.approx([0, 0, -1], abs=1e-12)  # gravity points down the level z
+        fwd = R @ np.array([0.0, 0.0, 1.0])
+        assert fwd[1] == pytest.approx(0, abs=1e-12) and fwd[0] > 0  # camera looks along level +x
+
+    def test_looking_straight_down_is_defined(self):
+        R = R_level_cam_from_gravity(np.array([0.0, 0.0, 1.0]))
+        assert R @ R.T == pytest.approx(np.eye(3), abs=1e-12)

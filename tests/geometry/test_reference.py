@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+
+from laserline.geometry.camera import NYU_COLOR_CAMERA, PinholeCamera
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.geometry.reference import render_reference_depth
+from laserline.geometry.scan import LaserScan
+
+from .helpers import rotation
+
+
+def extruded_mesh(scan: LaserScan, half_height_m: float = 200.0):
+    """Vertical quads between consecutive beam end points (two triangles each)."""
+    p = scan.points_level()[:, :2]
+    if scan.full_circle:
+        p = np.vstack([p, p[:1]])
+    n = len(p)
+    lo = np.c_[p, np.full(n, -half_height_m)]
+    hi = np.c_[p, np.full(n, half_height_m)]
+    verts = np.vstack([lo, hi])
+    i = np.arange(n - 1)
+    faces = np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
+    return verts, faces
+
+
+def ray_cast_reference(scan, camera, R_level_cam, max_depth):
+    from laserline.datasets.raycast import MeshScene
+
+    scene = MeshScene([extruded_mesh(scan)])
+    rays = camera.pixel_rays() @ np.asarray(R_level_cam).T  # camera z = 1: t_hit is depth
+    t = scene.cast(np.zeros(3), rays)["t_hit"]
+    return np.clip(np.where(np.isfinite(t), t, max_depth), 0.1, max_depth)
+
+
+def random_scan(rng, full=False):
+    n = 360 if full else 721
+    inc = 2 * np.pi / n if full else np.radians(0.25)
+    a0 = -np.pi if full else -inc * (n - 1) / 2
+    r = 2.5 + 1.5 * np.sin(np.arange(n) * 0.05) + rng.uniform(-0.3, 0.3, n)
+    return LaserScan(a0, inc, r, np.array([0.0, 0.0, -0.6]), 0.8, full)
+
+
+class TestRenderReferenceDepth:
+    def test_circle_known_answer(self):
+        cam = PinholeCamera(200.0, 200.0, 99.5, 79.5, 200, 160)
+        scan = LaserScan(-np.pi, 2 * np.pi / 3600, np.full(3600, 3.0), np.zeros(3), 0.8, True)
+        R = R_level_cam_from_gravity([0, 1, 0])
+        ref = render_reference_depth(scan, cam, R, 0.1, 100.0)
+        rays = cam.pixel_rays()
+        expected = 3.0 / np.hypot(rays[..., 0], 1.0)  # horizontal distance 3 m, chord error tiny
+        assert np.max(np.abs(ref - expected)) < 3.0 * (1 - np.cos(np.pi / 3600)) + 1e-5
+
+    @pytest.mark.parametrize("pitch,roll,full", [(0, 0, False), (-30, 8, False), (10, -10, True), (-35, 3, True)])
+    def test_matches_an_independent_ray_cast(self, pitch, roll, full):
+        rng = np.random.default_rng(abs(pitch + 100 * roll))
+        scan = random_scan(rng, full)
+        R_world_cam = rotation(pitch, roll)
+        R_lc = R_level_cam_from_gravity(R_world_cam.T @ np.array([0.0, 0.0, -1.0]))
+        cam = NYU_COLOR_CAMERA
+        ref = render_reference_depth(scan, cam, R_lc, 0.1, 10.0)
+        cast = ray_cast_reference(scan, cam, R_lc, 10.0)
+        assert ref.shape == (480, 640) and np.isfinite(ref).all()
+        assert np.max(np.abs(ref - cast)) <= 1e-3
+
+    def test_any_resolution(self):
+        scan = random_scan(np.random.default_rng(0))
+        R = R_level_cam_from_gravity([0, 0.9, 0.1])
+        small = NYU_COLOR_CAMERA.resize(320, 256)
+        ref = render_reference_depth(scan, small, R)
+        assert np.max(np.abs(ref - ray_cast_reference(scan, small, R, 10.0))) <= 1e-3
+
+    def test_beyond_the_span_the_edge_range_is_held(self):
+        cam = PinholeCamera(100.0, 100.0, 99.5, 49.5, 200, 100)  # 90 deg field of view
+        scan = LaserScan(-np.radians(10), np.radians(1), np.r_[np.full(10, 2.0), np.full(11, 4.0)], np.zeros(3), 0.8)
+        ref = render_reference_depth(scan, cam, R_level_cam_from_gravity([0, 1, 0]))
+        rays = cam.pixel_rays()[50]
+        bearing = np.degrees(np.arctan2(-rays[:, 0], 1.0))
+        left = bearing > 12
+        assert ref[50, left] == pytest.approx(4.0 / np.hypot(rays[left, 0], 1.0), abs=1e-5)
+
+    def test_rejects_nan_and_off_axis_origin(self):
+        scan = random_scan(np.random.default_rng(0))
+        R = np.eye(3)
+        bad = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, np.r_[np.nan, scan.ranges_m[1:]], scan.origin_level, 0.8)
+        with pytest.raises(ValueError, match="without NaN"):
+            render_reference_depth(bad, NYU_COLOR_CAMERA, R)
+        off = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, scan.ranges_m, np.array([0.3, 0, 0]), 0.8)
+        with pytest.raises(ValueError, match="vertical axis"):
+            render_reference_depth(off, NYU_COLOR_CAMERA, R)

@@ -1,0 +1,113 @@
+import numpy as np
+import pytest
+
+from laserline.geometry.camera import PinholeCamera
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.geometry.scan import (
+    LaserScan,
+    NoReturnsError,
+    SensorModel,
+    apply_sensor_noise,
+    beam_angles,
+    filter_scan,
+    plane_crossings,
+    scan_from_segments,
+    simulate_scan_from_depth,
+)
+
+from .helpers import box_room_depth, rotation
+
+CAM = PinholeCamera(260.0, 260.0, 159.5, 119.5, 320, 240)
+
+
+class TestBeamAngles:
+    def test_paper_sensor_is_symmetric_about_forward(self):
+        a0, inc, n = beam_angles(SensorModel())
+        assert n == 721 and inc == pytest.approx(np.radians(0.25))
+        assert a0 + inc * (n - 1) / 2 == pytest.approx(0.0)
+
+    def test_full_circle_has_no_duplicate_beam(self):
+        a0, inc, n = beam_angles(SensorModel(fov_deg=360, resolution_deg=1.0))
+        assert n == 360 and a0 == pytest.approx(-np.pi) and inc * n == pytest.approx(2 * np.pi)
+
+
+class TestSimulateFromDepth:
+    def test_box_room_ranges_match_the_walls(self):
+        pos = np.array([1.0, 2.0, 1.4])
+        R = rotation(-30, 5)
+        depth = box_room_depth(CAM, R, pos, (5.0, 4.0, 2.8))
+        g = R.T @ np.array([0.0, 0.0, -1.0])
+        R_lc = R_level_cam_from_gravity(g)
+        points = CAM.back_project(depth) @ R_lc.T
+        scan = simulate_scan_from_depth(points, depth > 0, 1.4, 0.8, SensorModel())
+        ok = np.isfinite(scan.ranges_m)
+        assert ok.sum() > 50
+        # the camera looks along world +x, so level +x is world +x and the far wall is x = 5
+        theta = scan.angles_rad[ok]
+        R_wl = R @ R_lc.T
+        dirs = np.stack([np.cos(theta), np.sin(theta), 0 * theta], -1) @ R_wl.T
+        t = np.min(np.where(dirs[:, :2] != 0, (np.where(dirs[:, :2] > 0, [5.0, 4.0], 0.0) - pos[:2]) / dirs[:, :2], np.inf), axis=1)
+        err = np.abs(scan.ranges_m[ok] - t)
+        assert np.median(err) < 1e-9  # exact on the walls' planes
+        assert err.max() < 5e-3  # the depth map's triangles cut the room's corners by a chord
+
+    def test_plane_out_of_view_gives_no_returns(self):
+        depth = np.full((CAM.height, CAM.width), 3.0)
+        points = CAM.back_project(depth) @ R_level_cam_from_gravity([0, 1, 0]).T
+        scan = simulate_scan_from_depth(points, np.ones(depth.shape, bool), 10.0, 0.5, SensorModel())
+        assert scan.valid_count == 0
+        with pytest.raises(NoReturnsError):
+            filter_scan(scan)
+
+    def test_occlusion_edges_are_not_surfaces(self):
+        # two fronto-parallel planes at 2 m (left half) and 4 m (right half): nothing in between
+        depth = np.full((CAM.height, CAM.width), 4.0)
+        depth[:, : CAM.width // 2] = 2.0
+        points = CAM.back_project(depth) @ R_level_cam_from_gravity([0, 1, 0]).T
+        segs = plane_crossings(points, np.ones(depth.shape, bool), -0.2)
+        x = segs[..., 0]
+        assert np.all((np.abs(x - 2.0) < 1e-9) | (np.abs(x - 4.0) < 1e-9))
+
+
+class TestScanFromSegments:
+    def test_nearest_segment_wins(self):
+        segs = np.array([[[2.0, -1.0], [2.0, 1.0]], [[1.0, -0.1], [1.0, 0.1]]])
+        r = scan_from_segments(segs, np.zeros(2), -0.2, 0.1, 5)
+        assert r[2] == pytest.approx(1.0)  # bearing 0: the near short segment
+        assert r[0] == pytest.approx(2.0 / np.cos(0.2))  # bearing -0.2: only the far one
+
+
+class TestSensorNoise:
+    def test_limits_noise_and_dropout(self):
+        rng = np.random.default_rng(0)
+        r = np.full(20000, 3.0)
+        s = SensorModel(max_range_m=5.0, range_noise_m=0.02, dropout=0.1)
+        out = apply_sensor_noise(r, s, rng)
+        assert np.isnan(out).mean() == pytest.approx(0.1, abs=0.01)
+        assert np.nanstd(out) == pytest.approx(0.02, rel=0.05)
+        assert np.isnan(apply_sensor_noise(np.array([6.0]), s, rng)).all()
+
+    def test_bad_sensor_raises(self):
+        with pytest.raises(ValueError, match="bad sensor"):
+            SensorModel(fov_deg=400)
+
+
+class TestFilterScan:
+    def scan(self, ranges, full=False):
+        return LaserScan(0.0, 0.1, np.asarray(ranges, float), np.zeros(3), 0.8, full)
+
+    def test_median_removes_a_spike(self):
+        out = filter_scan(self.scan([2, 2, 9, 2, 2]), median_window=5)
+        assert out.ranges_m == pytest.approx([2, 2, 2, 2, 2])
+
+    def test_linear_interpolation_across_gaps_and_edges_held(self):
+        out = filter_scan(self.scan([np.nan, 1.0, np.nan, np.nan, 4.0, np.nan]), median_window=1)
+        assert out.ranges_m == pytest.approx([1.0, 1.0, 2.0, 3.0, 4.0, 4.0])
+
+    def test_full_circle_interpolates_across_the_wrap(self):
+        out = filter_scan(self.scan([2.0, np.nan, np.nan, 4.0, np.nan], full=True), median_window=1)
+        assert out.ranges_m[4] == pytest.approx(3.0)
+
+    def test_even_window_raises(self):
+        with pytest.raises(ValueError, match="odd"):
+            filter_scan(self.scan([1.0, 2.0]), median_window=4)

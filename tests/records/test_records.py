@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+
+from laserline.errors import InputFileError
+from laserline.records import Manifest, RecordSet, file_sha256, write_shard
+
+
+def arrays(n=3, seed=0):
+    rng = np.random.default_rng(seed)
+    return {
+        "rgb": rng.integers(0, 255, (n, 12, 16, 3), dtype=np.uint8),
+        "depth": rng.random((n, 12, 16), dtype=np.float32),
+        "frame_id": [f"{i:05d}" for i in range(n)],
+        "scan_angles": np.linspace(-1, 1, 7, dtype=np.float32),
+    }
+
+
+def make_set(tmp_path, shards=2):
+    entries = []
+    for k in range(shards):
+        sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k))
+        entries.append({"file": f"shard-{k:05d}.h5", "samples": 3, "sha256": sha})
+    Manifest({"schema_version": 1, "kind": "base", "fingerprint": "x", "shards": entries, "samples": 3 * shards}).save(tmp_path)
+    return tmp_path
+
+
+class TestShards:
+    def test_same_arrays_same_bytes(self, tmp_path):
+        a = write_shard(tmp_path / "a.h5", arrays())
+        b = write_shard(tmp_path / "b.h5", arrays())
+        assert a == b == file_sha256(tmp_path / "a.h5")
+        assert not list(tmp_path.glob("*.tmp"))
+
+    def test_failed_write_leaves_no_shard(self, tmp_path):
+        bad = arrays()
+        bad["depth"] = np.zeros((3, 2), dtype="datetime64[D]")  # h5py cannot store this
+        with pytest.raises(Exception):
+            write_shard(tmp_path / "s.h5", bad)
+        assert not (tmp_path / "s.h5").exists()
+
+
+class TestRecordSet:
+    def test_samples_across_shards(self, tmp_path):
+        rs = RecordSet(make_set(tmp_path), verify=True)
+        assert len(rs) == 6
+        s = rs.sample(4)
+        assert np.array_equal(s["rgb"], arrays(3, 1)["rgb"][1])
+        assert s["frame_id"] == "00001"
+        assert s["scan_angles"].shape == (7,)
+        with pytest.raises(IndexError):
+            rs.sample(6)
+
+    def test_verify_finds_a_changed_shard(self, tmp_path):
+        make_set(tmp_path)
+        p = tmp_path / "shard-00001.h5"
+        data = bytearray(p.read_bytes())
+        data[-10] ^= 0xFF
+        p.write_bytes(bytes(data))
+        with pytest.raises(InputFileError, match="shard-00001.h5: sha256 does not match"):
+            RecordSet(tmp_path, verify=True)
+
+    def test_not_a_record_set(self, tmp_path):
+        with pytest.raises(InputFileError, match="no manifest"):
+            RecordSet(tmp_path)
+        (tmp_path / "manifest.json").write_text("{not json")
+        with pytest.raises(InputFileError, match="not valid JSON"):
+            RecordSet(tmp_path)
+
+    def test_handles_reopen_after_fork(self, tmp_path):
+        import pickle
+
+        rs = RecordSet(make_set(tmp_path))
+        rs.sample(0)
+        clone = pickle.loads(pickle.dumps(rs))  # what a DataLoader worker receives
+        assert clone._handles == {}
+        assert np.array_equal(clone.sample(0)["depth"], rs.sample(0)["depth"])

@@ -1,0 +1,68 @@
+import h5py
+import numpy as np
+from click.testing import CliRunner
+
+from laserline.cli import main
+
+
+def test_help_lists_the_commands():
+    r = CliRunner().invoke(main, ["--help"])
+    assert r.exit_code == 0
+    for cmd in ("prep-nyu", "synth", "inspect", "demo"):
+        assert cmd in r.output
+
+
+def test_bad_mat_is_one_clear_line_and_nothing_written(tmp_path):
+    bad = tmp_path / "bad.mat"
+    bad.write_bytes(b"garbage")
+    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(bad), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 2
+    assert "error:" in r.output and "bad.mat" in r.output and "not a MATLAB v7.3" in r.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_mat_missing_depths(tmp_path):
+    p = tmp_path / "nodepth.mat"
+    with h5py.File(p, "w") as f:
+        f.create_dataset("images", data=np.zeros((1, 3, 640, 480), np.uint8))
+    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(p), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 2 and "nodepth.mat: variable(s) depths missing" in r.output
+
+
+def test_split_needs_the_splits_file(synth_set, tmp_path):
+    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--split", "test", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "--splits" in r.output
+
+
+def test_bad_size_and_sensor_options(synth_set, tmp_path):
+    base = ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--out", str(tmp_path / "o")]
+    r = CliRunner().invoke(main, base + ["--size", "320by256"])
+    assert r.exit_code != 0 and "WIDTHxHEIGHT" in r.output
+    r = CliRunner().invoke(main, base + ["--sensor", "fov_deg=720"])
+    assert r.exit_code != 0 and "bad sensor" in r.output
+
+
+def test_prep_then_inspect(synth_set, tmp_path):
+    out = tmp_path / "rec"
+    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--frames", "1-4",
+                                  "--sensor", "hokuyo-utm30lx", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "frames requested 4" in r.output and "time per frame" in r.output
+    from laserline.records import RecordSet
+
+    n = len(RecordSet(out))
+    assert n >= 1
+    r = CliRunner().invoke(main, ["inspect", str(out), "--samples", f"0-{n - 1}", "--verify"])
+    assert r.exit_code == 0, r.output
+    assert "sensor hokuyo-utm30lx: fov 270.0 deg" in r.output and "all shard checksums match" in r.output
+    import cv2
+
+    png = cv2.imread(str(out / "previews" / f"sample-{n - 1:05d}.png"))
+    assert png.shape == (960, 1920, 3) and png.std() > 10
+
+
+def test_demo_runs_end_to_end(tmp_path):
+    r = CliRunner().invoke(main, ["demo", "--out", str(tmp_path / "demo"), "--frames", "4", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert "checksums verified" in r.output and "against ground truth" in r.output
+    assert (tmp_path / "demo" / "records-test" / "previews" / "sample-00000.png").exists()
