@@ -145,6 +145,8 @@ class GroundTruth:
             self.rooms = [json.loads(s) for s in f["rooms_json"].asstr()[()]]
             self.sensor = SensorModel(**json.loads(f.attrs["sensor"]))
         self._scenes: dict[int, MeshScene] = {}
+        self.sensor_angle_min, self.sensor_angle_increment, count = beam_angles(self.sensor)
+        self.sensor_angles = self.sensor_angle_min + self.sensor_angle_increment * np.arange(count)
 
     def view(self, i: int) -> RoomView:
         return RoomView(self.data["R_world_cam"][i], self.data["position_world"][i])

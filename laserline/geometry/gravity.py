@@ -92,8 +92,10 @@ class GravityEstimate:
     """The chosen gravity and how it was chosen.
 
     rule: "gupta" (Gupta from y0, judged sound), "gupta_restart" (Gupta from another start,
-    after the first answer failed the checks) or "gupta_unchecked" (no start passed; flagged).
+    after the first answer failed the checks) or "gupta_unchecked" (no start passed; flagged);
+    "+floor_plane" appended where the floor plane's normal then refined it.
     support: share of valid normals within 15 deg of parallel or perpendicular to the answer.
+    gupta_gravity_cam: Gupta's answer where a refinement replaced it, else None.
     """
 
     gravity_cam: np.ndarray
@@ -101,6 +103,7 @@ class GravityEstimate:
     support: float
     tilt_deg: float
     flags: tuple[str, ...] = field(default_factory=tuple)
+    gupta_gravity_cam: np.ndarray | None = None
 
 
 def _support(nn: np.ndarray, g: np.ndarray, threshold_deg: float = 15.0) -> tuple[float, float]:

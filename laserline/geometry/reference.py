@@ -44,31 +44,39 @@ def render_reference_depth(
         raise ValueError(
             f"laser origin {origin[:2]} is off the camera's vertical axis; this renderer needs it on the axis"
         )
-    d = pixel_rays_level(camera, R_level_cam)
-    horiz = np.hypot(d[..., 0], d[..., 1])
-    phi = np.arctan2(d[..., 1], d[..., 0])
+    R = np.asarray(R_level_cam, dtype=np.float64)
+    # Level-frame horizontal ray components: linear in the pixel's x = (u - cx)/fx and
+    # y = (v - cy)/fy, so two broadcasts instead of a per-pixel matrix product.
+    # Per-pixel work is float32: a bearing off by ~1e-7 rad only picks the neighbouring chord
+    # at a beam's end point, where both chords meet, and the depth ratio is good to ~1e-7
+    # relative (1 um at 10 m); the tests hold it to the ray cast within 1 mm.
+    x = (np.arange(camera.width) - camera.cx) / camera.fx
+    y = (np.arange(camera.height) - camera.cy) / camera.fy
+    dx = (R[0, 0] * x[None, :]).astype(np.float32) + (R[0, 1] * y + R[0, 2]).astype(np.float32)[:, None]
+    dy = (R[1, 0] * x[None, :]).astype(np.float32) + (R[1, 1] * y + R[1, 2]).astype(np.float32)[:, None]
     theta0, inc, n = scan.angle_min_rad, scan.angle_increment_rad, len(r)
 
-    f = (phi - theta0) / inc
+    # Chord k joins beam end points P_k and P_k+1. A ray t * d (camera z = 1, so t is the depth)
+    # meets its line where cross(P_k, P_k+1) = t cross(d, P_k+1 - P_k): per chord one constant
+    # and one edge vector, per pixel one ratio.
+    theta = theta0 + inc * np.arange(n)
+    P = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+    Q = np.roll(P, -1, axis=0)  # the next end point (wrapping, used by full-circle scans)
+    chord_c = (P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]).astype(np.float32)
+    chord_ex, chord_ey = (Q[:, 0] - P[:, 0]).astype(np.float32), (Q[:, 1] - P[:, 1]).astype(np.float32)
+
+    f = (np.arctan2(dy, dx) - np.float32(theta0)) * np.float32(1.0 / inc)
     if scan.full_circle:
-        f = np.mod(f, n)
-        i = np.floor(f).astype(np.int64) % n
-        j = (i + 1) % n
-        inside = np.ones(phi.shape, bool)
+        i = np.floor(f).astype(np.intp) % n
+        outside = None
     else:
-        i = np.clip(np.floor(f).astype(np.int64), 0, max(n - 2, 0))
-        j = np.minimum(i + 1, n - 1)
-        inside = (f >= 0) & (f <= n - 1)
-    ti = theta0 + inc * i
-    tj = ti + inc
-    ri, rj = r[i], r[j]
-    # Horizontal distance to the chord between beams i and j along bearing phi:
-    # s = ri rj sin(tj - ti) / (ri sin(phi - ti) + rj sin(tj - phi)).
+        i = np.clip(f, 0, max(n - 2, 0)).astype(np.intp)  # truncation = floor on the clipped range
+        outside = (f < 0) | (f > n - 1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = ri * rj * np.sin(inc) / (ri * np.sin(phi - ti) + rj * np.sin(tj - phi))
-    if not scan.full_circle:
-        s = np.where(inside, s, np.where(f < 0, r[0], r[-1]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        depth = s / horiz
-    depth = np.where(np.isfinite(depth) & (depth > 0), depth, max_depth_m)
-    return np.clip(depth, min_depth_m, max_depth_m).astype(np.float32)
+        depth = chord_c[i] / (dx * chord_ey[i] - dy * chord_ex[i])
+        if outside is not None and outside.any():
+            # beyond the span: the edge beam's range held, an arc around the laser
+            edge_r = np.where(f[outside] < 0, r[0], r[-1])
+            depth[outside] = edge_r / np.hypot(dx[outside], dy[outside])
+    depth[~(depth > 0) | ~np.isfinite(depth)] = max_depth_m  # rays that never reach the surface
+    return np.clip(depth, np.float32(min_depth_m), np.float32(max_depth_m))

@@ -119,6 +119,7 @@ def _quality(geom) -> str:
         {
             "gravity_rule": g.rule,
             "gravity_support": round(float(g.support), 4),
+            "gupta_gravity_cam": None if g.gupta_gravity_cam is None else [round(float(v), 6) for v in g.gupta_gravity_cam],
             "floor_rule": f.rule,
             "floor_confidence": round(float(f.confidence), 4),
             "floor_support_px": f.support_px,

@@ -9,7 +9,9 @@ import cv2
 import numpy as np
 
 from ..geometry.camera import PinholeCamera
-from ..geometry.floor import FloorEstimate, estimate_floor
+from dataclasses import replace
+
+from ..geometry.floor import FloorEstimate, estimate_floor, refine_gravity_with_floor
 from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, estimate_gravity
 from ..geometry.normals import gupta_normals
 from ..geometry.reference import render_reference_depth
@@ -51,20 +53,35 @@ def frame_geometry(
     camera: PinholeCamera,
     camera_height_m: float | None = None,
     normal_radius: int = 10,
+    refine_with_floor: bool = True,
 ) -> FrameGeometry:
-    """Gupta normals (on the filled depth, raw holes left out), checked gravity, and the floor."""
+    """Gupta normals (on the filled depth, raw holes left out), checked gravity, and the floor.
+
+    With ``refine_with_floor``, where the floor is found as a well-supported plane, gravity is
+    taken from that plane's normal (see geometry.floor.refine_gravity_with_floor) and Gupta's
+    own answer is kept in ``gravity.gupta_gravity_cam``."""
     t0 = time.perf_counter()
     missing = ~(np.asarray(raw_depth_m) > 0)
     normals = gupta_normals(depth_m, missing, camera, normal_radius)
     t1 = time.perf_counter()
     gravity = estimate_gravity(normals)
     t2 = time.perf_counter()
-    R = R_level_cam_from_gravity(gravity.gravity_cam)
     depth = np.asarray(depth_m, dtype=np.float64)
-    points_level = (camera.pixel_rays().reshape(-1, 3) @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
     valid_raw = ~missing
-    normals_up = normals[valid_raw] @ R[2]
-    floor = estimate_floor(points_level[valid_raw], normals_up, camera_height_m)
+    rays = camera.pixel_rays().reshape(-1, 3)
+    R = R_level_cam_from_gravity(gravity.gravity_cam)
+    points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
+    floor = estimate_floor(points_level[valid_raw], normals[valid_raw] @ R[2], camera_height_m)
+    if refine_with_floor and floor.rule == "dominant_plane":
+        refined = refine_gravity_with_floor(
+            camera.back_project(depth)[valid_raw], normals[valid_raw], gravity.gravity_cam, floor.camera_height_m
+        )
+        if refined is not None:
+            g_floor, height, _ = refined
+            gravity = replace(gravity, gravity_cam=g_floor, rule=gravity.rule + "+floor_plane", gupta_gravity_cam=gravity.gravity_cam)
+            R = R_level_cam_from_gravity(g_floor)
+            points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
+            floor = replace(floor, camera_height_m=height)
     t3 = time.perf_counter()
     return FrameGeometry(
         gravity, R, floor, points_level, depth > 0, {"normals": t1 - t0, "gravity": t2 - t1, "floor": t3 - t2}

@@ -29,7 +29,9 @@ def test_real_frames_give_an_upright_gravity_and_a_floor(depth, raw, scale, came
     assert d.shape == (camera.height, camera.width)
     geom = frame_geometry(d, r, camera)
     g = geom.gravity.gravity_cam
-    assert geom.gravity.rule == "gupta"
+    assert geom.gravity.rule in ("gupta", "gupta+floor_plane")
+    if geom.gravity.gupta_gravity_cam is not None:  # the floor plane agreed with Gupta to 5 deg
+        assert angle_between_deg(g, geom.gravity.gupta_gravity_cam) < 5
     assert angle_between_deg(g, [0, 1, 0]) < 30  # a hand-held Kinect, roughly upright
     assert g[1] > 0.8
     assert 0.9 < geom.floor.camera_height_m < 2.0

@@ -1,0 +1,84 @@
+"""The closed-form reference renderer against an independent open3d ray cast, in one run.
+
+    python benchmarks/reference_render.py --frames 20 --seed 0
+
+For synthetic NYU frames, the pipeline's own filtered scans are extruded into vertical quads
+(open3d RaycastingScene) and cast pixel by pixel; the closed form must agree to 1 mm on every
+pixel and be faster. Prints max |difference| and the time ratio (ray cast / closed form).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from laserline.datasets.nyu import NyuLabeled
+from laserline.datasets.raycast import MeshScene
+from laserline.datasets.synthetic import synth_nyu
+from laserline.geometry.reference import render_reference_depth
+from laserline.geometry.scan import SENSOR_PRESETS, NoReturnsError
+from laserline.prep.nyu_sample import frame_geometry, laser_sample
+
+
+def extruded_quads(points_xy: np.ndarray, full_circle: bool, half_height_m: float = 200.0):
+    if full_circle:
+        points_xy = np.vstack([points_xy, points_xy[:1]])
+    n = len(points_xy)
+    verts = np.vstack([np.c_[points_xy, np.full(n, -half_height_m)], np.c_[points_xy, np.full(n, half_height_m)]])
+    i = np.arange(n - 1)
+    return verts, np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        synth_nyu(tmp, frames=args.frames, seed=args.seed)
+        reader = NyuLabeled(Path(tmp) / "nyu_depth_v2_labeled.mat")
+        t_closed = t_cast = t_build = 0.0
+        worst, pixels, frames = 0.0, 0, 0
+        for i in range(len(reader)):
+            f = reader.frame(i)
+            geom = frame_geometry(f.depth_m, f.raw_depth_m, f.camera)
+            try:
+                ls = laser_sample(geom, f.camera, 0.8, SENSOR_PRESETS["paper"], np.random.default_rng(0))
+            except NoReturnsError:
+                continue
+            scan, R = ls.scan_filtered, geom.R_level_cam
+            t0 = time.perf_counter()
+            for _ in range(args.repeat):
+                closed = render_reference_depth(scan, f.camera, R, 0.1, 10.0)
+            t1 = time.perf_counter()
+            build = 0.0
+            for _ in range(args.repeat):
+                tb = time.perf_counter()
+                verts, faces = extruded_quads(scan.points_level()[:, :2], scan.full_circle)
+                scene = MeshScene([(verts, faces)])
+                build += time.perf_counter() - tb
+                rays = f.camera.pixel_rays() @ R.T
+                t = scene.cast(np.zeros(3), rays)["t_hit"]
+                cast = np.clip(np.where(np.isfinite(t), t, 10.0), 0.1, 10.0)
+            t2 = time.perf_counter()
+            t_closed += t1 - t0
+            t_cast += t2 - t1
+            t_build += build
+            worst = max(worst, float(np.max(np.abs(closed - cast))))
+            pixels += closed.size
+            frames += 1
+    print(f"{frames} frames, {pixels} pixels at 640x480")
+    print(f"max |closed form - ray cast| = {1000 * worst:.4f} mm over all pixels")
+    per = frames * args.repeat
+    print(f"closed form {1000 * t_closed / per:.1f} ms/frame; open3d ray cast {1000 * t_cast / per:.1f} ms/frame with its "
+          f"scene build ({1000 * t_build / per:.1f} ms), {1000 * (t_cast - t_build) / per:.1f} ms without")
+    print(f"ratio ray cast / closed form: {t_cast / t_closed:.1f}x (build included), {(t_cast - t_build) / t_closed:.1f}x (cast only)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,30 @@
+"""Simulate a 2D laser at any height from one NYU frame and render its reference depth.
+
+    python examples/simulate_scan.py /data/nyu_depth_v2_labeled.mat 0 0.5 rplidar-a2
+
+Prints the gravity estimate, the floor, and how many beams returned; writes reference.png.
+"""
+
+import sys
+
+import cv2
+import numpy as np
+
+from laserline.datasets.nyu import NyuLabeled
+from laserline.geometry.scan import SENSOR_PRESETS
+from laserline.prep.nyu_sample import frame_geometry, laser_sample
+from laserline.viz.previews import colorize_depth
+
+
+def main(mat: str, index: str = "0", height_m: str = "0.8", sensor: str = "paper") -> None:
+    frame = NyuLabeled(mat).frame(int(index))
+    geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera)
+    print(f"gravity_cam {np.round(geom.gravity.gravity_cam, 4)} ({geom.gravity.rule}), "
+          f"camera {geom.floor.camera_height_m:.3f} m above the floor ({geom.floor.rule}), flags {geom.flags}")
+    sample = laser_sample(geom, frame.camera, float(height_m), SENSOR_PRESETS[sensor], np.random.default_rng(0))
+    print(f"{sample.scan.valid_count}/{len(sample.scan.ranges_m)} beams returned at {float(height_m):.2f} m")
+    cv2.imwrite("reference.png", colorize_depth(sample.reference_m, 10.0)[..., ::-1])
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:5])
