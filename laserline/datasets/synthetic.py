@@ -18,6 +18,7 @@ import os
 from dataclasses import asdict
 from pathlib import Path
 
+import cv2
 import h5py
 import numpy as np
 
@@ -39,8 +40,6 @@ def kinect_raw_depth(depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarra
     hole = (d < 0.5) | (d > 9.5)
     gy, gx = np.gradient(d)
     edge = np.hypot(gx, gy) > 0.05 * np.maximum(d, 1e-6)
-    import cv2
-
     hole |= cv2.dilate(edge.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     blobs = rng.random((d.shape[0] // 16 + 1, d.shape[1] // 16 + 1)) < 0.04
     hole |= np.kron(blobs, np.ones((16, 16), bool))[: d.shape[0], : d.shape[1]]

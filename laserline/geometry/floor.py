@@ -128,40 +128,35 @@ def _gupta_fallback(lowest_m: float, flags: tuple[str, ...]) -> FloorEstimate:
     return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, "gupta_default", 0.0, 0, flags + ("no_floor_in_view",))
 
 
-def refine_gravity_with_floor(
-    points_cam: np.ndarray,
-    normals_cam: np.ndarray,
-    gravity_cam: np.ndarray,
+def refine_up_with_floor(
+    points_level: np.ndarray,
+    normals_up: np.ndarray,
     camera_height_m: float,
     band_m: float = 0.03,
     horizontal_deg: float = 10.0,
     max_change_deg: float = 5.0,
     min_points: int = 2000,
 ) -> tuple[np.ndarray, float, int] | None:
-    """Gravity from the floor plane itself: (gravity_cam, camera_height_m, points) or None.
+    """The vertical from the floor plane itself: (up (3,) in the level frame, camera_height_m,
+    points used), or None.
 
     Gupta's estimate votes over every surface's normals (tilted clutter included); a plane fitted
     to thousands of floor points is a sharper vertical. The floor points are those within
-    ``band_m`` of the floor found under ``gravity_cam`` whose normals are within
-    ``horizontal_deg`` of it; the fit is kept only if it moves gravity by less than
-    ``max_change_deg`` (an agreement check) and rests on at least ``min_points`` points.
+    ``band_m`` of the floor found in this level frame whose normals are within ``horizontal_deg``
+    of vertical; the fit is kept only if it tilts the vertical by less than ``max_change_deg``
+    (an agreement check) and rests on at least ``min_points`` points.
 
-    points_cam, normals_cam: (N, 3) camera frame, valid pixels only.
+    points_level: (N, 3) valid points; normals_up: (N,) their normals' level z component.
     """
-    P = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    N = np.asarray(normals_cam, dtype=np.float64).reshape(-1, 3)
-    g = np.asarray(gravity_cam, dtype=np.float64)
-    g = g / np.linalg.norm(g)
-    below = P @ g  # distance below the camera centre, along gravity
+    P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
     with np.errstate(invalid="ignore"):
-        flat = np.abs(N @ g) > np.cos(np.radians(horizontal_deg))
-    sel = flat & (np.abs(below - camera_height_m) < band_m)
+        flat = np.abs(np.asarray(normals_up, dtype=np.float64)) > np.cos(np.radians(horizontal_deg))
+    sel = flat & (np.abs(P[:, 2] + camera_height_m) < band_m)
     if sel.sum() < min_points:
         return None
     dist, normal = _fit_plane_distance(P[sel])
-    if normal @ g < 0:
+    if normal[2] < 0:
         normal = -normal
-    change = float(np.degrees(np.arccos(np.clip(normal @ g, -1.0, 1.0))))
-    if change > max_change_deg:
+    if np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))) > max_change_deg:
         return None
     return normal, dist, int(sel.sum())

@@ -8,6 +8,7 @@ direction on the floor) and horizontal range ``ranges_m[k]`` (NaN = no return) f
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -256,12 +257,9 @@ def _nan_median_filter(r: np.ndarray, window: int, circular: bool) -> np.ndarray
     half = window // 2
     padded = np.pad(r, half, mode="wrap" if circular else "constant", constant_values=np.nan)
     win = np.lib.stride_tricks.sliding_window_view(padded, window)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(win, axis=1)
+    with warnings.catch_warnings():  # all-NaN windows warn; they stay NaN, as wanted
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(win, axis=1)
     return np.where(np.isfinite(r), med, np.nan)
 
 

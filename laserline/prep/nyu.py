@@ -8,6 +8,7 @@ the base record set; every further height into an overlay set ``laser-<h>m/`` be
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -71,8 +72,8 @@ class PrepSummary:
     timings_s: dict[str, float] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
-        done = self.frames_requested - sum(1 for _ in self.skipped)
-        per = self.wall_s / max(1, self.frames_requested - 0) if self.wall_s else 0.0
+        done = self.frames_requested - len(self.skipped)
+        per = self.wall_s / max(1, self.frames_requested)
         out = [
             f"records: {self.out}",
             f"frames requested {self.frames_requested}, samples written {self.samples_written}, "
@@ -176,8 +177,7 @@ def _prep_shard(task: dict) -> dict:
         except FrameError as exc:
             skipped.append({"frame_id": exc.frame_id, "reason": exc.reason, "problem": exc.problem})
             continue
-        if geom.flags:
-            flagged.extend(geom.flags)
+        flagged.extend(geom.flags)
         c = base_cols
         put(c, "rgb", frame.rgb)
         put(c, "depth", frame.depth_m.astype(np.float32))
@@ -214,11 +214,11 @@ def _prep_shard(task: dict) -> dict:
     k = task["shard"]
     n = len(task["indices"]) - len(skipped)
     base_arrays = stack(base_cols) if n else {"scan_angles": angles}
-    sha = write_shard(out / shard_name(k), base_arrays)
+    sha = write_shard(out / shard_name(k), base_arrays, shared=("scan_angles",))
     overlays = []
     for h, cols in zip(opts.heights_m[1:], over_cols):
         rel = f"{overlay_dir_name(h)}/{shard_name(k)}"
-        osha = write_shard(out / rel, stack(cols) if n else {"scan_angles": angles})
+        osha = write_shard(out / rel, stack(cols) if n else {"scan_angles": angles}, shared=("scan_angles",))
         overlays.append({"file": rel, "sha256": osha})
     timings["write"] += time.perf_counter() - t2
     return {
@@ -235,8 +235,6 @@ def _prep_shard(task: dict) -> dict:
 def _source_fingerprint(path: Path) -> dict:
     """Identity of a large input file without reading all of it: size + sha256 of both ends."""
     size = path.stat().st_size
-    import hashlib
-
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         h.update(fh.read(1 << 20))
@@ -262,7 +260,7 @@ def prep_nyu(
     tasks = [{"reader": reader, "options": options, "out": str(out), "shard": k, "indices": c.tolist()} for k, c in enumerate(chunks)]
     params = asdict(options)
     params["frames"] = None if options.frames is None else sorted(options.frames)
-    params["indices_sha256"] = __import__("hashlib").sha256(np.asarray(indices, np.int64).tobytes()).hexdigest()
+    params["indices_sha256"] = hashlib.sha256(np.asarray(indices, np.int64).tobytes()).hexdigest()
     source = {"mat": _source_fingerprint(Path(mat_path))}
     if splits_path is not None and options.split != "all":
         source["splits_sha256"] = file_sha256(splits_path)

@@ -11,7 +11,7 @@ import numpy as np
 from ..geometry.camera import PinholeCamera
 from dataclasses import replace
 
-from ..geometry.floor import FloorEstimate, estimate_floor, refine_gravity_with_floor
+from ..geometry.floor import FloorEstimate, estimate_floor, refine_up_with_floor
 from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, estimate_gravity
 from ..geometry.normals import gupta_normals
 from ..geometry.reference import render_reference_depth
@@ -58,7 +58,7 @@ def frame_geometry(
     """Gupta normals (on the filled depth, raw holes left out), checked gravity, and the floor.
 
     With ``refine_with_floor``, where the floor is found as a well-supported plane, gravity is
-    taken from that plane's normal (see geometry.floor.refine_gravity_with_floor) and Gupta's
+    taken from that plane's normal (see geometry.floor.refine_up_with_floor) and Gupta's
     own answer is kept in ``gravity.gupta_gravity_cam``."""
     t0 = time.perf_counter()
     missing = ~(np.asarray(raw_depth_m) > 0)
@@ -71,13 +71,14 @@ def frame_geometry(
     rays = camera.pixel_rays().reshape(-1, 3)
     R = R_level_cam_from_gravity(gravity.gravity_cam)
     points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
-    floor = estimate_floor(points_level[valid_raw], normals[valid_raw] @ R[2], camera_height_m)
+    valid_points = points_level[valid_raw]
+    normals_up = normals[valid_raw] @ R[2]
+    floor = estimate_floor(valid_points, normals_up, camera_height_m)
     if refine_with_floor and floor.rule == "dominant_plane":
-        refined = refine_gravity_with_floor(
-            camera.back_project(depth)[valid_raw], normals[valid_raw], gravity.gravity_cam, floor.camera_height_m
-        )
+        refined = refine_up_with_floor(valid_points, normals_up, floor.camera_height_m)
         if refined is not None:
-            g_floor, height, _ = refined
+            up_level, height, _ = refined
+            g_floor = -(R.T @ up_level)
             gravity = replace(gravity, gravity_cam=g_floor, rule=gravity.rule + "+floor_plane", gupta_gravity_cam=gravity.gravity_cam)
             R = R_level_cam_from_gravity(g_floor)
             points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]

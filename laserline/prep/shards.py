@@ -16,6 +16,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable
 
+from threadpoolctl import threadpool_limits
+
 from .. import __version__
 from ..errors import OutputDirectoryError
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, SCHEMA_VERSION, Manifest, file_sha256, fingerprint
@@ -41,7 +43,7 @@ def check_output_directory(out: Path, job_fingerprint: str) -> dict[int, dict]:
         raise OutputDirectoryError(f"{out}: exists and is not a directory")
     for name in (MANIFEST_NAME, PARTIAL_NAME):
         if (out / name).exists():
-            m = Manifest.load(out, name) if name == MANIFEST_NAME else Manifest(__import__("json").load(open(out / name)))
+            m = Manifest.load(out, name)
             if m.get("fingerprint") != job_fingerprint:
                 raise OutputDirectoryError(
                     f"{out}: holds another job's records ({_describe(m)}); these inputs and options have fingerprint "
@@ -62,6 +64,17 @@ def check_output_directory(out: Path, job_fingerprint: str) -> dict[int, dict]:
             f"{out}: not empty and not a laserline record set (holds {', '.join(foreign[:5])}); choose another --out"
         )
     return {}
+
+
+def _one_thread_per_worker() -> None:
+    """Worker processes already use every core between them: one BLAS and OpenCV thread each.
+
+    Without this, each forked worker keeps OpenBLAS's thread pool, whose threads spin against
+    the other workers' (measured: 2 workers slower than 1)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
 
 
 def run_shard_job(
@@ -113,19 +126,21 @@ def run_shard_job(
         total = sum(frames_per_task[k] for k in todo) if frames_per_task else len(todo)
         bar = tqdm(total=total, unit="frame" if frames_per_task else "shard", desc=f"prep {out.name}")
     try:
-        if workers <= 1:
-            for k in todo:
-                record(k, worker(tasks[k]))
-                if bar:
-                    bar.update(frames_per_task[k] if frames_per_task else 1)
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(worker, tasks[k]): k for k in todo}
-                for fut in as_completed(futures):
-                    k = futures[fut]
-                    record(k, fut.result())
+        # One BLAS thread per process: the workers share the cores (forked workers inherit it).
+        with threadpool_limits(1):
+            if workers <= 1:
+                for k in todo:
+                    record(k, worker(tasks[k]))
                     if bar:
                         bar.update(frames_per_task[k] if frames_per_task else 1)
+            else:
+                with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread_per_worker) as pool:
+                    futures = {pool.submit(worker, tasks[k]): k for k in todo}
+                    for fut in as_completed(futures):
+                        k = futures[fut]
+                        record(k, fut.result())
+                        if bar:
+                            bar.update(frames_per_task[k] if frames_per_task else 1)
     finally:
         if bar:
             bar.close()

@@ -55,6 +55,7 @@ class Manifest(dict):
         path = Path(directory) / name
         if not path.exists():
             raise InputFileError(path, "no manifest: not a laserline record set (or an unfinished one)")
+        # a partial manifest (an unfinished run) has the same schema
         try:
             with open(path) as fh:
                 data = json.load(fh)

@@ -90,11 +90,11 @@ class RecordSet:
             if name not in src:
                 raise KeyError(f"{self.directory}: no dataset {name!r} (has {sorted(src.keys())})")
             ds = src[name]
-            if ds.shape and ds.shape[0] == self.shards[k]["samples"] and name != "scan_angles":
+            if ds.attrs.get("shared", False):
+                out[name] = ds[()]
+            else:
                 v = ds[j]
                 out[name] = v.decode() if isinstance(v, bytes) else v
-            else:
-                out[name] = ds[()]
         return out
 
     def close(self) -> None:

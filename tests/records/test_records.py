@@ -18,7 +18,7 @@ def arrays(n=3, seed=0):
 def make_set(tmp_path, shards=2):
     entries = []
     for k in range(shards):
-        sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k))
+        sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k), shared=("scan_angles",))
         entries.append({"file": f"shard-{k:05d}.h5", "samples": 3, "sha256": sha})
     Manifest({"schema_version": 1, "kind": "base", "fingerprint": "x", "shards": entries, "samples": 3 * shards}).save(tmp_path)
     return tmp_path
