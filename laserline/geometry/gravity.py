@@ -92,7 +92,9 @@ class GravityEstimate:
     """The chosen gravity and how it was chosen.
 
     rule: "gupta" (Gupta from y0, judged sound), "gupta_restart" (Gupta from another start,
-    after the first answer failed the checks) or "gupta_unchecked" (no start passed; flagged);
+    after the first answer failed the checks), "prior_in_wall_plane" (no start passed: the
+    camera's down axis projected into the plane of the dominant surface, flagged) or
+    "gupta_unchecked" (not even that; flagged);
     "+floor_plane" appended where the floor plane's normal then refined it.
     support: share of valid normals within 15 deg of parallel or perpendicular to the answer.
     gupta_gravity_cam: Gupta's answer where a refinement replaced it, else None.
@@ -130,7 +132,9 @@ def estimate_gravity(
     two directions (second/first eigenvalue of their scatter >= ``min_wall_spread``); a single
     wall leaves gravity free to turn about its normal.
     Otherwise Gupta is restarted from y0 tilted by up to 40 deg in pitch and 20 deg in roll, and
-    the sound answer with the most horizontal-surface support is kept.
+    the sound answer with the most horizontal-surface support is kept. If none is sound, the
+    normals leave gravity free to turn about one surface's normal: the answer is then the
+    camera's down axis projected into that surface's plane (flagged "gravity_unreliable").
 
     normals: (H, W, 3) camera frame, NaN = none (radius-10 Gupta normals).
     """
@@ -174,6 +178,15 @@ def estimate_gravity(
         g = best[1]
         _, support = check(g)
         return GravityEstimate(g, "gupta_restart", support, angle_between_deg(g, down), ("gravity_recovered",))
+    # Under-determined (one wall, say): gravity lies in the plane perpendicular to the dominant
+    # normal; take the direction there closest to the camera's own down axis.
+    scatter = nn @ nn.T / nn.shape[1]
+    dominant = np.linalg.eigh(scatter.astype(np.float64))[1][:, -1]
+    g = down - (down @ dominant) * dominant
+    if np.linalg.norm(g) > 1e-6 and angle_between_deg(g, down) <= max_tilt_deg:
+        g = g / np.linalg.norm(g)
+        par, perp = _support(nn, g)
+        return GravityEstimate(g, "prior_in_wall_plane", par + perp, angle_between_deg(g, down), ("gravity_unreliable",))
     return GravityEstimate(g0, "gupta_unchecked", support, angle_between_deg(g0, down), ("gravity_unreliable",))
 
 

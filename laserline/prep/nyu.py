@@ -3,7 +3,10 @@
 Per frame: Gupta normals and checked gravity, the floor (or a given camera height), one
 simulated horizontal laser scan per requested height, median filter + interpolation, and the
 exact reference depth at full resolution and at every ``--size``. The first height goes into
-the base record set; every further height into an overlay set ``laser-<h>m/`` beside it.
+the base record set; every further height into an overlay set ``laser-<h>m/`` beside it. A
+frame whose laser plane meets nothing at the base height is skipped (listed in the manifest);
+at an overlay height it keeps its place with an empty scan, a reference of 0 (missing) and
+``laser_valid`` 0, and is listed under the overlay shard's ``empty_scans``.
 """
 
 from __future__ import annotations
@@ -143,6 +146,7 @@ def _prep_shard(task: dict) -> dict:
     base_cols: dict[str, list] = {}
     over_cols: list[dict[str, list]] = [{} for _ in opts.heights_m[1:]]
     skipped, flagged = [], []
+    empty_scans: list[list[str]] = [[] for _ in opts.heights_m[1:]]
     timings = {k: 0.0 for k in ("read", "normals", "gravity", "floor", "scan", "render", "write")}
 
     def put(cols, key, value):
@@ -159,12 +163,15 @@ def _prep_shard(task: dict) -> dict:
             for key, v in geom.timings_s.items():
                 timings[key] += v
             lasers = []
-            for h in opts.heights_m:
+            for k_h, h in enumerate(opts.heights_m):
                 rng = np.random.default_rng([opts.seed, int(idx), int(round(h * 1000))])
                 try:
                     ls = laser_sample(geom, frame.camera, h, opts.sensor, rng, opts.median_window, opts.min_depth_m, opts.max_depth_m)
                 except NoReturnsError as exc:
-                    raise FrameError(frame.frame_id, "no_scan_returns", f"laser at {h:.2f} m: {exc}") from exc
+                    if k_h == 0:  # the base height: no reference, no sample
+                        raise FrameError(frame.frame_id, "no_scan_returns", f"laser at {h:.2f} m: {exc}") from exc
+                    lasers.append(None)  # an overlay height: an empty scan, marked laser_valid 0
+                    continue
                 timings["scan"] += ls.timings_s["scan"]
                 t1 = time.perf_counter()
                 refs = {}
@@ -194,7 +201,21 @@ def _prep_shard(task: dict) -> dict:
             put(c, f"depth_{name}", resize_depth(frame.depth_m, w, hh))
             put(c, f"raw_depth_{name}", resize_depth(frame.raw_depth_m, w, hh))
             put(c, f"intrinsics_{name}", frame.camera.resize(w, hh).K.astype(np.float32))
-        for cols, (ls, refs) in zip([base_cols] + over_cols, lasers):
+        for k_h, (cols, laser) in enumerate(zip([base_cols] + over_cols, lasers)):
+            h = opts.heights_m[k_h]
+            if laser is None:
+                empty_scans[k_h - 1].append(frame.frame_id)
+                nan = np.full(beams, np.nan, np.float32)
+                put(cols, "reference", np.zeros(frame.depth_m.shape, np.float32))  # 0 = missing
+                for w, hh in opts.sizes:
+                    put(cols, f"reference_{_size_name(w, hh)}", np.zeros((hh, w), np.float32))
+                put(cols, "scan_ranges", nan)
+                put(cols, "scan_ranges_filtered", nan)
+                put(cols, "laser_origin_level", np.array([0.0, 0.0, h - geom.floor.camera_height_m], np.float32))
+                put(cols, "laser_height_m", np.float32(h))
+                put(cols, "laser_valid", np.uint8(0))
+                continue
+            ls, refs = laser
             put(cols, "reference", ls.reference_m)
             for name, ref in refs.items():
                 put(cols, f"reference_{name}", ref)
@@ -202,6 +223,7 @@ def _prep_shard(task: dict) -> dict:
             put(cols, "scan_ranges_filtered", ls.scan_filtered.ranges_m.astype(np.float32))
             put(cols, "laser_origin_level", np.asarray(ls.scan.origin_level, np.float32))
             put(cols, "laser_height_m", np.float32(ls.height_m))
+            put(cols, "laser_valid", np.uint8(1))
 
     t2 = time.perf_counter()
     angles = (angle_min + inc * np.arange(beams)).astype(np.float32)
@@ -219,7 +241,7 @@ def _prep_shard(task: dict) -> dict:
     for h, cols in zip(opts.heights_m[1:], over_cols):
         rel = f"{overlay_dir_name(h)}/{shard_name(k)}"
         osha = write_shard(out / rel, stack(cols) if n else {"scan_angles": angles}, shared=("scan_angles",))
-        overlays.append({"file": rel, "sha256": osha})
+        overlays.append({"file": rel, "sha256": osha, "empty_scans": empty_scans[len(overlays)]})
     timings["write"] += time.perf_counter() - t2
     return {
         "file": shard_name(k),

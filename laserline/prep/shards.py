@@ -161,7 +161,12 @@ def run_shard_job(
                 "fingerprint": fingerprint({"base": job_fp, **fields}),
                 **fields,
                 "shards": [
-                    {"file": s["overlays"][j]["file"].split("/", 1)[1], "samples": s["samples"], "sha256": s["overlays"][j]["sha256"]}
+                    {
+                        "file": s["overlays"][j]["file"].split("/", 1)[1],
+                        "samples": s["samples"],
+                        "sha256": s["overlays"][j]["sha256"],
+                        "empty_scans": s["overlays"][j].get("empty_scans", []),
+                    }
                     for s in shards
                 ],
                 "samples": sum(s["samples"] for s in shards),

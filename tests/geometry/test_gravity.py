@@ -58,6 +58,17 @@ class TestEstimateGravity:
         est = estimate_gravity(gupta_normals(depth, None, CAM, radius=10))
         assert "gravity_unreliable" in est.flags
 
+    def test_single_wall_answer_lies_in_the_wall_plane_nearest_the_camera_down_axis(self):
+        # Camera rolled 6 deg and pitched 8 deg in front of one wall: only the roll is observable.
+        depth, g_true = room_view(8, 6, position=(3.0, 2.0, 1.4), size=(5.0, 4.0, 2.8))
+        rows, cols = slice(80, 160), slice(110, 210)  # the far wall only
+        N = gupta_normals(depth, None, CAM, radius=10)[rows, cols]
+        est = estimate_gravity(N)
+        assert est.rule == "prior_in_wall_plane" and "gravity_unreliable" in est.flags
+        wall_normal = np.nanmean(N.reshape(-1, 3), axis=0)
+        assert abs(est.gravity_cam @ wall_normal) < 1e-3  # in the wall's plane
+        assert angle_between_deg(est.gravity_cam, g_true) < 8.5  # off by no more than the pitch
+
     def test_corner_without_floor_is_sound(self):
         # Two walls meeting in a corner pin gravity down even with no floor or ceiling in view.
         depth, g_true = room_view(0, 3, position=(3.5, 3.5, 1.4), size=(5.0, 4.0, 2.8))

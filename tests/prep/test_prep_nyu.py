@@ -69,6 +69,18 @@ class TestPrepNyu:
         assert not np.array_equal(s1["reference"], s0["reference"])
         assert np.array_equal(s1["rgb"], s0["rgb"])  # nothing big copied: rgb comes from the base
 
+    def test_overlay_height_without_returns_keeps_the_sample(self, synth_set, tmp_path):
+        # 2.6 m is above most cameras' view of the walls here: some frames see nothing there
+        opts = NyuPrepOptions(heights_m=(0.8, 2.6), shard_size=8)
+        summary = prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "r", opts, progress=False)
+        over = RecordSet(tmp_path / "r", overlay=tmp_path / "r" / "laser-2.60m")
+        empty = [e for s in over.overlay.manifest["shards"] for e in s["empty_scans"]]
+        assert len(over) == summary.samples_written and empty
+        i = [over.sample(k, ["frame_id"])["frame_id"] for k in range(len(over))].index(empty[0])
+        s = over.sample(i)
+        assert s["laser_valid"] == 0 and not s["reference"].any() and np.isnan(s["scan_ranges"]).all()
+        assert RecordSet(tmp_path / "r").sample(i)["laser_valid"] == 1
+
     def test_same_inputs_same_bytes_with_any_worker_count(self, prepared, synth_set, tmp_path):
         out, _, opts = prepared
         prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "again", opts, synth_set / "splits.mat", workers=2, progress=False)
