@@ -11,7 +11,7 @@ from . import main
 
 @main.command("demo")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("laserline-demo"), show_default=True)
-@click.option("--frames", type=click.IntRange(2), default=12, show_default=True)
+@click.option("--frames", type=click.IntRange(2), default=16, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def demo_cmd(out: Path, frames: int, workers: int, seed: int) -> None:

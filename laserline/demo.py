@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Callable
 
@@ -17,7 +18,7 @@ from .viz.previews import sample_preview
 __all__ = ["run_demo"]
 
 
-def run_demo(out: Path, frames: int = 12, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print) -> list[str]:
+def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print) -> list[str]:
     """Run the demo into out; returns the closing report lines."""
     out = Path(out)
     data = out / "synthetic-nyu"
@@ -38,13 +39,14 @@ def run_demo(out: Path, frames: int = 12, workers: int = 2, seed: int = 0, echo:
     rs = RecordSet(records, verify=True)
     gt = GroundTruth(data / "ground_truth.h5")
     (records / "previews").mkdir(exist_ok=True)
-    grav, height = [], []
+    grav, height, flagged = [], [], []
     paths = []
     for i in range(len(rs)):
         s = rs.sample(i)
         k = int(s["frame_id"]) - 1
         grav.append(angle_between_deg(s["gravity_cam"], gt.data["gravity_cam"][k]))
         height.append(abs(float(s["camera_height_m"]) - gt.data["camera_height_m"][k]))
+        flagged.append(bool(json.loads(s["quality"])["flags"]))
         if i < 4:
             p = records / "previews" / f"sample-{i:05d}.png"
             cv2.imwrite(str(p), sample_preview(s)[..., ::-1])
@@ -56,10 +58,18 @@ def run_demo(out: Path, frames: int = 12, workers: int = 2, seed: int = 0, echo:
         f"  overlay (0.4 m):     {records / 'laser-0.40m'}",
         f"  previews:            {', '.join(str(p) for p in paths)}",
     ]
-    if grav:
+    clean = [i for i, f in enumerate(flagged) if not f]
+    if clean:
         report.append(
-            f"  against ground truth: gravity error median {np.median(grav):.2f} deg, "
-            f"camera height error median {100 * np.median(height):.1f} cm"
+            f"  against ground truth: {len(clean)} samples without flags: gravity error median "
+            f"{np.median([grav[i] for i in clean]):.2f} deg, camera height error median "
+            f"{100 * np.median([height[i] for i in clean]):.1f} cm"
+        )
+    if len(clean) < len(flagged):
+        report.append(
+            f"  {len(flagged) - len(clean)} flagged samples (e.g. no floor in view; see 'quality'): gravity error median "
+            f"{np.median([g for g, f in zip(grav, flagged) if f]):.2f} deg, camera height error median "
+            f"{100 * np.median([h for h, f in zip(height, flagged) if f]):.1f} cm"
         )
     report.append(f"  look inside:         laserline inspect {records} --samples 0-{min(3, len(rs) - 1)}")
     return report

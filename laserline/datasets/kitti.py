@@ -1,0 +1,207 @@
+"""KITTI raw drives: calibration, Velodyne sweeps, images, OXTS, split lists (file formats only).
+
+Layout: ``<base>/<date>/calib_{cam_to_cam,velo_to_cam,imu_to_velo}.txt`` and
+``<base>/<date>/<date>_drive_<NNNN>_sync/{image_02/data/*.png, velodyne_points/data/*.bin,
+oxts/data/*.txt}``. This reader follows pykitti's raw loader but defends against its traps:
+
+- calibration files are parsed line by line, blank lines allowed, and a malformed line, a
+  missing key or a wrong value count names the file and the key (pykitti raises a bare
+  ValueError on a blank line);
+- frames are addressed by their *file number* (``0000000005``), never by position: pykitti's
+  ``len()`` counts timestamps (the fixture drive says 108 while one scan exists) and its
+  ``frames=`` indices pick by position, silently taking all files when they do not match;
+- the projection into image_02 is P_rect_02 . R_rect_00 . Tr_velo_to_cam, exactly; pykitti's
+  ``T_cam2_velo`` keeps only the x part of P_rect_02's fourth column, so ``T_cam2_velo`` here
+  uses t = K^-1 P[:, 3] (all three components);
+- the image size comes from ``S_rect_02`` (it differs by date), never a constant;
+- a ``.bin`` whose size is not a multiple of 16 bytes (4 float32 per point) is refused.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import InputFileError
+from ..geometry.camera import PinholeCamera
+
+__all__ = [
+    "parse_calib_file",
+    "KittiCalib",
+    "load_calib",
+    "KittiDrive",
+    "SplitEntry",
+    "read_split_file",
+    "read_velodyne_bin",
+]
+
+_NUMBER = re.compile(r"^[-+0-9.eE\s]+$")
+
+
+def parse_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray | str]:
+    """``key: v1 v2 ...`` lines -> {key: float array} (non-numeric values, e.g. calib_time, as str)."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(p, "calibration file not found")
+    out: dict[str, np.ndarray | str] = {}
+    for n, line in enumerate(p.read_text(errors="replace").splitlines(), start=1):
+        if not line.strip():
+            continue
+        if ":" not in line:
+            raise InputFileError(p, f"line {n} is not 'key: values': {line[:60]!r}")
+        key, value = (s.strip() for s in line.split(":", 1))
+        if value and _NUMBER.match(value):
+            try:
+                out[key] = np.array([float(x) for x in value.split()])
+            except ValueError as exc:
+                raise InputFileError(p, f"line {n} ({key}): {exc}") from exc
+        else:
+            out[key] = value
+    return out
+
+
+def _get(calib: dict, key: str, count: int, path: Path) -> np.ndarray:
+    if key not in calib:
+        raise InputFileError(path, f"key {key} missing")
+    v = calib[key]
+    if not isinstance(v, np.ndarray) or v.size != count:
+        raise InputFileError(path, f"{key} has {getattr(v, 'size', 0)} numbers, expected {count}")
+    return v
+
+
+@dataclass(frozen=True)
+class KittiCalib:
+    """The calibration of one date, for camera 2 (left colour, rectified) and the Velodyne."""
+
+    P_rect_02: np.ndarray  # (3, 4)
+    R_rect_00: np.ndarray  # (4, 4)
+    T_cam0_velo: np.ndarray  # (4, 4) Tr_velo_to_cam (unrectified camera 0)
+    image_size: tuple[int, int]  # (width, height) of rectified image_02, from S_rect_02
+
+    @property
+    def P_image02_velo(self) -> np.ndarray:
+        """(3, 4) Velodyne point (homogeneous) -> image_02 pixel * depth: P_rect_02 R_rect_00 Tr."""
+        return self.P_rect_02 @ self.R_rect_00 @ self.T_cam0_velo
+
+    @property
+    def camera(self) -> PinholeCamera:
+        return PinholeCamera.from_matrix(self.P_rect_02[:, :3], *self.image_size)
+
+    @property
+    def T_cam2_velo(self) -> np.ndarray:
+        """(4, 4) Velodyne -> rectified camera 2 frame, with P_rect_02's full translation."""
+        K = self.P_rect_02[:, :3]
+        T = np.eye(4)
+        T[:3, 3] = np.linalg.solve(K, self.P_rect_02[:, 3])
+        return T @ self.R_rect_00 @ self.T_cam0_velo
+
+
+def load_calib(date_dir: str | os.PathLike) -> KittiCalib:
+    """Read ``calib_cam_to_cam.txt`` and ``calib_velo_to_cam.txt`` of one date directory."""
+    d = Path(date_dir)
+    cam_path, velo_path = d / "calib_cam_to_cam.txt", d / "calib_velo_to_cam.txt"
+    cam, velo = parse_calib_file(cam_path), parse_calib_file(velo_path)
+    P = _get(cam, "P_rect_02", 12, cam_path).reshape(3, 4)
+    R_rect = np.eye(4)
+    R_rect[:3, :3] = _get(cam, "R_rect_00", 9, cam_path).reshape(3, 3)
+    size = _get(cam, "S_rect_02", 2, cam_path)
+    T = np.eye(4)
+    T[:3, :3] = _get(velo, "R", 9, velo_path).reshape(3, 3)
+    T[:3, 3] = _get(velo, "T", 3, velo_path)
+    if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
+        raise InputFileError(velo_path, "R is not a rotation matrix")
+    return KittiCalib(P, R_rect, T, (int(round(size[0])), int(round(size[1]))))
+
+
+def read_velodyne_bin(path: str | os.PathLike) -> np.ndarray:
+    """(N, 4) float32 x, y, z, reflectance of one sweep; refuses a truncated file."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(p, "Velodyne scan not found")
+    size = p.stat().st_size
+    if size % 16:
+        raise InputFileError(p, f"size {size} bytes is not a multiple of 16 (4 float32 per point): truncated?")
+    return np.fromfile(p, dtype=np.float32).reshape(-1, 4)
+
+
+class KittiDrive:
+    """One synced drive, frames addressed by file number. Only the calibration is read eagerly."""
+
+    def __init__(self, base: str | os.PathLike, date: str, drive: str | int) -> None:
+        self.base = Path(base)
+        self.date = date
+        self.drive = f"{int(drive):04d}"
+        self.date_dir = self.base / date
+        self.path = self.date_dir / f"{date}_drive_{self.drive}_sync"
+        if not self.date_dir.is_dir():
+            raise InputFileError(self.date_dir, "date directory not found")
+        if not self.path.is_dir():
+            raise InputFileError(self.path, "drive directory not found")
+        self.calib = load_calib(self.date_dir)
+
+    def frames(self) -> list[int]:
+        """File numbers with a Velodyne scan, sorted."""
+        d = self.path / "velodyne_points" / "data"
+        return sorted(int(p.stem) for p in d.glob("*.bin")) if d.is_dir() else []
+
+    def velo_path(self, frame: int) -> Path:
+        return self.path / "velodyne_points" / "data" / f"{frame:010d}.bin"
+
+    def image_path(self, frame: int) -> Path:
+        return self.path / "image_02" / "data" / f"{frame:010d}.png"
+
+    def velo(self, frame: int) -> np.ndarray:
+        return read_velodyne_bin(self.velo_path(frame))
+
+    def image(self, frame: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of image_02; its size must match S_rect_02."""
+        p = self.image_path(frame)
+        if not p.exists():
+            raise InputFileError(p, "image_02 frame not found")
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputFileError(p, "not a readable image")
+        w, h = self.calib.image_size
+        if bgr.shape[:2] != (h, w):
+            raise InputFileError(p, f"image is {bgr.shape[1]}x{bgr.shape[0]}, calibration S_rect_02 says {w}x{h}")
+        return bgr[..., ::-1].copy()
+
+    def oxts_roll_pitch(self, frame: int) -> tuple[float, float] | None:
+        """(roll, pitch) in radians from the frame's OXTS line, or None where there is none."""
+        p = self.path / "oxts" / "data" / f"{frame:010d}.txt"
+        if not p.exists():
+            return None
+        values = p.read_text().split()
+        if len(values) < 6:
+            raise InputFileError(p, f"OXTS line has {len(values)} values, expected 30")
+        return float(values[3]), float(values[4])
+
+
+@dataclass(frozen=True)
+class SplitEntry:
+    date: str
+    drive: str  # "0001"
+    frame: int
+    side: str  # "l" (image_02) or "r" (image_03)
+
+
+def read_split_file(path: str | os.PathLike) -> list[SplitEntry]:
+    """A monodepth2 split list: ``<date>/<date>_drive_<NNNN>_sync <frame> <l|r>`` per line."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(p, "split file not found")
+    out = []
+    for n, line in enumerate(p.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        parts = line.split()
+        m = re.match(r"^(\d{4}_\d{2}_\d{2})/\1_drive_(\d{4})_sync$", parts[0]) if parts else None
+        if m is None or len(parts) != 3 or parts[2] not in ("l", "r") or not parts[1].isdigit():
+            raise InputFileError(p, f"line {n} is not '<date>/<date>_drive_NNNN_sync <frame> <l|r>': {line[:80]!r}")
+        out.append(SplitEntry(m.group(1), m.group(2), int(parts[1]), parts[2]))
+    return out
