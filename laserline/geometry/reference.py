@@ -30,9 +30,11 @@ def render_reference_depth(
 ) -> np.ndarray:
     """(H, W) float32 camera-z depth of the extruded scan surface, clipped to [min, max] depth.
 
-    scan: filtered (no NaN) scan whose origin lies on the camera's vertical axis (origin x, y = 0),
-    as NYU's simulated laser does. Every pixel gets a value: rays that never reach the surface in
-    front of the camera (straight up or down) get max_depth_m.
+    scan: filtered (no NaN) scan. Where its origin lies on the camera's vertical axis (origin
+    x, y = 0, NYU's simulated laser) each pixel's beam pair follows from its bearing; otherwise
+    (KITTI's Velodyne, 0.27 m behind the camera) each pixel takes the nearest of the chords
+    whose bearing interval seen from the camera holds its own (see _render_off_axis). Every
+    pixel gets a value: rays that never reach the surface (straight up or down) get max_depth_m.
     """
     r = np.asarray(scan.ranges_m, dtype=np.float64)
     if not np.isfinite(r).all():
@@ -40,11 +42,9 @@ def render_reference_depth(
     if np.any(r <= 0):
         raise ValueError("scan ranges must be positive")
     origin = np.asarray(scan.origin_level, dtype=np.float64)
-    if np.hypot(origin[0], origin[1]) > 1e-9:
-        raise ValueError(
-            f"laser origin {origin[:2]} is off the camera's vertical axis; this renderer needs it on the axis"
-        )
     R = np.asarray(R_level_cam, dtype=np.float64)
+    if np.hypot(origin[0], origin[1]) > 1e-9:
+        return _render_off_axis(scan, camera, R, min_depth_m, max_depth_m)
     # Level-frame horizontal ray components: linear in the pixel's x = (u - cx)/fx and
     # y = (v - cy)/fy, so two broadcasts instead of a per-pixel matrix product.
     # Per-pixel work is float32: a bearing off by ~1e-7 rad only picks the neighbouring chord
@@ -80,3 +80,111 @@ def render_reference_depth(
             depth[outside] = edge_r / np.hypot(dx[outside], dy[outside])
     depth[~(depth > 0) | ~np.isfinite(depth)] = max_depth_m  # rays that never reach the surface
     return np.clip(depth, np.float32(min_depth_m), np.float32(max_depth_m))
+
+
+def _level_rays_xy(camera: PinholeCamera, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x = (np.arange(camera.width) - camera.cx) / camera.fx
+    y = (np.arange(camera.height) - camera.cy) / camera.fy
+    dx = R[0, 0] * x[None, :] + (R[0, 1] * y + R[0, 2])[:, None]
+    dy = R[1, 0] * x[None, :] + (R[1, 1] * y + R[1, 2])[:, None]
+    return dx, dy
+
+
+def _render_off_axis(
+    scan: LaserScan, camera: PinholeCamera, R: np.ndarray, min_depth_m: float, max_depth_m: float
+) -> np.ndarray:
+    """Exact render for a laser origin O off the camera's axis (float64 throughout).
+
+    The polyline P_k = O + r_k (cos t_k, sin t_k) is seen from the camera at the level-frame
+    origin. A ray t * d (camera z = 1, so t is the depth) meets chord P_k -> P_k+1 at
+    t = cross(P_k, e_k) / cross(d, e_k), inside it when s = cross(P_k, d) / cross(d, e_k) is in
+    [0, 1]. Chords are binned by the bearing interval they cover as seen from the camera; each
+    pixel tries the chords of its bin and keeps the nearest hit. Bearings (around O) beyond a
+    partial scan's span meet the arc of the edge beam's range around O.
+    """
+    r = np.asarray(scan.ranges_m, dtype=np.float64)
+    O = np.asarray(scan.origin_level, dtype=np.float64)[:2]
+    n = len(r)
+    theta = scan.angle_min_rad + scan.angle_increment_rad * np.arange(n)
+    P = O + np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+    if scan.full_circle:
+        A, B = P, np.roll(P, -1, axis=0)
+    else:
+        A, B = P[:-1], P[1:]
+    E = B - A
+    a = np.arctan2(A[:, 1], A[:, 0])
+    b = np.arctan2(B[:, 1], B[:, 0])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    wrap = hi - lo > np.pi  # the chord crosses bearing +-pi behind the camera
+    lo, hi = np.where(wrap, hi, lo), np.where(wrap, lo + 2 * np.pi, hi)
+
+    bins = max(1024, 8 * n)  # fine bins: few chords per bin
+    width = 2 * np.pi / bins
+    k0 = np.floor((lo + np.pi) / width).astype(np.int64)
+    k1 = np.floor((hi + np.pi) / width).astype(np.int64)
+    counts = k1 - k0 + 1
+    chord = np.repeat(np.arange(len(A)), counts)
+    binned = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(k0, counts)) % bins
+    order = np.argsort(binned, kind="stable")
+    chord, binned = chord[order], binned[order]
+    per_bin = np.bincount(binned, minlength=bins)
+    slots = int(per_bin.max()) if len(per_bin) else 0
+    table = np.full((bins, max(slots, 1)), -1, np.int64)
+    rank = np.arange(len(binned)) - np.repeat(np.cumsum(per_bin) - per_bin, per_bin)
+    table[binned, rank] = chord
+
+    dx, dy = _level_rays_xy(camera, R)
+    pixel_bin = (np.floor((np.arctan2(dy, dx) + np.pi) / width).astype(np.int64)) % bins
+    best = np.full(dx.shape, np.inf)
+    fdx, fdy, fbin, fbest = dx.ravel(), dy.ravel(), pixel_bin.ravel(), best.ravel()
+    count = per_bin[fbin]
+    idx = np.flatnonzero(count > 0)
+    for slot in range(table.shape[1]):
+        if slot:  # only the pixels whose bin has a chord in this slot (~1.9 chords a pixel in all)
+            idx = idx[count[idx] > slot]
+        c = table[fbin[idx], slot]
+        px, py = fdx[idx], fdy[idx]
+        ax, ay, ex, ey = A[c, 0], A[c, 1], E[c, 0], E[c, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = px * ey - py * ex
+            t = (ax * ey - ay * ex) / den
+            s = (ax * py - ay * px) / den
+        ok = (t > 0) & (s >= -1e-9) & (s <= 1 + 1e-9) & (t < fbest[idx])
+        fbest[idx[ok]] = t[ok]
+    best = fbest.reshape(dx.shape)
+
+    if not scan.full_circle:
+        # The edge arcs |t d - O| = r_edge (far root: the camera is inside the circle), for the
+        # pixels no chord covers: their bearing around O lies beyond the scan's span.
+        th_lo, th_hi = theta[0], theta[-1]
+        idx = np.flatnonzero(~np.isfinite(fbest))
+        px, py = fdx[idx], fdy[idx]
+        for r_edge, beyond in ((r[0], _angle_before), (r[-1], _angle_after)):
+            dd = px * px + py * py
+            dO = px * O[0] + py * O[1]
+            disc = dO * dO - dd * (O @ O - r_edge * r_edge)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                t = (dO + np.sqrt(disc)) / dd
+            ok = (disc >= 0) & (t > 0) & beyond(np.arctan2(t * py - O[1], t * px - O[0]), th_lo, th_hi)
+            ok &= t < fbest[idx]
+            fbest[idx[ok]] = t[ok]
+        best = fbest.reshape(dx.shape)
+    best[~np.isfinite(best)] = max_depth_m
+    return np.clip(best, min_depth_m, max_depth_m).astype(np.float32)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _angle_before(phi: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Bearings outside [lo, hi] nearer the lo edge (measured the short way round)."""
+    mid = 0.5 * (lo + hi)
+    rel = _wrap(phi - mid)
+    return rel < (lo - mid)
+
+
+def _angle_after(phi: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    mid = 0.5 * (lo + hi)
+    rel = _wrap(phi - mid)
+    return rel > (hi - mid)

@@ -11,7 +11,7 @@ from .helpers import rotation
 
 def extruded_mesh(scan: LaserScan, half_height_m: float = 200.0):
     """Vertical quads between consecutive beam end points (two triangles each)."""
-    p = scan.points_level()[:, :2]
+    p = scan.points_level()[:, :2]  # absolute: the laser origin is included
     if scan.full_circle:
         p = np.vstack([p, p[:1]])
     n = len(p)
@@ -24,12 +24,15 @@ def extruded_mesh(scan: LaserScan, half_height_m: float = 200.0):
 
 
 def ray_cast_reference(scan, camera, R_level_cam, max_depth):
+    """open3d cast of the extruded polyline from the camera at the level-frame origin."""
     from laserline.datasets.raycast import MeshScene
 
     scene = MeshScene([extruded_mesh(scan)])
     rays = camera.pixel_rays() @ np.asarray(R_level_cam).T  # camera z = 1: t_hit is depth
     t = scene.cast(np.zeros(3), rays)["t_hit"]
     return np.clip(np.where(np.isfinite(t), t, max_depth), 0.1, max_depth)
+
+
 
 
 def random_scan(rng, full=False):
@@ -78,12 +81,24 @@ class TestRenderReferenceDepth:
         left = bearing > 12
         assert ref[50, left] == pytest.approx(4.0 / np.hypot(rays[left, 0], 1.0), abs=1e-5)
 
-    def test_rejects_nan_and_off_axis_origin(self):
+    def test_rejects_nan(self):
         scan = random_scan(np.random.default_rng(0))
-        R = np.eye(3)
         bad = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, np.r_[np.nan, scan.ranges_m[1:]], scan.origin_level, 0.8)
         with pytest.raises(ValueError, match="without NaN"):
-            render_reference_depth(bad, NYU_COLOR_CAMERA, R)
-        off = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, scan.ranges_m, np.array([0.3, 0, 0]), 0.8)
-        with pytest.raises(ValueError, match="vertical axis"):
-            render_reference_depth(off, NYU_COLOR_CAMERA, R)
+            render_reference_depth(bad, NYU_COLOR_CAMERA, np.eye(3))
+
+    @pytest.mark.parametrize("full", [True, False])
+    def test_laser_off_the_camera_axis_matches_an_independent_ray_cast(self, full):
+        # KITTI: the Velodyne sits 0.27 m behind, 6 cm right of and 7 cm above camera 2
+        kitti = PinholeCamera(721.5377, 721.5377, 609.5593, 172.854, 1242, 375)
+        rng = np.random.default_rng(7)
+        n = 1800 if full else 721
+        inc = 2 * np.pi / n if full else np.radians(0.25)
+        a0 = -np.pi if full else -inc * (n - 1) / 2
+        r = 8 + 4 * np.sin(np.arange(n) * 0.03) + rng.uniform(-0.05, 0.05, n)
+        r[300:320] = 3.0  # a car in front: occlusion steps, seen from a point that is not the laser
+        scan = LaserScan(a0, inc, r, np.array([-0.27, -0.06, 0.07]), 1.73, full)
+        R_lc = R_level_cam_from_gravity(rotation(-3, 1).T @ np.array([0.0, 0.0, -1.0]))
+        ref = render_reference_depth(scan, kitti, R_lc, 0.1, 80.0)
+        cast = ray_cast_reference(scan, kitti, R_lc, 80.0)
+        assert np.max(np.abs(ref - cast)) <= 1e-3
