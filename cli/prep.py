@@ -59,3 +59,40 @@ def _parse_frames(text: str | None) -> tuple[int, ...] | None:
         except ValueError:
             raise click.BadParameter(f"{part!r} is not a frame number or range", param_hint="--frames") from None
     return tuple(out)
+
+
+@main.command("prep-kitti")
+@click.option("--base", type=click.Path(path_type=Path), required=True, help="KITTI raw root (holds <date>/ folders).")
+@click.option("--split-file", type=click.Path(path_type=Path), default=None, help="monodepth2 split list, e.g. eigen/test_files.txt.")
+@click.option("--date", default=None, help="With --drive: one drive instead of a split list.")
+@click.option("--drive", default=None)
+@click.option("--frames", default=None, help="With --date/--drive: file numbers, e.g. 0-100,150.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--polar-deg", type=float, default=88.0, show_default=True, help="Centre of the scan band (from the up axis).")
+@click.option("--polar-halfwidth-deg", type=float, default=2.0, show_default=True)
+@click.option("--collapse", type=click.Choice(["ring", "nearest", "median"]), default="ring", show_default=True,
+              help="ring: the recovered ring nearest the centre; nearest/median: the whole band per bearing bin.")
+@click.option("--resolution-deg", type=float, default=0.2, show_default=True, help="Bearing bins of the scan.")
+@click.option("--size", "sizes", type=SizeType(), multiple=True, help="Resized copies, e.g. 320x96 (the paper's input).")
+@click.option("--gt", type=click.Choice(["velodyne", "benchmark"]), default="velodyne", show_default=True)
+@click.option("--benchmark-dir", type=click.Path(path_type=Path), default=None,
+              help="With --gt benchmark: the folder holding <date>_drive_<NNNN>_sync/proj_depth/groundtruth/.")
+@click.option("--gravity", type=click.Choice(["velodyne", "oxts"]), default="velodyne", show_default=True)
+@click.option("--shard-size", type=click.IntRange(1), default=32, show_default=True)
+@click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
+def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_halfwidth_deg, collapse, resolution_deg,
+                   sizes, gt, benchmark_dir, gravity, shard_size, workers) -> None:
+    """The Velodyne band at 88 +- 2 deg as the 2D scan, the whole sweep projected as ground
+    truth, the exact reference depth; same record schema as prep-nyu; resumable."""
+    from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
+
+    try:
+        options = KittiPrepOptions(polar_deg, polar_halfwidth_deg, collapse, resolution_deg, tuple(sizes), gt,
+                                   str(benchmark_dir) if benchmark_dir else None, gravity, shard_size=shard_size)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    chosen = kitti_frames(base, split_file, date, drive, _parse_frames(frames))
+    name = split_file.parent.name + "/" + split_file.stem if split_file else f"{date}_drive_{drive}"
+    summary = prep_kitti(base, out, chosen, options, workers, split_name=name)
+    for line in summary.lines():
+        click.echo(line)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -82,6 +82,7 @@ class KittiCalib:
     R_rect_00: np.ndarray  # (4, 4)
     T_cam0_velo: np.ndarray  # (4, 4) Tr_velo_to_cam (unrectified camera 0)
     image_size: tuple[int, int]  # (width, height) of rectified image_02, from S_rect_02
+    T_velo_imu: np.ndarray = field(default_factory=lambda: np.eye(4))  # calib_imu_to_velo.txt (identity if absent)
 
     @property
     def P_image02_velo(self) -> np.ndarray:
@@ -115,7 +116,13 @@ def load_calib(date_dir: str | os.PathLike) -> KittiCalib:
     T[:3, 3] = _get(velo, "T", 3, velo_path)
     if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
         raise InputFileError(velo_path, "R is not a rotation matrix")
-    return KittiCalib(P, R_rect, T, (int(round(size[0])), int(round(size[1]))))
+    T_vi = np.eye(4)
+    imu_path = d / "calib_imu_to_velo.txt"
+    if imu_path.exists():
+        imu = parse_calib_file(imu_path)
+        T_vi[:3, :3] = _get(imu, "R", 9, imu_path).reshape(3, 3)
+        T_vi[:3, 3] = _get(imu, "T", 3, imu_path)
+    return KittiCalib(P, R_rect, T, (int(round(size[0])), int(round(size[1]))), T_vi)
 
 
 def read_velodyne_bin(path: str | os.PathLike) -> np.ndarray:

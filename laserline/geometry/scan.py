@@ -255,7 +255,7 @@ def simulate_scan_from_depth(
 
 def _nan_median_filter(r: np.ndarray, window: int, circular: bool) -> np.ndarray:
     half = window // 2
-    padded = np.pad(r, half, mode="wrap" if circular else "constant", constant_values=np.nan)
+    padded = np.pad(r, half, mode="wrap") if circular else np.pad(r, half, mode="constant", constant_values=np.nan)
     win = np.lib.stride_tricks.sliding_window_view(padded, window)
     with warnings.catch_warnings():  # all-NaN windows warn; they stay NaN, as wanted
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -9,6 +9,7 @@ equals an uninterrupted one.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import re
 import time
@@ -69,8 +70,8 @@ def check_output_directory(out: Path, job_fingerprint: str) -> dict[int, dict]:
 def _one_thread_per_worker() -> None:
     """Worker processes already use every core between them: one BLAS and OpenCV thread each.
 
-    Without this, each forked worker keeps OpenBLAS's thread pool, whose threads spin against
-    the other workers' (measured: 2 workers slower than 1)."""
+    Without this, each worker keeps OpenBLAS's thread pool, whose threads spin against the
+    other workers' (measured: 2 workers slower than 1)."""
     import cv2
 
     cv2.setNumThreads(1)
@@ -126,7 +127,7 @@ def run_shard_job(
         total = sum(frames_per_task[k] for k in todo) if frames_per_task else len(todo)
         bar = tqdm(total=total, unit="frame" if frames_per_task else "shard", desc=f"prep {out.name}")
     try:
-        # One BLAS thread per process: the workers share the cores (forked workers inherit it).
+        # One BLAS thread per process: the workers share the cores.
         with threadpool_limits(1):
             if workers <= 1:
                 for k in todo:
@@ -134,7 +135,10 @@ def run_shard_job(
                     if bar:
                         bar.update(frames_per_task[k] if frames_per_task else 1)
             else:
-                with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread_per_worker) as pool:
+                # spawn, not fork: a forked child inherits locks held by the parent's threads
+                # (open3d's, OpenBLAS's) and can hang; spawned workers start clean.
+                context = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
                     futures = {pool.submit(worker, tasks[k]): k for k in todo}
                     for fut in as_completed(futures):
                         k = futures[fut]

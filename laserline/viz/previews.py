@@ -69,7 +69,8 @@ def scan_top_view(
     def to_px(x, y):
         return np.stack([cx - y * scale, cy - x * scale], -1)
 
-    for r in range(1, int(extent_m) + 1):
+    step = 1 if extent_m <= 10 else 10  # range rings every metre indoors, every 10 m outdoors
+    for r in range(step, int(extent_m) + 1, step):
         cv2.circle(img, (cx, cy), int(r * scale), (60, 60, 60), 1)
     if camera is not None:
         half = np.arctan2(camera.width / 2, camera.fx)
@@ -90,7 +91,7 @@ def scan_top_view(
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
     img = np.ascontiguousarray(img.copy())
-    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)  # outline
     cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return img
 
@@ -105,7 +106,13 @@ def sample_preview(sample: dict, max_depth_m: float = 10.0) -> np.ndarray:
     filt = sample["scan_ranges_filtered"].astype(float)
     origin = sample["laser_origin_level"].astype(float)
     depth, ref = sample["depth"], sample["reference"]
-    top = cv2.resize(scan_top_view(angles, ranges, filt, origin, camera), (w, h), interpolation=cv2.INTER_AREA)
+    finite = filt[np.isfinite(filt)]
+    extent = float(np.clip(1.1 * np.percentile(finite, 90), 6.0, 80.0)) if finite.size else 6.0
+    side = min(w, h)  # a square view, centred in the panel
+    square = scan_top_view(angles, ranges, filt, origin, camera, size_px=side, extent_m=extent)
+    top = np.full((h, w, 3), 30, np.uint8)
+    y0, x0 = (h - side) // 2, (w - side) // 2
+    top[y0 : y0 + side, x0 : x0 + side] = square
     info = np.full((h, w, 3), 20, np.uint8)
     lines = [
         f"frame {sample.get('frame_id', '?')}  scene {sample.get('scene', '')}",
@@ -117,18 +124,18 @@ def sample_preview(sample: dict, max_depth_m: float = 10.0) -> np.ndarray:
     valid = depth > 0
     if valid.any():
         err = np.abs(depth - ref)[valid]
-        lines.append(f"|gt - ref| median {np.median(err):.3f} m")
+        lines.append(f"|gt - ref| median {np.median(err):.3f} m over {int(valid.sum())} px")
     import json
 
     try:
         q = json.loads(sample.get("quality", "{}"))
-        lines.append(f"gravity {q.get('gravity_rule')}, floor {q.get('floor_rule')} ({q.get('floor_confidence')})")
-        if q.get("flags"):
-            lines.append("flags: " + ", ".join(q["flags"]))
     except (TypeError, ValueError):
-        pass
+        q = {}
+    lines.append(", ".join(f"{k} {v}" for k, v in sorted(q.items()) if k not in ("flags", "gupta_gravity_cam")))
+    if q.get("flags"):
+        lines.append("flags: " + ", ".join(q["flags"]))
     for k, t in enumerate(lines):
-        cv2.putText(info, t, (8, 26 + 22 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
+        cv2.putText(info, t[:90], (8, 26 + 22 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
     row1 = [
         _label(draw_scan_on_image(rgb, camera, sample["gravity_cam"], angles, ranges, filt, origin), "image + laser plane"),
         _label(colorize_depth(depth, max_depth_m), "ground truth depth"),

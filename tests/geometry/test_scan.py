@@ -108,6 +108,12 @@ class TestFilterScan:
         out = filter_scan(self.scan([2.0, np.nan, np.nan, 4.0, np.nan], full=True), median_window=1)
         assert out.ranges_m[4] == pytest.approx(3.0)
 
+    def test_full_circle_median_wraps(self):
+        r = np.full(12, 2.0)
+        r[0], r[11] = 9.0, 2.5  # a spike at the wrap: its window holds beams 10, 11, 0, 1, 2
+        out = filter_scan(self.scan(r, full=True), median_window=5)
+        assert out.ranges_m[0] == pytest.approx(2.0)
+
     def test_even_window_raises(self):
         with pytest.raises(ValueError, match="odd"):
             filter_scan(self.scan([1.0, 2.0]), median_window=4)
