@@ -30,3 +30,16 @@ def synth_nyu_cmd(out: Path, frames: int, seed: int, frames_per_room: int, heigh
 
     synth_nyu(out, frames, seed, frames_per_room, tuple(heights), sensor_from_option(sensor), progress=True)
     click.echo(f"wrote {out / 'nyu_depth_v2_labeled.mat'}, {out / 'splits.mat'}, {out / 'ground_truth.h5'}")
+
+
+@synth.command("kitti")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output KITTI raw root.")
+@click.option("--frames", type=click.IntRange(1), default=10, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+def synth_kitti_cmd(out: Path, frames: int, seed: int) -> None:
+    """A street (road, kerbs, facades, parked cars, poles, trees) seen by an HDL-64E model and
+    camera 2 with a real 2011_09_26 calibration, written as a KITTI raw tree, plus ground_truth.h5."""
+    from laserline.datasets.synthetic_streets import synth_kitti
+
+    synth_kitti(out, frames, seed, progress=True)
+    click.echo(f"wrote {out / '2011_09_26'} (drive 0001, {frames} frames) and {out / 'ground_truth.h5'}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scan import LaserScan
+from .scan import LaserScan, scan_from_segments
 
 __all__ = [
     "project_to_depth",
@@ -18,6 +18,7 @@ __all__ = [
     "recover_rings",
     "ring_nearest_polar",
     "scan_from_points",
+    "scan_from_ring",
     "COLLAPSE_RULES",
 ]
 
@@ -121,4 +122,36 @@ def scan_from_points(
         ends = np.r_[starts[1:], len(k)]
         for s, e in zip(starts, ends):
             ranges[k[s]] = np.median(r[s:e])
+    return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), height_m, bool(full))
+
+
+def scan_from_ring(
+    ring_points_level: np.ndarray,
+    origin_level: np.ndarray,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    count: int,
+    max_gap_rad: float = np.radians(0.3),
+    max_jump: float = 0.1,
+    height_m: float = float("nan"),
+) -> LaserScan:
+    """One ring, in its stored (azimuth) order, as a polyline cast exactly at every bin's bearing.
+
+    Consecutive points are joined unless their bearings (around the origin) are more than
+    ``max_gap_rad`` apart (a missing return) or their ranges differ by more than ``max_jump``
+    of the nearer (an occlusion edge). Casting the joined segments, rather than binning points,
+    removes the bin quantisation: on a facade seen at a grazing angle a point 0.1 deg off a bin's
+    centre is 10 cm off in range at 20 m.
+    """
+    P = np.asarray(ring_points_level, dtype=np.float64)
+    o = np.asarray(origin_level, dtype=np.float64)
+    xy = P[:, :2] - o[:2]
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    a = np.arctan2(xy[:, 1], xy[:, 0])
+    gap = np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+    jump = np.abs(np.diff(r)) / np.maximum(np.minimum(r[:-1], r[1:]), 1e-6)
+    join = (gap <= max_gap_rad) & (jump <= max_jump)
+    segs = np.stack([P[:-1, :2][join], P[1:, :2][join]], axis=1)
+    ranges = scan_from_segments(segs, o[:2], angle_min_rad, angle_increment_rad, count)
+    full = count * angle_increment_rad >= 2 * np.pi - 1e-9
     return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), height_m, bool(full))

@@ -26,7 +26,15 @@ from ..errors import FrameError, InputFileError, LaserlineError
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.reference import render_reference_depth
 from ..geometry.scan import NoReturnsError, filter_scan
-from ..geometry.velodyne import COLLAPSE_RULES, band_mask, project_to_depth, recover_rings, ring_nearest_polar, scan_from_points
+from ..geometry.velodyne import (
+    COLLAPSE_RULES,
+    band_mask,
+    project_to_depth,
+    recover_rings,
+    ring_nearest_polar,
+    scan_from_points,
+    scan_from_ring,
+)
 from ..records.writer import write_shard
 from .nyu_sample import resize_depth, resize_image
 from .shards import run_shard_job, shard_name
@@ -113,11 +121,13 @@ def _gravity_cam(drive: KittiDrive, frame: int, rule: str) -> np.ndarray:
 def kitti_frame_sample(drive: KittiDrive, frame: int, opts: KittiPrepOptions) -> dict:
     """Everything of one frame (arrays + scans), or FrameError naming why it cannot be used."""
     fid = f"{drive.date}/{drive.drive}/{frame:010d}"
+    t0 = time.perf_counter()
     try:
         velo = drive.velo(frame)
         rgb = drive.image(frame)
     except InputFileError as exc:
         raise FrameError(fid, "bad_input", str(exc)) from exc
+    t1 = time.perf_counter()
     calib = drive.calib
     W, H = calib.image_size
     camera = calib.camera
@@ -130,22 +140,27 @@ def kitti_frame_sample(drive: KittiDrive, frame: int, opts: KittiPrepOptions) ->
     band = band_mask(pts, opts.polar_deg, opts.polar_halfwidth_deg) if len(pts) else np.zeros(0, bool)
     if not band.any():
         raise FrameError(fid, "no_scan_returns", f"no Velodyne point at polar angle {opts.polar_deg} +- {opts.polar_halfwidth_deg} deg")
-    if opts.collapse == "ring":
-        rings = recover_rings(pts)
-        ring = ring_nearest_polar(pts, rings, opts.polar_deg, band)
-        chosen, rule = band & (rings == ring), "nearest"
-    else:
-        ring, chosen, rule = -1, band, opts.collapse
-    p_level = pts[chosen] @ T_level_velo[:3, :3].T + T_level_velo[:3, 3]
     inc = np.radians(opts.resolution_deg)
     count = int(round(2 * np.pi / inc))
     inc = 2 * np.pi / count
-    scan = scan_from_points(p_level, T_level_velo[:3, 3], -np.pi, inc, count, rule, opts.velodyne_height_m)
+    origin = T_level_velo[:3, 3]
+    if opts.collapse == "ring":
+        rings = recover_rings(pts)
+        ring = ring_nearest_polar(pts, rings, opts.polar_deg, band)
+        chosen = band & (rings == ring)  # the window keeps the ring's stray points out
+        p_level = pts[chosen] @ T_level_velo[:3, :3].T + origin
+        scan = scan_from_ring(p_level, origin, -np.pi, inc, count, height_m=opts.velodyne_height_m)
+    else:
+        ring = -1
+        p_level = pts[band] @ T_level_velo[:3, :3].T + origin
+        scan = scan_from_points(p_level, origin, -np.pi, inc, count, opts.collapse, opts.velodyne_height_m)
     try:
         filtered = filter_scan(scan, opts.median_window)
     except NoReturnsError as exc:
         raise FrameError(fid, "no_scan_returns", str(exc)) from exc
+    t2 = time.perf_counter()
     reference = render_reference_depth(filtered, camera, R_lc, opts.min_depth_m, opts.max_depth_m)
+    t3 = time.perf_counter()
     raw = project_to_depth(pts, calib.P_image02_velo, W, H)
     if opts.gt == "benchmark":
         p = Path(opts.benchmark_dir) / f"{drive.date}_drive_{drive.drive}_sync" / "proj_depth" / "groundtruth" / "image_02" / f"{frame:010d}.png"
@@ -162,6 +177,7 @@ def kitti_frame_sample(drive: KittiDrive, frame: int, opts: KittiPrepOptions) ->
         "raw_depth": np.minimum(raw, opts.max_depth_m), "reference": reference, "scan": scan, "scan_filtered": filtered,
         "gravity_cam": g, "R_level_cam": R_lc, "camera": camera, "ring": ring,
         "band_points": int(band.sum()), "camera_height_m": opts.velodyne_height_m - float(T_level_velo[2, 3]),
+        "timings_s": {"read": t1 - t0, "scan": t2 - t1, "render": t3 - t2, "ground_truth": time.perf_counter() - t3},
     }
 
 
@@ -171,19 +187,20 @@ def _prep_shard(task: dict) -> dict:
     drive = KittiDrive(task["base"], task["date"], task["drive"])
     cols: dict[str, list] = {}
     skipped = []
-    timings = {"read_project_scan_render": 0.0, "write": 0.0}
+    timings = {"read": 0.0, "scan": 0.0, "render": 0.0, "ground_truth": 0.0, "write": 0.0}
 
     def put(key, value):
         cols.setdefault(key, []).append(value)
 
     for frame in task["frames"]:
-        t0 = time.perf_counter()
         try:
             s = kitti_frame_sample(drive, frame, opts)
         except FrameError as exc:
             skipped.append({"frame_id": exc.frame_id, "reason": exc.reason, "problem": exc.problem})
             continue
-        timings["read_project_scan_render"] += time.perf_counter() - t0
+        for key, v in s["timings_s"].items():
+            timings[key] += v
+        t0 = time.perf_counter()
         for key in ("rgb", "depth", "raw_depth", "reference", "frame_id", "scene"):
             put(key, s[key])
         put("intrinsics", s["camera"].K.astype(np.float32))
@@ -204,6 +221,7 @@ def _prep_shard(task: dict) -> dict:
             put(f"intrinsics_{name}", s["camera"].resize(w, h).K.astype(np.float32))
             put(f"reference_{name}", render_reference_depth(s["scan_filtered"], s["camera"].resize(w, h), s["R_level_cam"],
                                                            opts.min_depth_m, opts.max_depth_m))
+        timings["render"] += time.perf_counter() - t0
     t1 = time.perf_counter()
     n = len(cols.get("frame_id", []))
     arrays = {k: (v if isinstance(v[0], str) else np.stack(v)) for k, v in cols.items()} if n else {}
