@@ -77,7 +77,23 @@ def test_cli(kitti_base, tmp_path):
     assert "samples written 1" in r.output
     r = CliRunner().invoke(main, ["inspect", str(tmp_path / "r")])
     assert r.exit_code == 0 and "kitti-raw" in r.output
+    assert (tmp_path / "r" / "previews" / "sample-00000.png").exists()
     (kitti_base / "2011_09_26" / "calib_velo_to_cam.txt").write_text("R: 1 0 0\n")
     r = CliRunner().invoke(main, ["prep-kitti", "--base", str(kitti_base), "--date", "2011_09_26", "--drive", "1",
                                   "--out", str(tmp_path / "r2")])
     assert r.exit_code == 2 and "calib_velo_to_cam.txt: R has 3 numbers, expected 9" in r.output
+    assert not (tmp_path / "r2").exists()  # nothing half-written
+
+
+def test_oxts_corrects_gravity_by_the_frames_roll_and_pitch(kitti_base):
+    from laserline.datasets.kitti import KittiDrive
+    from laserline.geometry.gravity import angle_between_deg
+    from laserline.prep.kitti import kitti_frame_sample
+
+    d = KittiDrive(kitti_base, "2011_09_26", "0001")
+    mount = kitti_frame_sample(d, 5, KittiPrepOptions())["gravity_cam"]
+    oxts = kitti_frame_sample(d, 5, KittiPrepOptions(gravity="oxts"))["gravity_cam"]
+    roll, pitch = d.oxts_roll_pitch(5)  # 0.034 and 0.008 rad in the fixture
+    tilt = np.degrees(np.arccos(np.cos(roll) * np.cos(pitch)))
+    # the IMU is mounted almost level with the Velodyne (calib_imu_to_velo R ~ I, within 1 deg)
+    assert abs(angle_between_deg(mount, oxts) - tilt) < 1.0
