@@ -7,22 +7,11 @@ from pathlib import Path
 import click
 
 from . import main
+from .options import parse_number_list
 
 
 def _parse_samples(text: str, n: int) -> list[int]:
-    out = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                a, b = (int(x) for x in part.split("-"))
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise click.BadParameter(f"{part!r} is not a sample number or range", param_hint="--samples") from None
+    out = parse_number_list(text, "--samples")
     bad = [i for i in out if not 0 <= i < n]
     if bad:
         raise click.BadParameter(f"sample(s) {bad[:5]} outside 0..{n - 1}", param_hint="--samples")

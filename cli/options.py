@@ -39,3 +39,21 @@ def sensor_from_option(value: str) -> SensorModel:
         return SensorModel(**fields)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
+
+
+def parse_number_list(text: str, param_hint: str) -> list[int]:
+    """"1,5-9, 12" -> [1, 5, 6, 7, 8, 9, 12]; a bad part is a click error naming the option."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-"))
+                out.extend(range(a, b + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise click.BadParameter(f"{part!r} is not a number or a range a-b", param_hint=param_hint) from None
+    return out

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from . import main
-from .options import SizeType, sensor_from_option
+from .options import SizeType, parse_number_list, sensor_from_option
 
 
 @main.command("prep-nyu")
@@ -46,19 +46,7 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
 
 
 def _parse_frames(text: str | None) -> tuple[int, ...] | None:
-    if not text:
-        return None
-    out: list[int] = []
-    for part in text.split(","):
-        try:
-            if "-" in part:
-                a, b = (int(x) for x in part.split("-"))
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise click.BadParameter(f"{part!r} is not a frame number or range", param_hint="--frames") from None
-    return tuple(out)
+    return tuple(parse_number_list(text, "--frames")) if text else None
 
 
 @main.command("prep-kitti")
