@@ -72,7 +72,7 @@ def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_
                    sizes, gt, benchmark_dir, gravity, shard_size, workers) -> None:
     """The Velodyne band at 88 +- 2 deg as the 2D scan, the whole sweep projected as ground
     truth, the exact reference depth; same record schema as prep-nyu; resumable."""
-    from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
+    from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti, right_camera_lines
 
     try:
         options = KittiPrepOptions(polar_deg, polar_halfwidth_deg, collapse, resolution_deg, tuple(sizes), gt,
@@ -80,6 +80,8 @@ def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
     chosen = kitti_frames(base, split_file, date, drive, _parse_frames(frames))
+    if split_file and (right := right_camera_lines(split_file)):
+        click.echo(f"{right} split lines name the right camera ('r', image_03): left out, only image_02 is prepared")
     name = split_file.parent.name + "/" + split_file.stem if split_file else f"{date}_drive_{drive}"
     summary = prep_kitti(base, out, chosen, options, workers, split_name=name)
     for line in summary.lines():

@@ -39,7 +39,7 @@ from ..records.writer import write_shard
 from .nyu_sample import resize_depth, resize_image
 from .shards import run_shard_job, shard_name
 
-__all__ = ["KittiPrepOptions", "prep_kitti", "kitti_frames", "kitti_frame_sample", "KITTI_MAX_DEPTH_M"]
+__all__ = ["KittiPrepOptions", "prep_kitti", "kitti_frames", "kitti_frame_sample", "right_camera_lines", "KITTI_MAX_DEPTH_M"]
 
 KITTI_MAX_DEPTH_M = 80.0  # the usual cap (Garg et al. / Eigen et al.)
 
@@ -82,14 +82,16 @@ def kitti_frames(
 ) -> list[tuple[str, str, int]]:
     """(date, drive, frame) to prepare, from a monodepth2 split list or a date/drive/frame range.
 
-    A split line naming a drive that is not under base raises an error naming the line's drive."""
+    Split lines for the right camera ('r', image_03) are left out (only image_02 is prepared);
+    ``right_camera_lines(split_file)`` counts them so the caller can say so. A split line naming a
+    drive that is not under base raises an error naming the line's drive."""
     base = Path(base)
     if split_file is not None:
         entries = read_split_file(split_file)
         out = []
         for e in entries:
             if e.side != "l":
-                raise InputFileError(split_file, f"{e.date}/{e.drive} {e.frame} {e.side}: only image_02 ('l') is supported")
+                continue
             if not (base / e.date / f"{e.date}_drive_{e.drive}_sync").is_dir():
                 raise InputFileError(split_file, f"names drive {e.date}_drive_{e.drive}_sync, which is not under {base}")
             out.append((e.date, e.drive, e.frame))
@@ -100,6 +102,11 @@ def kitti_frames(
     available = d.frames()
     chosen = available if frames is None else sorted(set(frames))
     return [(date, d.drive, f) for f in chosen]
+
+
+def right_camera_lines(split_file: str | os.PathLike) -> int:
+    """How many lines of a split list name the right camera ('r'), which prep-kitti leaves out."""
+    return sum(e.side == "r" for e in read_split_file(split_file))
 
 
 def _gravity_cam(drive: KittiDrive, frame: int, rule: str) -> np.ndarray:

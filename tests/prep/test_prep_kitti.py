@@ -58,6 +58,18 @@ def test_split_line_naming_a_missing_drive(kitti_base, tmp_path):
         kitti_frames(kitti_base, split_file=split)
 
 
+def test_right_camera_lines_are_left_out_and_counted(kitti_base, tmp_path):
+    from laserline.prep.kitti import right_camera_lines
+
+    split = tmp_path / "split.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0001_sync 5 r\n")
+    assert kitti_frames(kitti_base, split_file=split) == [("2011_09_26", "0001", 5)]
+    assert right_camera_lines(split) == 1
+    r = CliRunner().invoke(main, ["prep-kitti", "--base", str(kitti_base), "--split-file", str(split), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "1 split lines name the right camera" in r.output and "samples written 1" in r.output
+
+
 def test_benchmark_ground_truth_option(kitti_base, tmp_path):
     bench = tmp_path / "bench" / "2011_09_26_drive_0001_sync" / "proj_depth" / "groundtruth" / "image_02"
     bench.mkdir(parents=True)
