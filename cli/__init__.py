@@ -31,6 +31,7 @@ def main() -> None:
 
 from . import demo as _demo  # noqa: E402,F401  (commands register themselves on main)
 from . import inspect as _inspect  # noqa: E402,F401
+from . import model as _model  # noqa: E402,F401
 from . import prep as _prep  # noqa: E402,F401
 from . import synth as _synth  # noqa: E402,F401
 

@@ -39,6 +39,12 @@ CONFIGS = {
 }
 
 
+def _expectations(directories, size: str | None) -> dict:
+    """What evaluation records must match: the dataset, the laser height and the input size."""
+    m = RecordSet(directories[0]).manifest
+    return {"dataset": m.get("dataset"), "laser_height_m": m.get("laser_height_m"), "size": size}
+
+
 def _records_hashes(directories) -> list[str]:
     return [RecordSet(d).manifest.hash for d in directories]
 
@@ -108,6 +114,7 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
         "net_config": asdict(net_config), "train_config": {**asdict(config), "net": asdict(config.net)},
         "normalisation": {"mean": IMAGENET_MEAN.tolist(), "std": IMAGENET_STD.tolist()},
         "records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
+        "records_expect": _expectations(records, config.size),
     }, path)
     return path
 

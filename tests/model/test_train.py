@@ -37,3 +37,32 @@ def test_checkpoint_round_trip_gives_the_same_predictions(tiny_records, tmp_path
     assert torch.equal(la, lb)
     resumed = train([str(tiny_records)], tmp_path / "more", CONFIGS["tiny"], iters=5, resume=ck, progress=False)
     assert load_checkpoint(resumed)[1]["iteration"] == 5
+
+
+def test_evaluate_scores_and_refuses_mismatched_records(tiny_records, synth_set, tmp_path):
+    from click.testing import CliRunner
+
+    from laserline.cli import main
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+
+    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=3, progress=False)
+    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--records", str(tiny_records), "--json", str(tmp_path / "m.json")])
+    assert r.exit_code == 0, r.output
+    assert "crop eigen_nyu, depth 0.001-10 m" in r.output and "delta1" in r.output
+    result = json.loads((tmp_path / "m.json").read_text())
+    from laserline.records import RecordSet
+
+    assert 0 <= result["delta1"] <= 1 and result["rms"] > 0 and result["images"] == len(RecordSet(tiny_records))
+    other = tmp_path / "other"
+    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", other, NyuPrepOptions(heights_m=(1.2,), frames=(1,)), progress=False)
+    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--records", str(other)])
+    assert r.exit_code == 2
+    assert "does not match the checkpoint" in r.output and "no 64x48 copies" in r.output and "laser at 1.2 m" in r.output
+
+
+def test_median_refinement_removes_a_spike():
+    from laserline.model.evaluate import median_refine
+
+    d = torch.ones(1, 1, 7, 7)
+    d[0, 0, 3, 3] = 50.0
+    assert median_refine(d)[0, 0, 3, 3].item() == 1.0

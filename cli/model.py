@@ -1,0 +1,50 @@
+"""``laserline train`` and ``laserline evaluate`` (need the [train] extra: torch)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import click
+
+from . import main
+
+
+@main.command("train")
+@click.option("--records", "records", multiple=True, required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--config", "config_name", type=click.Choice(["paper", "small", "tiny"]), default="tiny", show_default=True)
+@click.option("--iters", type=click.IntRange(1), default=300, show_default=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--device", default="cpu", show_default=True)
+@click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None)
+@click.option("--input", "input_kind", type=click.Choice(["rgb+ref", "rgb"]), default="rgb+ref", show_default=True)
+@click.option("--global-skip/--no-global-skip", default=True, show_default=True)
+@click.option("--loss", "loss_kind", type=click.Choice(["c+r", "c"]), default="c+r", show_default=True)
+def train_cmd(records, config_name, iters, out, device, resume, input_kind, global_skip, loss_kind) -> None:
+    """Train the residual-of-residual network on record sets (ablation switches as in Table I)."""
+    from laserline.model.train import CONFIGS, train
+
+    cfg = CONFIGS[config_name]
+    cfg = replace(cfg, net=replace(cfg.net, use_reference=input_kind == "rgb+ref", global_skip=global_skip),
+                  regression=loss_kind == "c+r")
+    path = train(list(records), out, cfg, iters, device, resume)
+    click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}")
+
+
+@main.command("evaluate")
+@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
+@click.option("--records", type=click.Path(exists=True, file_okay=False), required=True)
+@click.option("--refine/--no-refine", default=True, show_default=True, help="Median-filter refinement.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@click.option("--device", default="cpu", show_default=True)
+def evaluate_cmd(checkpoint, records, refine, json_out, device) -> None:
+    """Score a checkpoint on test records: rms, rel, log10, delta1-3, per image then averaged."""
+    from laserline.model.evaluate import evaluate_checkpoint, format_table
+
+    r = evaluate_checkpoint(checkpoint, records, refine, device=device)
+    click.echo(f"{r['images']} images; {r['protocol']}; refinement {'on' if refine else 'off'}")
+    click.echo(format_table({Path(checkpoint).parent.name: r}))
+    if json_out:
+        json_out.write_text(json.dumps(r, indent=2) + "\n")
+        click.echo(f"wrote {json_out}")

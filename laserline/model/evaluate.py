@@ -1,0 +1,79 @@
+"""Evaluate a checkpoint on records: predict, upsample to the ground truth, refine, score."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..errors import LaserlineError
+from ..evaluation.metrics import KITTI_PROTOCOL, METRIC_NAMES, NYU_PROTOCOL, EvalProtocol, image_metrics, mean_metrics
+from ..records import RecordSet
+from .data import RecordsDataset
+from .train import load_checkpoint
+
+__all__ = ["evaluate_checkpoint", "check_records_match", "median_refine", "format_table"]
+
+
+def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
+    """The paper's refinement: a size x size median filter on the predicted depth (B,1,H,W)."""
+    pad = size // 2
+    x = F.pad(depth, (pad, pad, pad, pad), mode="replicate")
+    patches = x.unfold(2, size, 1).unfold(3, size, 1)
+    return patches.reshape(*patches.shape[:4], -1).median(dim=-1).values
+
+
+def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool = False) -> None:
+    """Refuse records the checkpoint was not made for, saying what differs."""
+    expect = meta.get("records_expect", {})
+    m = records.manifest
+    problems = []
+    if expect.get("dataset") and m.get("dataset") != expect["dataset"]:
+        problems.append(f"dataset {m.get('dataset')!r}, the checkpoint was trained on {expect['dataset']!r}")
+    size = expect.get("size")
+    if size and size not in (m.get("sizes") or []):
+        problems.append(f"no {size} copies (has {m.get('sizes') or 'none'}); prepare them with --size {size}")
+    if not allow_other_laser and expect.get("laser_height_m") is not None and m.get("laser_height_m") != expect["laser_height_m"]:
+        problems.append(f"laser at {m.get('laser_height_m')} m, the checkpoint's at {expect['laser_height_m']} m")
+    if problems:
+        raise LaserlineError(f"{records.directory}: does not match the checkpoint: " + "; ".join(problems))
+
+
+def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: bool = True,
+                        protocol: EvalProtocol | None = None, device: str = "cpu",
+                        allow_other_laser: bool = False) -> dict:
+    """Per-image metrics then their mean, at the ground truth's full resolution."""
+    net, meta = load_checkpoint(checkpoint, device)
+    rs = RecordSet(records, verify=True)
+    check_records_match(meta, rs, allow_other_laser)
+    if protocol is None:
+        protocol = KITTI_PROTOCOL if rs.manifest.get("dataset") == "kitti-raw" else NYU_PROTOCOL
+    size = meta.get("records_expect", {}).get("size")
+    data = RecordsDataset([records], size, None, verify=False)
+    per_image = []
+    with torch.no_grad():
+        for i in range(len(data)):
+            item = data[i]
+            gt = rs.sample(i, ["depth"])["depth"].astype(np.float64)
+            logits = net(item["rgb"][None].to(device), item["reference"][None].to(device))
+            ref_half = F.interpolate(item["reference"][None].to(device), size=logits.shape[-2:], mode="bilinear", align_corners=False)
+            depth = net.depth(logits, ref_half)
+            depth = F.interpolate(depth, size=gt.shape, mode="bilinear", align_corners=False)
+            if refine:
+                depth = median_refine(depth)
+            per_image.append(image_metrics(depth[0, 0].cpu().numpy(), gt, protocol))
+    result = mean_metrics(per_image)
+    result["protocol"] = protocol.describe()
+    result["refine"] = refine
+    return result
+
+
+def format_table(rows: dict[str, dict]) -> str:
+    """The paper's Table I layout: one row per model."""
+    head = f"{'model':<28}" + "".join(f"{n:>9}" for n in METRIC_NAMES)
+    lines = [head, "-" * len(head)]
+    for name, r in rows.items():
+        lines.append(f"{name:<28}" + "".join(f"{r[n]:>9.3f}" for n in METRIC_NAMES))
+    return "\n".join(lines)
