@@ -48,3 +48,18 @@ def evaluate_cmd(checkpoint, records, refine, json_out, device) -> None:
     if json_out:
         json_out.write_text(json.dumps(r, indent=2) + "\n")
         click.echo(f"wrote {json_out}")
+
+
+@main.command("predict")
+@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
+@click.option("--records", type=click.Path(exists=True, file_okay=False), required=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--refine/--no-refine", default=True, show_default=True)
+@click.option("--limit", type=click.IntRange(1), default=None, help="Only the first N samples.")
+@click.option("--device", default="cpu", show_default=True)
+def predict_cmd(checkpoint, records, out, refine, limit, device) -> None:
+    """Predicted depth per sample: 16-bit PNG in millimetres, and a colour image beside it."""
+    from laserline.model.evaluate import predict_records
+
+    paths = predict_records(checkpoint, records, out, refine, device, limit)
+    click.echo(f"wrote {len(paths)} depth maps (uint16 mm) and colour images to {out}")

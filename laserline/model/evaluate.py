@@ -14,7 +14,7 @@ from ..records import RecordSet
 from .data import RecordsDataset
 from .train import load_checkpoint
 
-__all__ = ["evaluate_checkpoint", "check_records_match", "median_refine", "format_table"]
+__all__ = ["evaluate_checkpoint", "check_records_match", "median_refine", "format_table", "predict_records"]
 
 
 def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
@@ -77,3 +77,37 @@ def format_table(rows: dict[str, dict]) -> str:
     for name, r in rows.items():
         lines.append(f"{name:<28}" + "".join(f"{r[n]:>9.3f}" for n in METRIC_NAMES))
     return "\n".join(lines)
+
+
+def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path, refine: bool = True,
+                    device: str = "cpu", limit: int | None = None) -> list[Path]:
+    """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
+    colour visualisation; returns the PNG paths."""
+    import cv2
+
+    from ..viz.previews import colorize_depth
+
+    net, meta = load_checkpoint(checkpoint, device)
+    rs = RecordSet(records)
+    check_records_match(meta, rs, allow_other_laser=True)
+    size = meta.get("records_expect", {}).get("size")
+    data = RecordsDataset([records], size, None, verify=False)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with torch.no_grad():
+        for i in range(len(data) if limit is None else min(limit, len(data))):
+            item = data[i]
+            s = rs.sample(i, ["frame_id", "depth"])
+            logits = net(item["rgb"][None].to(device), item["reference"][None].to(device))
+            ref_half = F.interpolate(item["reference"][None].to(device), size=logits.shape[-2:], mode="bilinear", align_corners=False)
+            depth = F.interpolate(net.depth(logits, ref_half), size=s["depth"].shape, mode="bilinear", align_corners=False)
+            if refine:
+                depth = median_refine(depth)
+            d = depth[0, 0].cpu().numpy()
+            name = str(s["frame_id"]).replace("/", "_")
+            p = out / f"{name}.png"
+            cv2.imwrite(str(p), np.clip(np.round(d * 1000.0), 0, 65535).astype(np.uint16))
+            cv2.imwrite(str(out / f"{name}_colour.png"), colorize_depth(d, float(np.percentile(d, 99)))[..., ::-1])
+            paths.append(p)
+    return paths

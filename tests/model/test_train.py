@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch is the [train] extra: pip install -e '.[train]'")
@@ -66,3 +67,17 @@ def test_median_refinement_removes_a_spike():
     d = torch.ones(1, 1, 7, 7)
     d[0, 0, 3, 3] = 50.0
     assert median_refine(d)[0, 0, 3, 3].item() == 1.0
+
+
+def test_predict_writes_millimetre_pngs(tiny_records, tmp_path):
+    import cv2
+    from click.testing import CliRunner
+
+    from laserline.cli import main
+
+    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
+    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(tiny_records), "--out", str(tmp_path / "p"), "--limit", "1"])
+    assert r.exit_code == 0, r.output
+    png = sorted((tmp_path / "p").glob("*[0-9].png"))[0]
+    d = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+    assert d.dtype == np.uint16 and d.shape == (480, 640) and 100 < np.median(d) < 10000
