@@ -13,12 +13,7 @@ import numpy as np
 from .camera import PinholeCamera
 from .scan import LaserScan
 
-__all__ = ["render_reference_depth", "pixel_rays_level"]
-
-
-def pixel_rays_level(camera: PinholeCamera, R_level_cam: np.ndarray) -> np.ndarray:
-    """(H, W, 3) each pixel's ray (camera z = 1) expressed in the level frame."""
-    return camera.pixel_rays() @ np.asarray(R_level_cam, dtype=np.float64).T
+__all__ = ["render_reference_depth"]
 
 
 def render_reference_depth(

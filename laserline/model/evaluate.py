@@ -25,6 +25,18 @@ def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
     return patches.reshape(*patches.shape[:4], -1).median(dim=-1).values
 
 
+def predict_depth(net, item: dict, shape: tuple[int, int], refine: bool, device: str) -> np.ndarray:
+    """One sample's depth (H, W) metres at the ground truth's resolution: the network's half-
+    resolution prediction, bilinearly upsampled, then (optionally) median-refined."""
+    ref = item["reference"][None].to(device)
+    logits = net(item["rgb"][None].to(device), ref if net.config.use_reference else None)
+    ref_half = F.interpolate(ref, size=logits.shape[-2:], mode="bilinear", align_corners=False)
+    depth = F.interpolate(net.depth(logits, ref_half), size=shape, mode="bilinear", align_corners=False)
+    if refine:
+        depth = median_refine(depth)
+    return depth[0, 0].cpu().numpy()
+
+
 def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool = False) -> None:
     """Refuse records the checkpoint was not made for, saying what differs."""
     expect = meta.get("records_expect", {})
@@ -55,15 +67,9 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
     per_image = []
     with torch.no_grad():
         for i in range(len(data)):
-            item = data[i]
             gt = rs.sample(i, ["depth"])["depth"].astype(np.float64)
-            logits = net(item["rgb"][None].to(device), item["reference"][None].to(device))
-            ref_half = F.interpolate(item["reference"][None].to(device), size=logits.shape[-2:], mode="bilinear", align_corners=False)
-            depth = net.depth(logits, ref_half)
-            depth = F.interpolate(depth, size=gt.shape, mode="bilinear", align_corners=False)
-            if refine:
-                depth = median_refine(depth)
-            per_image.append(image_metrics(depth[0, 0].cpu().numpy(), gt, protocol))
+            pred = predict_depth(net, data[i], gt.shape, refine, device)
+            per_image.append(image_metrics(pred, gt, protocol))
     result = mean_metrics(per_image)
     result["protocol"] = protocol.describe()
     result["refine"] = refine
@@ -97,14 +103,8 @@ def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path
     paths = []
     with torch.no_grad():
         for i in range(len(data) if limit is None else min(limit, len(data))):
-            item = data[i]
             s = rs.sample(i, ["frame_id", "depth"])
-            logits = net(item["rgb"][None].to(device), item["reference"][None].to(device))
-            ref_half = F.interpolate(item["reference"][None].to(device), size=logits.shape[-2:], mode="bilinear", align_corners=False)
-            depth = F.interpolate(net.depth(logits, ref_half), size=s["depth"].shape, mode="bilinear", align_corners=False)
-            if refine:
-                depth = median_refine(depth)
-            d = depth[0, 0].cpu().numpy()
+            d = predict_depth(net, data[i], s["depth"].shape, refine, device)
             name = str(s["frame_id"]).replace("/", "_")
             p = out / f"{name}.png"
             cv2.imwrite(str(p), np.clip(np.round(d * 1000.0), 0, 65535).astype(np.uint16))

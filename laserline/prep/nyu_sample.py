@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
 from ..geometry.camera import PinholeCamera
-from dataclasses import replace
-
 from ..geometry.floor import FloorEstimate, estimate_floor, refine_up_with_floor
 from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, estimate_gravity
 from ..geometry.normals import gupta_normals
