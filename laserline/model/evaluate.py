@@ -14,7 +14,7 @@ from ..records import RecordSet
 from .data import RecordsDataset
 from .train import load_checkpoint
 
-__all__ = ["evaluate_checkpoint", "check_records_match", "median_refine", "format_table", "predict_records"]
+__all__ = ["evaluate_sweep", "evaluate_checkpoint", "check_records_match", "median_refine", "format_table", "predict_records"]
 
 
 def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
@@ -74,6 +74,37 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
     result["protocol"] = protocol.describe()
     result["refine"] = refine
     return result
+
+
+def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine: bool = True, device: str = "cpu") -> list[dict]:
+    """Metrics of each checkpoint in every height band of a sweep set: rows for CSV and plot."""
+    from ..evaluation.sweep import read_sweep
+
+    rs, spec = read_sweep(sweep_dir)
+    protocol = KITTI_PROTOCOL if rs.manifest.get("dataset") == "kitti-raw" else NYU_PROTOCOL
+    rows = []
+    for ck in checkpoints:
+        net, meta = load_checkpoint(ck, device)
+        check_records_match(meta, rs, allow_other_laser=True)
+        data = RecordsDataset([rs.directory], meta.get("records_expect", {}).get("size"), None, verify=False)
+        per_height: dict[float, list] = {h: [] for h in spec["heights_m"]}
+        pixels = {h: 0 for h in spec["heights_m"]}
+        with torch.no_grad():
+            for i in range(len(data)):
+                s = rs.sample(i, ["depth", "height_above_floor_m"])
+                gt = s["depth"].astype(np.float64)
+                pred = predict_depth(net, data[i], gt.shape, refine, device)
+                hmap = s["height_above_floor_m"]
+                scored = protocol.mask(*gt.shape) & (gt > protocol.min_depth_m) & (gt < protocol.max_depth_m)
+                for h in spec["heights_m"]:
+                    band = np.abs(hmap - h) <= spec["band_half_width_m"]
+                    pixels[h] += int((band & scored).sum())  # the pixels actually scored
+                    per_height[h].append(image_metrics(pred, gt, protocol, valid=band))
+        for h in spec["heights_m"]:
+            valid_rows = [r for r in per_height[h] if r is not None]
+            m = mean_metrics(valid_rows) if valid_rows else {n: float("nan") for n in METRIC_NAMES}
+            rows.append({"model": Path(ck).parent.name, "height_m": h, "pixels": pixels[h], **{n: m[n] for n in METRIC_NAMES}})
+    return rows
 
 
 def format_table(rows: dict[str, dict]) -> str:

@@ -58,3 +58,14 @@ def test_crops():
     assert kitti[int(0.40810811 * 375), int(0.03594771 * 1242)] and not kitti[0, 0]
     assert NYU_PROTOCOL.describe() == "nyu: crop eigen_nyu, depth 0.001-10 m"
     assert KITTI_PROTOCOL.max_depth_m == 80.0
+
+
+def test_height_above_floor_known_answer():
+    from laserline.evaluation.sweep import height_above_floor
+    from laserline.geometry.camera import PinholeCamera
+
+    cam = PinholeCamera(100.0, 100.0, 49.5, 39.5, 100, 80)
+    # upright camera 1.5 m up looking at a wall 2 m away: the pixel row v sees height 1.5 - (v - cy) / fy * 2
+    h = height_above_floor(np.full((80, 100), 2.0), cam.K, np.array([0.0, 1.0, 0.0]), 1.5)
+    v = np.arange(80)
+    assert h[:, 10] == pytest.approx(1.5 - (v - 39.5) / 100.0 * 2.0, abs=1e-5)
