@@ -18,24 +18,27 @@ from .viz.previews import sample_preview
 __all__ = ["run_demo"]
 
 
-def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print) -> list[str]:
-    """Run the demo into out; returns the closing report lines."""
+def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print,
+             train_iters: int = 300) -> list[str]:
+    """Run the demo into out; returns the closing report lines. With torch installed (the [train]
+    extra) it also trains the tiny model, evaluates it and draws the height-sweep plot."""
     out = Path(out)
     data = out / "synthetic-nyu"
     records = out / "records-test"
-    echo(f"[1/3] synthesising {frames} frames -> {data}")
+    echo(f"[1/4] synthesising {frames} frames -> {data}")
     synth_nyu(data, frames=frames, seed=seed, frames_per_room=2, progress=True)
-    echo(f"[2/3] preparing the test split -> {records}")
-    summary = prep_nyu(
-        data / "nyu_depth_v2_labeled.mat",
-        records,
-        NyuPrepOptions(split="test", heights_m=(0.8, 0.4), sizes=((320, 256),), shard_size=4),
-        data / "splits.mat",
-        workers=workers,
-    )
+    echo(f"[2/4] preparing the train and test splits -> {out / 'records-train'}, {records}")
+    for split, target in (("train", out / "records-train"), ("test", records)):
+        summary = prep_nyu(
+            data / "nyu_depth_v2_labeled.mat",
+            target,
+            NyuPrepOptions(split=split, heights_m=(0.8, 0.4), sizes=((320, 256), (64, 48)), shard_size=4),
+            data / "splits.mat",
+            workers=workers,
+        )
     for line in summary.lines():
         echo("  " + line)
-    echo(f"[3/3] previews -> {records / 'previews'}")
+    echo(f"[3/4] previews -> {records / 'previews'}")
     rs = RecordSet(records, verify=True)
     gt = GroundTruth(data / "ground_truth.h5")
     (records / "previews").mkdir(exist_ok=True)
@@ -72,4 +75,29 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
             f"{100 * np.median([h for h, f in zip(height, flagged) if f]):.1f} cm"
         )
     report.append(f"  look inside:         laserline inspect {records} --samples 0-{min(3, len(rs) - 1)}")
+    report += _train_evaluate_sweep(out, records, train_iters, echo)
     return report
+
+
+def _train_evaluate_sweep(out: Path, records: Path, iters: int, echo) -> list[str]:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return ["  model: skipped (torch is not installed: pip install -e '.[train]')"]
+    from .evaluation.sweep import make_sweep, plot_sweep, write_sweep_csv
+    from .model.evaluate import evaluate_checkpoint, evaluate_sweep, format_table
+    from .model.train import CONFIGS, train
+
+    echo(f"[4/4] training the tiny model for {iters} iterations, evaluating, height sweep")
+    ck = train([str(out / "records-train")], out / "model-tiny", CONFIGS["tiny"], iters)
+    result = evaluate_checkpoint(ck, records)
+    sweep = make_sweep(records, out / "sweep", [round(0.1 + 0.2 * k, 2) for k in range(11)])
+    rows = evaluate_sweep([ck], sweep)
+    write_sweep_csv(sweep / "sweep.csv", rows)
+    plot_sweep(sweep / "sweep.png", rows, "height sweep of the demo's tiny model")
+    return [
+        f"  model:               {ck} ({iters} iterations, tiny config, train split)",
+        f"  test metrics ({result['images']} images; {result['protocol']}):",
+        *("    " + line for line in format_table({"tiny": result}).splitlines()),
+        f"  height sweep:        {sweep / 'sweep.png'} and {sweep / 'sweep.csv'}",
+    ]

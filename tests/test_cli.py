@@ -62,7 +62,8 @@ def test_prep_then_inspect(synth_set, tmp_path):
 
 
 def test_demo_runs_end_to_end(tmp_path):
-    r = CliRunner().invoke(main, ["demo", "--out", str(tmp_path / "demo"), "--frames", "4", "--workers", "1"])
+    r = CliRunner().invoke(main, ["demo", "--out", str(tmp_path / "demo"), "--frames", "6", "--workers", "1", "--train-iters", "5"])
     assert r.exit_code == 0, r.output
     assert "checksums verified" in r.output and "against ground truth" in r.output
+    assert "test metrics" in r.output and (tmp_path / "demo" / "sweep" / "sweep.png").exists()
     assert (tmp_path / "demo" / "records-test" / "previews" / "sample-00000.png").exists()
