@@ -22,31 +22,8 @@ import numpy as np
 from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.raycast import MeshScene
 from laserline.datasets.synthetic_streets import synth_kitti
+from laserline.geometry.reference_check import chord_cast_depth, extruded_scan_mesh
 from laserline.prep.kitti import KittiPrepOptions, kitti_frame_sample
-
-
-def extruded(scan):
-    p = scan.points_level()[:, :2]
-    p = np.vstack([p, p[:1]]) if scan.full_circle else p
-    n = len(p)
-    verts = np.vstack([np.c_[p, np.full(n, -300.0)], np.c_[p, np.full(n, 300.0)]])
-    i = np.arange(n - 1)
-    return verts, np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
-
-
-def brute_force_depth(scan, rays_level: np.ndarray, max_depth: float = 80.0) -> np.ndarray:
-    """Float64 nearest hit of each ray (camera z = 1) on every chord of the scan: independent of
-    the renderer's binning."""
-    P = scan.points_level()[:, :2]
-    A, B = (P, np.roll(P, -1, axis=0)) if scan.full_circle else (P[:-1], P[1:])
-    E = B - A
-    dx, dy = rays_level[:, 0:1], rays_level[:, 1:2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = dx * E[:, 1] - dy * E[:, 0]
-        t = (A[:, 0] * E[:, 1] - A[:, 1] * E[:, 0]) / den
-        s = (A[:, 0] * dy - A[:, 1] * dx) / den
-    t = np.where((t > 0) & (s >= 0) & (s <= 1), t, np.inf).min(axis=1)
-    return np.clip(np.where(np.isfinite(t), t, max_depth), 0.1, max_depth)
 
 
 def main() -> None:
@@ -69,13 +46,13 @@ def main() -> None:
                 within[rule][1] += int(both.sum())
                 if rule == "ring":
                     cam = s["camera"]
-                    t = MeshScene([extruded(s["scan_filtered"])]).cast(np.zeros(3), cam.pixel_rays() @ s["R_level_cam"].T)["t_hit"]
+                    t = MeshScene([extruded_scan_mesh(s["scan_filtered"])]).cast(np.zeros(3), cam.pixel_rays() @ s["R_level_cam"].T)["t_hit"]
                     cast = np.clip(np.where(np.isfinite(t), t, 80.0), 0.1, 80.0)
                     diff = np.abs(cast - s["reference"])
                     worst_cast = max(worst_cast, float(diff.max()))
                     disputed = np.argwhere(diff > 1e-3)
                     if len(disputed):  # open3d is float32: settle these in float64
-                        exact = brute_force_depth(s["scan_filtered"], cam.pixel_rays()[tuple(disputed.T)] @ s["R_level_cam"].T)
+                        exact = chord_cast_depth(s["scan_filtered"], cam.pixel_rays()[tuple(disputed.T)] @ s["R_level_cam"].T)
                         worst_exact = max(worst_exact, float(np.abs(exact - s["reference"][tuple(disputed.T)]).max()))
                         n_disputed += len(disputed)
                     proj = s["raw_depth"]

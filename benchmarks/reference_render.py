@@ -20,17 +20,9 @@ from laserline.datasets.nyu import NyuLabeled
 from laserline.datasets.raycast import MeshScene
 from laserline.datasets.synthetic import synth_nyu
 from laserline.geometry.reference import render_reference_depth
+from laserline.geometry.reference_check import extruded_scan_mesh
 from laserline.geometry.scan import SENSOR_PRESETS, NoReturnsError
 from laserline.prep.nyu_sample import frame_geometry, laser_sample
-
-
-def extruded_quads(points_xy: np.ndarray, full_circle: bool, half_height_m: float = 200.0):
-    if full_circle:
-        points_xy = np.vstack([points_xy, points_xy[:1]])
-    n = len(points_xy)
-    verts = np.vstack([np.c_[points_xy, np.full(n, -half_height_m)], np.c_[points_xy, np.full(n, half_height_m)]])
-    i = np.arange(n - 1)
-    return verts, np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
 
 
 def main() -> None:
@@ -59,8 +51,7 @@ def main() -> None:
             build = 0.0
             for _ in range(args.repeat):
                 tb = time.perf_counter()
-                verts, faces = extruded_quads(scan.points_level()[:, :2], scan.full_circle)
-                scene = MeshScene([(verts, faces)])
+                scene = MeshScene([extruded_scan_mesh(scan)])
                 build += time.perf_counter() - tb
                 rays = f.camera.pixel_rays() @ R.T
                 t = scene.cast(np.zeros(3), rays)["t_hit"]

@@ -39,12 +39,13 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
     rs = RecordSet(records, verify=True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    maps_by_shard: list[list[np.ndarray]] = [[] for _ in rs.shards]
+    for i in range(len(rs)):  # samples in order, so each shard's maps come in its own order
+        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m"])
+        h = height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"], float(s["camera_height_m"]))
+        maps_by_shard[rs.locate(i)[0]].append(h)
     shards = []
-    for k, entry in enumerate(rs.shards):
-        maps = []
-        for j in range(entry["samples"]):
-            s = rs.sample(int(rs._starts[k]) + j, ["depth", "intrinsics", "gravity_cam", "camera_height_m"])
-            maps.append(height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"], float(s["camera_height_m"])))
+    for entry, maps in zip(rs.shards, maps_by_shard):
         arrays = {"height_above_floor_m": np.stack(maps)} if maps else {"height_above_floor_m": np.zeros((0, 1, 1), np.float32)}
         sha = write_shard(out / entry["file"], arrays)
         shards.append({"file": entry["file"], "samples": entry["samples"], "sha256": sha})

@@ -40,15 +40,10 @@ def render_reference_depth(
     R = np.asarray(R_level_cam, dtype=np.float64)
     if np.hypot(origin[0], origin[1]) > 1e-9:
         return _render_off_axis(scan, camera, R, min_depth_m, max_depth_m)
-    # Level-frame horizontal ray components: linear in the pixel's x = (u - cx)/fx and
-    # y = (v - cy)/fy, so two broadcasts instead of a per-pixel matrix product.
     # Per-pixel work is float32: a bearing off by ~1e-7 rad only picks the neighbouring chord
     # at a beam's end point, where both chords meet, and the depth ratio is good to ~1e-7
     # relative (1 um at 10 m); the tests hold it to the ray cast within 1 mm.
-    x = (np.arange(camera.width) - camera.cx) / camera.fx
-    y = (np.arange(camera.height) - camera.cy) / camera.fy
-    dx = (R[0, 0] * x[None, :]).astype(np.float32) + (R[0, 1] * y + R[0, 2]).astype(np.float32)[:, None]
-    dy = (R[1, 0] * x[None, :]).astype(np.float32) + (R[1, 1] * y + R[1, 2]).astype(np.float32)[:, None]
+    dx, dy = _level_rays_xy(camera, R, np.float32)
     theta0, inc, n = scan.angle_min_rad, scan.angle_increment_rad, len(r)
 
     # Chord k joins beam end points P_k and P_k+1. A ray t * d (camera z = 1, so t is the depth)
@@ -77,11 +72,13 @@ def render_reference_depth(
     return np.clip(depth, np.float32(min_depth_m), np.float32(max_depth_m))
 
 
-def _level_rays_xy(camera: PinholeCamera, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _level_rays_xy(camera: PinholeCamera, R: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) level-frame x and y of each pixel's ray (camera z = 1): linear in the pixel's
+    x = (u - cx)/fx and y = (v - cy)/fy, so two broadcasts instead of a matrix product each."""
     x = (np.arange(camera.width) - camera.cx) / camera.fx
     y = (np.arange(camera.height) - camera.cy) / camera.fy
-    dx = R[0, 0] * x[None, :] + (R[0, 1] * y + R[0, 2])[:, None]
-    dy = R[1, 0] * x[None, :] + (R[1, 1] * y + R[1, 2])[:, None]
+    dx = (R[0, 0] * x).astype(dtype)[None, :] + (R[0, 1] * y + R[0, 2]).astype(dtype)[:, None]
+    dy = (R[1, 0] * x).astype(dtype)[None, :] + (R[1, 1] * y + R[1, 2]).astype(dtype)[:, None]
     return dx, dy
 
 

@@ -79,7 +79,7 @@ class RecordsDataset(Dataset):
 
     def __getitem__(self, j: int) -> dict[str, torch.Tensor]:
         k, i = self.index[j]
-        s = self.sets[k].sample(i, self.keys + ["laser_valid"] if "laser_valid" in self.sets[k].keys() else self.keys)
+        s = self.sets[k].sample(i, self.keys)
         rgb, ref, depth = s[self.keys[0]], s[self.keys[1]].astype(np.float32), s[self.keys[2]].astype(np.float32)
         if self.augmentation is not None:
             rng = np.random.default_rng([self.seed, self.epoch, j])

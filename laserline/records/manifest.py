@@ -52,10 +52,10 @@ class Manifest(dict):
 
     @classmethod
     def load(cls, directory: str | os.PathLike, name: str = MANIFEST_NAME) -> "Manifest":
+        """Read and check a manifest (also a partial one: it has the same schema)."""
         path = Path(directory) / name
         if not path.exists():
             raise InputFileError(path, "no manifest: not a laserline record set (or an unfinished one)")
-        # a partial manifest (an unfinished run) has the same schema
         try:
             with open(path) as fh:
                 data = json.load(fh)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 
@@ -125,8 +127,6 @@ def sample_preview(sample: dict, max_depth_m: float = 10.0) -> np.ndarray:
     if valid.any():
         err = np.abs(depth - ref)[valid]
         lines.append(f"|gt - ref| median {np.median(err):.3f} m over {int(valid.sum())} px")
-    import json
-
     try:
         q = json.loads(sample.get("quality", "{}"))
     except (TypeError, ValueError):

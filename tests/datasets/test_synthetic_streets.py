@@ -6,6 +6,7 @@ import pytest
 
 from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import hdl64_elevations_deg, synth_kitti
+from laserline.geometry.reference_check import chord_cast_depth
 from laserline.geometry.velodyne import polar_angles_deg, recover_rings
 from laserline.prep.kitti import KittiPrepOptions, kitti_frame_sample
 
@@ -49,12 +50,5 @@ def test_prep_agrees_with_the_truth(street):
     rng = np.random.default_rng(0)
     v, u = rng.integers(0, 375, 300), rng.integers(0, 1242, 300)
     rays = s["camera"].pixel_rays()[v, u] @ s["R_level_cam"].T
-    P = s["scan_filtered"].points_level()[:, :2]
-    A, E = P, np.roll(P, -1, axis=0) - P
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = rays[:, :1] * E[:, 1] - rays[:, 1:2] * E[:, 0]
-        t = (A[:, 0] * E[:, 1] - A[:, 1] * E[:, 0]) / den
-        w = (A[:, 0] * rays[:, 1:2] - A[:, 1] * rays[:, :1]) / den
-    t = np.where((t > 0) & (w >= 0) & (w <= 1), t, np.inf).min(axis=1)
-    exact = np.clip(np.where(np.isfinite(t), t, 80.0), 0.1, 80.0)
+    exact = chord_cast_depth(s["scan_filtered"], rays)
     assert np.max(np.abs(exact - s["reference"][v, u])) < 1e-3

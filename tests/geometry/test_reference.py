@@ -4,30 +4,17 @@ import pytest
 from laserline.geometry.camera import NYU_COLOR_CAMERA, PinholeCamera
 from laserline.geometry.gravity import R_level_cam_from_gravity
 from laserline.geometry.reference import render_reference_depth
+from laserline.geometry.reference_check import extruded_scan_mesh
 from laserline.geometry.scan import LaserScan
 
 from .helpers import rotation
-
-
-def extruded_mesh(scan: LaserScan, half_height_m: float = 200.0):
-    """Vertical quads between consecutive beam end points (two triangles each)."""
-    p = scan.points_level()[:, :2]  # absolute: the laser origin is included
-    if scan.full_circle:
-        p = np.vstack([p, p[:1]])
-    n = len(p)
-    lo = np.c_[p, np.full(n, -half_height_m)]
-    hi = np.c_[p, np.full(n, half_height_m)]
-    verts = np.vstack([lo, hi])
-    i = np.arange(n - 1)
-    faces = np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
-    return verts, faces
 
 
 def ray_cast_reference(scan, camera, R_level_cam, max_depth):
     """open3d cast of the extruded polyline from the camera at the level-frame origin."""
     from laserline.datasets.raycast import MeshScene
 
-    scene = MeshScene([extruded_mesh(scan)])
+    scene = MeshScene([extruded_scan_mesh(scan)])
     rays = camera.pixel_rays() @ np.asarray(R_level_cam).T  # camera z = 1: t_hit is depth
     t = scene.cast(np.zeros(3), rays)["t_hit"]
     return np.clip(np.where(np.isfinite(t), t, max_depth), 0.1, max_depth)
