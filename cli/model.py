@@ -7,30 +7,53 @@ from dataclasses import replace
 from pathlib import Path
 
 import click
-import numpy as np
 
 from . import main
+from .options import parse_heights
 
 
 @main.command("train")
-@click.option("--records", "records", multiple=True, required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--records", "records", multiple=True, required=True, type=click.Path(exists=True, file_okay=False),
+              help="Training record set(s); repeatable.")
+@click.option("--val-records", "val_records", multiple=True, type=click.Path(exists=True, file_okay=False),
+              help="Validation record set(s): loss and rms logged every --val-every iterations; best.pt kept.")
 @click.option("--config", "config_name", type=click.Choice(["paper", "small", "tiny"]), default="tiny", show_default=True)
-@click.option("--iters", type=click.IntRange(1), default=300, show_default=True)
+@click.option("--iters", type=click.IntRange(1), default=None, help="Iterations in all [default: 300].")
+@click.option("--epochs", type=click.FloatRange(0, min_open=True), default=None, help="Passes over the records (instead of --iters).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--device", default="cpu", show_default=True)
-@click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None)
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
+@click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="A checkpoint.pt to continue to --iters (same records; same --iters gives the uninterrupted run's schedule).")
 @click.option("--input", "input_kind", type=click.Choice(["rgb+ref", "rgb"]), default="rgb+ref", show_default=True)
 @click.option("--global-skip/--no-global-skip", default=True, show_default=True)
 @click.option("--loss", "loss_kind", type=click.Choice(["c+r", "c"]), default="c+r", show_default=True)
-def train_cmd(records, config_name, iters, out, device, resume, input_kind, global_skip, loss_kind) -> None:
-    """Train the residual-of-residual network on record sets (ablation switches as in Table I)."""
-    from laserline.model.train import CONFIGS, train
+@click.option("--lr", type=float, default=None, help="Base learning rate [default: the config's].")
+@click.option("--lr-schedule", type=click.Choice(["constant", "poly", "step"]), default=None, help="[default: the config's, poly]")
+@click.option("--batch", type=click.IntRange(1), default=None, help="[default: the config's]")
+@click.option("--augment/--no-augment", default=None, help="[default: the config's]")
+@click.option("--val-every", type=click.IntRange(0), default=100, show_default=True)
+@click.option("--save-every", type=click.IntRange(0), default=500, show_default=True, help="Checkpoint every N iterations (0: only at the end).")
+@click.option("--workers", type=click.IntRange(0), default=0, show_default=True, help="DataLoader worker processes.")
+@click.option("--seed", type=int, default=0, show_default=True)
+def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, input_kind, global_skip, loss_kind,
+              lr, lr_schedule, batch, augment, val_every, save_every, workers, seed) -> None:
+    """Train the residual-of-residual network on record sets (ablation switches as in Table I).
+
+    Writes OUT/checkpoint.pt and OUT/log.jsonl (one JSON row per logged iteration)."""
+    from laserline.model.train import CONFIGS, iterations_for_epochs, train
 
     cfg = CONFIGS[config_name]
     cfg = replace(cfg, net=replace(cfg.net, use_reference=input_kind == "rgb+ref", global_skip=global_skip),
                   regression=loss_kind == "c+r")
-    path = train(list(records), out, cfg, iters, device, resume)
-    click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}")
+    overrides = {"lr": lr, "lr_schedule": lr_schedule, "batch": batch, "augment": augment}
+    cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    if iters is not None and epochs is not None:
+        raise click.UsageError("give --iters or --epochs, not both")
+    if epochs is not None:
+        iters = iterations_for_epochs(list(records), cfg, epochs)
+    path = train(list(records), out, cfg, iters or 300, device, resume, seed=seed, val_records=list(val_records),
+                 val_every=val_every, save_every=save_every, loader_workers=workers)
+    click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}" + (f"; best {out / 'best.pt'}" if val_records else ""))
 
 
 @main.command("evaluate")
@@ -47,14 +70,14 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> N
     from laserline.model.evaluate import evaluate_checkpoint, evaluate_sweep, format_table
 
     if sweep_dir is not None:
-        from laserline.evaluation.sweep import plot_sweep, write_sweep_csv
+        from laserline.evaluation.sweep import write_sweep_report
 
         rows = evaluate_sweep(list(checkpoints), sweep_dir, refine, device)
-        write_sweep_csv(sweep_dir / "sweep.csv", rows)
-        plot_sweep(sweep_dir / "sweep.png", rows, f"height sweep ({len(checkpoints)} model(s), refinement {'on' if refine else 'off'})")
+        paths = write_sweep_report(sweep_dir, rows, f" ({len(checkpoints)} model(s), refinement {'on' if refine else 'off'})")
         for r in rows:
-            click.echo(f"{r['model']:<20} {r['height_m']:5.2f} m  {r['pixels']:>8} px  rms {r['rms']:.3f}  rel {r['rel']:.3f}  d1 {r['delta1']:.3f}")
-        click.echo(f"wrote {sweep_dir / 'sweep.csv'} and {sweep_dir / 'sweep.png'}")
+            click.echo(f"{r['model']:<20} {r['set']:<8} {r['height_m']:5.2f} m  {r['pixels']:>8} px  rms {r['rms']:.3f}  "
+                       f"rel {r['rel']:.3f}  d1 {r['delta1']:.3f}")
+        click.echo("wrote " + ", ".join(map(str, paths)))
         return
     if records is None or len(checkpoints) != 1:
         raise click.UsageError("give one --checkpoint and --records, or --sweep")
@@ -69,15 +92,27 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> N
 
 @main.command("predict")
 @click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
-@click.option("--records", type=click.Path(exists=True, file_okay=False), required=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--records", type=click.Path(exists=True, file_okay=False), default=None, help="Predict every sample of a record set ...")
+@click.option("--image", type=click.Path(exists=True, dir_okay=False), default=None, help="... or one image (PNG/JPEG) ...")
+@click.option("--scan", "scan_file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="... with its laser scan file (JSON; see laserline.datasets.scan_file) ...")
+@click.option("--intrinsics", default=None, help="... and the camera: fx,fy,cx,cy in the image's pixels, or nyu.")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="A folder (or, with --image, a .png path).")
 @click.option("--refine/--no-refine", default=True, show_default=True)
 @click.option("--limit", type=click.IntRange(1), default=None, help="Only the first N samples.")
 @click.option("--device", default="cpu", show_default=True)
-def predict_cmd(checkpoint, records, out, refine, limit, device) -> None:
-    """Predicted depth per sample: 16-bit PNG in millimetres, and a colour image beside it."""
-    from laserline.model.evaluate import predict_records
+def predict_cmd(checkpoint, records, image, scan_file, intrinsics, out, refine, limit, device) -> None:
+    """Predicted depth: 16-bit PNG in millimetres, and a colour image beside it."""
+    from laserline.model.predict import predict_image, predict_records
 
+    if (records is None) == (image is None):
+        raise click.UsageError("give --records, or --image with --scan and --intrinsics")
+    if image is not None:
+        if scan_file is None or intrinsics is None:
+            raise click.UsageError("--image needs --scan and --intrinsics")
+        path = predict_image(checkpoint, image, scan_file, intrinsics, out, refine, device)
+        click.echo(f"wrote {path} (uint16 mm) and {path.with_name(path.stem + '_colour.png')}")
+        return
     paths = predict_records(checkpoint, records, out, refine, device, limit)
     click.echo(f"wrote {len(paths)} depth maps (uint16 mm) and colour images to {out}")
 
@@ -87,15 +122,15 @@ def predict_cmd(checkpoint, records, out, refine, limit, device) -> None:
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--heights", default="0.1:2.1:0.2", show_default=True, help="start:stop:step in metres (stop included).")
 @click.option("--band-m", type=float, default=0.05, show_default=True, help="Half-width of each height band.")
-def sweep_cmd(records, out, heights, band_m) -> None:
+@click.option("--mount-laser/--no-mount-laser", default=False, show_default=True,
+              help="Also new reference maps with the laser mounted at each height (NYU records).")
+def sweep_cmd(records, out, heights, band_m, mount_laser) -> None:
     """The evaluation sets of the paper's Figure 6: pixels in a thin band at each height above
-    the floor. New reference maps with the laser at each height: prep-nyu --height-m (overlays)."""
+    the floor, and (--mount-laser) the laser mounted at each height. Score them with
+    `laserline evaluate --sweep OUT`."""
     from laserline.evaluation.sweep import make_sweep
 
-    try:
-        a, b, c = (float(x) for x in heights.split(":"))
-    except ValueError:
-        raise click.BadParameter(f"{heights!r} is not start:stop:step", param_hint="--heights") from None
-    hs = [round(h, 6) for h in np.arange(a, b + c / 2, c)]
-    make_sweep(records, out, hs, band_m)
-    click.echo(f"sweep set {out}: {len(hs)} heights {hs[0]}..{hs[-1]} m, band +-{band_m} m")
+    hs = parse_heights(heights)
+    make_sweep(records, out, hs, band_m, mount_laser)
+    click.echo(f"sweep set {out}: {len(hs)} heights {hs[0]}..{hs[-1]} m, band +-{band_m} m"
+               + ("; laser mounted at each height" if mount_laser else ""))

@@ -57,3 +57,22 @@ def parse_number_list(text: str, param_hint: str) -> list[int]:
         except ValueError:
             raise click.BadParameter(f"{part!r} is not a number or a range a-b", param_hint=param_hint) from None
     return out
+
+
+def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
+    """"0.1:2.1:0.2" (start:stop:step metres, stop included) or "0.4,0.8,1.2" -> heights in metres."""
+    import numpy as np
+
+    try:
+        if ":" in text:
+            a, b, c = (float(x) for x in text.split(":"))
+            if c <= 0 or b < a:
+                raise ValueError
+            hs = [round(float(h), 6) for h in np.arange(a, b + c / 2, c)]
+        else:
+            hs = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is not start:stop:step or a list h1,h2,... (metres)", param_hint=param_hint) from None
+    if not hs or any(h <= 0 for h in hs):
+        raise click.BadParameter(f"{text!r}: heights must be positive", param_hint=param_hint)
+    return hs

@@ -84,20 +84,18 @@ def _train_evaluate_sweep(out: Path, records: Path, iters: int, echo) -> list[st
         import torch  # noqa: F401
     except ImportError:
         return ["  model: skipped (torch is not installed: pip install -e '.[train]')"]
-    from .evaluation.sweep import make_sweep, plot_sweep, write_sweep_csv
+    from .evaluation.sweep import make_sweep, write_sweep_report
     from .model.evaluate import evaluate_checkpoint, evaluate_sweep, format_table
     from .model.train import CONFIGS, train
 
     echo(f"[4/4] training the tiny model for {iters} iterations, evaluating, height sweep")
     ck = train([str(out / "records-train")], out / "model-tiny", CONFIGS["tiny"], iters)
     result = evaluate_checkpoint(ck, records)
-    sweep = make_sweep(records, out / "sweep", [round(0.1 + 0.2 * k, 2) for k in range(11)])
-    rows = evaluate_sweep([ck], sweep)
-    write_sweep_csv(sweep / "sweep.csv", rows)
-    plot_sweep(sweep / "sweep.png", rows, "height sweep of the demo's tiny model")
+    sweep = make_sweep(records, out / "sweep", [round(0.1 + 0.2 * k, 2) for k in range(11)], mount_laser=True)
+    paths = write_sweep_report(sweep, evaluate_sweep([ck], sweep), " (the demo's tiny model)")
     return [
         f"  model:               {ck} ({iters} iterations, tiny config, train split)",
         f"  test metrics ({result['images']} images; {result['protocol']}):",
         *("    " + line for line in format_table({"tiny": result}).splitlines()),
-        f"  height sweep:        {sweep / 'sweep.png'} and {sweep / 'sweep.csv'}",
+        f"  height sweep:        {', '.join(str(p) for p in paths)}",
     ]

@@ -26,7 +26,7 @@ from ..geometry.camera import NYU_COLOR_CAMERA
 from ..geometry.scan import SENSOR_PRESETS, SensorModel, beam_angles
 from .nyu import NYU_MAX_DEPTH_M, LabeledMatWriter, write_nyu_splits
 from .raycast import MeshScene
-from .synthetic_rooms import SCENE_TYPES, RoomView, build_meshes, make_room, place_camera, render_view, true_laser_ranges
+from .synthetic_rooms import SCENE_TYPES, RoomView, build_meshes, make_room, place_camera, render_view, scale_room, true_laser_ranges
 
 __all__ = ["synth_nyu", "kinect_raw_depth", "load_ground_truth", "GroundTruth"]
 
@@ -65,8 +65,16 @@ def synth_nyu(
     sensor: SensorModel = SENSOR_PRESETS["paper"],
     test_fraction: float = 0.4,
     progress: bool = False,
+    scale_range: tuple[float, float] = (1.0, 1.0),
 ) -> Path:
-    """Write a synthetic labeled set (see the module doc) and return out_dir."""
+    """Write a synthetic labeled set (see the module doc) and return out_dir.
+
+    ``scale_range``: each room (and its camera poses) scaled by a factor drawn log-uniformly
+    from the range, textures with it: the same image then comes with different depths, so only
+    a metric cue (the laser) tells the scale. (1, 1): NYU-sized rooms only."""
+    lo_s, hi_s = (float(v) for v in scale_range)
+    if not 0 < lo_s <= hi_s:
+        raise ValueError(f"scale_range must be 0 < low <= high, got {scale_range}")
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
     out = Path(out_dir)
@@ -95,11 +103,15 @@ def synth_nyu(
     for i in iterator:
         if i % frames_per_room == 0:
             room = make_room(rng)
+            scale = 1.0 if lo_s == hi_s == 1.0 else float(np.exp(rng.uniform(np.log(lo_s), np.log(hi_s))))
+            if scale != 1.0:
+                room = scale_room(room, scale)
             scene = MeshScene(build_meshes(room))
             rooms_json.append(json.dumps(room, sort_keys=True))
             scene_type = SCENE_TYPES[int(rng.integers(len(SCENE_TYPES)))]
         k = len(rooms_json) - 1
-        view = place_camera(room, rng, scene=scene)
+        sc = room.get("scale", 1.0)
+        view = place_camera(room, rng, height_range_m=(0.9 * sc, 1.7 * sc), scene=scene, min_view_depth_m=1.5 * sc)
         depth, rgb = render_view(room, view, cam, scene)
         depth = np.clip(depth, 0.0, NYU_MAX_DEPTH_M)
         raw = kinect_raw_depth(depth, rng)

@@ -17,7 +17,7 @@ from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.scan import SensorModel, beam_angles
 from .raycast import MeshScene
 
-__all__ = ["RoomView", "make_room", "place_camera", "render_view", "true_laser_ranges", "build_meshes"]
+__all__ = ["RoomView", "make_room", "scale_room", "place_camera", "render_view", "true_laser_ranges", "build_meshes"]
 
 SCENE_TYPES = ("bedroom", "kitchen", "living_room", "office", "bathroom", "study")
 
@@ -139,6 +139,29 @@ def make_room(rng: np.random.Generator) -> dict:
     return {"size": [W, D, H], "primitives": prims, "footprints": feet}
 
 
+def scale_room(room: dict, scale: float) -> dict:
+    """The room with every length times ``scale`` and its textures stretched with it, so that a
+    camera pose scaled the same sees the same image and ``scale`` times the depth: a set of
+    rooms of varying scale cannot be measured from one image alone."""
+    if scale <= 0:
+        raise ValueError(f"scale must be positive, got {scale}")
+    out = {**room, "size": [float(v) * scale for v in room["size"]], "scale": float(room.get("scale", 1.0)) * scale,
+           "footprints": [[float(v) * scale for v in f] for f in room["footprints"]], "primitives": []}
+    for p in room["primitives"]:
+        q = dict(p)
+        T = np.array(p["transform"], dtype=float)
+        T[:3, 3] *= scale
+        q["transform"] = T.tolist()
+        for key in ("extents",):
+            if key in q:
+                q[key] = [float(v) * scale for v in q[key]]
+        for key in ("radius", "height"):
+            if key in q:
+                q[key] = float(q[key]) * scale
+        out["primitives"].append(q)
+    return out
+
+
 def build_meshes(room: dict) -> list[tuple[np.ndarray, np.ndarray]]:
     """(vertices, faces) of every primitive of a room, in the order of room["primitives"]."""
     out = []
@@ -221,7 +244,9 @@ def _draw_pose(room, rng, height_range_m, pitch_range_deg, roll_max_deg) -> Room
 def _texture(point: np.ndarray, normal: np.ndarray, pattern: np.ndarray) -> np.ndarray:
     """Procedural texture in [0.55, 1] from the world position, per primitive pattern id."""
     x, y, z = point[..., 0], point[..., 1], point[..., 2]
-    checker = ((np.floor(x * 4) + np.floor(y * 4) + np.floor(z * 4)) % 2) * 0.25
+    # cells offset by half a cell: the floor (z = 0) and walls sit mid-cell, not on a cell
+    # boundary where rounding of the hit point would flip the colour pixel by pixel
+    checker = ((np.floor(x * 4 + 0.5) + np.floor(y * 4 + 0.5) + np.floor(z * 4 + 0.5)) % 2) * 0.25
     stripes = 0.125 * (1 + np.sin(25 * (x + y + z)))
     grain = 0.125 * (1 + np.sin(40 * x + 13 * np.sin(7 * y)) * np.cos(31 * z))
     tex = np.select([pattern == 1, pattern == 2, pattern == 3, pattern == 4], [checker, stripes, grain, checker + grain / 2], 0.05)
@@ -229,11 +254,16 @@ def _texture(point: np.ndarray, normal: np.ndarray, pattern: np.ndarray) -> np.n
 
 
 def render_view(
-    room: dict, view: RoomView, camera: PinholeCamera = NYU_COLOR_CAMERA, scene: MeshScene | None = None
+    room: dict, view: RoomView, camera: PinholeCamera = NYU_COLOR_CAMERA, scene: MeshScene | None = None,
+    rays_cam: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact camera-z depth (H, W) metres (0 = no hit) and textured RGB (H, W, 3) uint8."""
+    """Exact camera-z depth (H, W) metres (0 = no hit) and textured RGB (H, W, 3) uint8.
+
+    rays_cam: (H, W, 3) per-pixel rays with z = 1 in place of the pinhole's (a lens with
+    distortion: see geometry.registration.undistorted_rays)."""
     scene = scene or MeshScene(build_meshes(room))
-    rays_world = camera.pixel_rays() @ view.R_world_cam.T  # camera z = 1, so t_hit = depth
+    rays = camera.pixel_rays() if rays_cam is None else rays_cam
+    rays_world = rays @ view.R_world_cam.T  # camera z = 1, so t_hit = depth
     hit = scene.cast(view.position_world, rays_world)
     depth = np.where(np.isfinite(hit["t_hit"]), hit["t_hit"], 0.0)
     colors = np.array([p["color"] for p in room["primitives"]] + [[0, 0, 0]])
@@ -243,7 +273,7 @@ def render_view(
     n = hit["normal"]
     light = np.array([0.3, 0.5, 0.81])
     shade = 0.55 + 0.45 * np.abs(n @ light)
-    rgb = colors[m] * (shade * _texture(points, n, patterns[m]))[..., None]
+    rgb = colors[m] * (shade * _texture(points / room.get("scale", 1.0), n, patterns[m]))[..., None]
     return depth, np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8)
 
 

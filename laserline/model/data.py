@@ -13,7 +13,7 @@ from torch.utils.data import Dataset
 
 from ..records import RecordSet
 
-__all__ = ["Augmentation", "RecordsDataset", "augment", "IMAGENET_MEAN", "IMAGENET_STD"]
+__all__ = ["Augmentation", "RecordsDataset", "augment", "to_tensors", "IMAGENET_MEAN", "IMAGENET_STD"]
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -52,6 +52,20 @@ def augment(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, aug: Augm
     return rgb_o, ref_o, depth_o
 
 
+def to_tensors(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    """The network's inputs: rgb (3,H,W) ImageNet-normalised, reference (1,H,W) metres, and with
+    a depth map, depth (1,H,W) metres and valid (1,H,W) bool (depth > 0)."""
+    x = (np.asarray(rgb, np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    item = {
+        "rgb": torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))),
+        "reference": torch.from_numpy(np.ascontiguousarray(reference, dtype=np.float32))[None],
+    }
+    if depth is not None:
+        item["depth"] = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None]
+        item["valid"] = torch.from_numpy(np.ascontiguousarray(depth > 0))[None]
+    return item
+
+
 class RecordsDataset(Dataset):
     """Samples of one or more record sets as tensors: rgb (3,H,W) ImageNet-normalised,
     reference (1,H,W) and depth (1,H,W) metres, valid (1,H,W) bool (depth > 0).
@@ -84,13 +98,7 @@ class RecordsDataset(Dataset):
         if self.augmentation is not None:
             rng = np.random.default_rng([self.seed, self.epoch, j])
             rgb, ref, depth = augment(rgb, ref, depth, self.augmentation, rng)
-        x = (np.asarray(rgb, np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-        return {
-            "rgb": torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))),
-            "reference": torch.from_numpy(np.ascontiguousarray(ref))[None],
-            "depth": torch.from_numpy(np.ascontiguousarray(depth))[None],
-            "valid": torch.from_numpy(np.ascontiguousarray(depth > 0))[None],
-        }
+        return to_tensors(rgb, ref, depth)
 
     def residual_range(self, quantile: float = 0.99, max_samples: int = 200) -> tuple[float, float]:
         """Symmetric-quantile range of (depth - reference) over valid pixels of up to

@@ -3,19 +3,24 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
-from torch.utils.data import DataLoader
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Subset
 
+from ..errors import LaserlineError
 from ..records import RecordSet
 from .data import IMAGENET_MEAN, IMAGENET_STD, Augmentation, RecordsDataset
 from .losses import laserline_loss
 from .network import LaserlineNet, NetConfig
 
-__all__ = ["TrainConfig", "CONFIGS", "train", "load_checkpoint"]
+__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "learning_rate", "train", "load_checkpoint", "check_records_match", "iterations_for_epochs"]
+
+LR_SCHEDULES = ("constant", "poly", "step")
 
 
 @dataclass(frozen=True)
@@ -28,15 +33,38 @@ class TrainConfig:
     alpha: float = 1.0
     classification: bool = True
     regression: bool = True
+    lr_schedule: str = "poly"  # constant | poly (lr (1 - t/T)^0.9) | step (x0.1 at 60% and 85% of T)
+    weight_decay: float = 0.0
 
 
 CONFIGS = {
     # the paper: ResNet-50, 320x256 input, batch 16
     "paper": TrainConfig(NetConfig(depth=50), "320x256", 16, 1e-4),
     "small": TrainConfig(NetConfig(depth=18, decoder_channels=(128, 64, 32, 32)), "320x256", 8, 2e-4),
-    # minutes on 2 CPU cores
-    "tiny": TrainConfig(NetConfig(depth=18, decoder_channels=(64, 32, 16, 16)), "64x48", 4, 3e-3, augment=False),
+    # minutes on 2 CPU cores; a constant rate: measured on 4 samples x 300 iterations, the loss
+    # falls 4.24 -> 0.24 (constant), 0.59 (poly), 0.52 (step)
+    "tiny": TrainConfig(NetConfig(depth=18, decoder_channels=(64, 32, 16, 16)), "64x48", 4, 3e-3, augment=False,
+                        lr_schedule="constant"),
 }
+
+
+def learning_rate(base_lr: float, schedule: str, iteration: int, total: int) -> float:
+    """The learning rate at ``iteration`` of ``total`` (a pure function of the step, so a resumed
+    run follows the same schedule as an uninterrupted one)."""
+    t = min(max(iteration / max(total, 1), 0.0), 1.0)
+    if schedule == "constant":
+        return base_lr
+    if schedule == "poly":
+        return base_lr * (1.0 - t) ** 0.9
+    if schedule == "step":
+        return base_lr * (0.1 ** ((t >= 0.6) + (t >= 0.85)))
+    raise ValueError(f"unknown learning-rate schedule {schedule!r}; one of {LR_SCHEDULES}")
+
+
+def iterations_for_epochs(records: list[str], config: TrainConfig, epochs: float) -> int:
+    """Iterations that make ``epochs`` passes over the records at the config's batch size."""
+    n = sum(len(RecordSet(r)) for r in records)
+    return max(1, math.ceil(epochs * max(1, n // min(config.batch, max(n, 1)))))
 
 
 def _expectations(directories, size: str | None) -> dict:
@@ -45,84 +73,181 @@ def _expectations(directories, size: str | None) -> dict:
     return {"dataset": m.get("dataset"), "laser_height_m": m.get("laser_height_m"), "size": size}
 
 
+def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool = False) -> None:
+    """Refuse records the checkpoint was not made for, saying what differs."""
+    expect = meta.get("records_expect", {})
+    m = records.manifest
+    problems = []
+    if expect.get("dataset") and m.get("dataset") != expect["dataset"]:
+        problems.append(f"dataset {m.get('dataset')!r}, the checkpoint was trained on {expect['dataset']!r}")
+    size = expect.get("size")
+    if size and size not in (m.get("sizes") or []):
+        problems.append(f"no {size} copies (has {m.get('sizes') or 'none'}); prepare them with --size {size}")
+    if not allow_other_laser and expect.get("laser_height_m") is not None and m.get("laser_height_m") != expect["laser_height_m"]:
+        problems.append(f"laser at {m.get('laser_height_m')} m, the checkpoint's at {expect['laser_height_m']} m")
+    if problems:
+        raise LaserlineError(f"{records.directory}: does not match the checkpoint: " + "; ".join(problems))
+
+
+def _reference_params(directories) -> dict:
+    """How the training records made their reference maps, so predict can make the same."""
+    p = RecordSet(directories[0]).manifest.get("params", {})
+    return {k: p[k] for k in ("median_window", "min_depth_m", "max_depth_m") if k in p}
+
+
 def _records_hashes(directories) -> list[str]:
     return [RecordSet(d).manifest.hash for d in directories]
 
 
+def _step_losses(net: LaserlineNet, batch: dict, config: TrainConfig, device: str) -> dict[str, torch.Tensor]:
+    """The loss of one batch at the network's half resolution (targets nearest-sampled)."""
+    rgb, ref, depth, valid = (batch[k].to(device) for k in ("rgb", "reference", "depth", "valid"))
+    logits = net(rgb, ref if net.config.use_reference else None)
+    half = logits.shape[-2:]
+    depth_h = F.interpolate(depth, size=half, mode="nearest")
+    valid_h = F.interpolate(valid.float(), size=half, mode="nearest") > 0.5
+    ref_h = F.interpolate(ref, size=half, mode="bilinear", align_corners=False)
+    target = depth_h - ref_h if net.config.global_skip else depth_h
+    losses = laserline_loss(logits, target, valid_h, net.centres, config.alpha, config.classification, config.regression)
+    with torch.no_grad():  # rms of the half-resolution depth over valid pixels: a progress figure
+        pred = net.depth(logits, ref_h)
+        n = valid_h.sum().clamp(min=1)
+        losses["rms"] = torch.sqrt((((pred - depth_h) ** 2) * valid_h).sum() / n)
+    return losses
+
+
+def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, device: str, batch: int) -> dict[str, float]:
+    """Mean loss terms and rms over a validation set (no augmentation, eval mode)."""
+    was_training = net.training
+    net.eval()
+    sums: dict[str, float] = {}
+    n = 0
+    with torch.no_grad():
+        for b in DataLoader(data, batch_size=batch, shuffle=False):
+            losses = _step_losses(net, b, config, device)
+            k = len(b["rgb"])
+            for name, v in losses.items():
+                sums[name] = sums.get(name, 0.0) + v.item() * k
+            n += k
+    net.train(was_training)
+    return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
+
+
+def _checkpoint(net, opt, it, iters, net_config, config, records, val_records) -> dict:
+    return {
+        "model": net.state_dict(), "optimizer": opt.state_dict(), "iteration": it, "iterations_planned": iters,
+        "net_config": asdict(net_config), "train_config": {**asdict(config), "net": asdict(config.net)},
+        "normalisation": {"mean": IMAGENET_MEAN.tolist(), "std": IMAGENET_STD.tolist()},
+        "records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
+        "val_records": [str(r) for r in val_records],
+        "records_expect": _expectations(records, config.size),
+        "reference_params": _reference_params(records),
+    }
+
+
+def _save_atomic(obj: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    tmp.replace(path)
+
+
 def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, device: str = "cpu",
-          resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0) -> Path:
-    """Train for ``iters`` iterations; writes ``out/checkpoint.pt`` and ``out/log.jsonl``."""
+          resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0,
+          val_records: list[str] | None = None, val_every: int = 0, save_every: int = 0,
+          loader_workers: int = 0) -> Path:
+    """Train for ``iters`` iterations in all (a resumed run continues to ``iters``).
+
+    Writes ``out/checkpoint.pt`` (atomically, every ``save_every`` iterations and at the end),
+    ``out/log.jsonl`` (a row every ``log_every`` iterations; validation rows every ``val_every``
+    with ``val_records``) and, with validation, ``out/best.pt`` (lowest validation rms)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    val_records = list(val_records or [])
     torch.manual_seed(seed)
     data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed)
     if len(data) == 0:
-        raise ValueError(f"no samples in {records}")
+        raise LaserlineError(f"no samples in {', '.join(map(str, records))}")
     start = 0
     if resume is not None:
         ck = torch.load(resume, map_location="cpu", weights_only=False)
+        if ck.get("records_manifest_hash") != _records_hashes(records):
+            raise LaserlineError(f"{resume}: was trained on other records ({', '.join(ck.get('records', []))}); "
+                                 "resume with the same --records")
         net_config = NetConfig(**{**ck["net_config"], "decoder_channels": tuple(ck["net_config"]["decoder_channels"])})
         start = ck["iteration"]
+        if start >= iters:
+            raise LaserlineError(f"{resume}: already at iteration {start}; ask for more than {start} iterations")
     else:
         lo, hi = data.residual_range() if config.net.global_skip else (0.0, 10.0)
         net_config = replace(config.net, bin_min=lo, bin_max=hi)
     net = LaserlineNet(net_config).to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     if resume is not None:
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-    loader = DataLoader(data, batch_size=min(config.batch, len(data)), shuffle=True, drop_last=True,
-                        generator=torch.Generator().manual_seed(seed + start))
+    val_data = RecordsDataset(val_records, config.size, None, seed) if val_records else None
+    batch = min(config.batch, len(data))
+    per_epoch = len(data) // batch
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=iters, initial=start, desc="train", unit="it")
     log = open(out / "log.jsonl", "a")
+    best = math.inf
     it, t0 = start, time.perf_counter()
     net.train()
     while it < iters:
-        data.epoch += 1
-        for batch in loader:
+        # one shuffling per epoch, a function of (seed, epoch): a resumed run skips the batches
+        # it already took and then sees the same batches as an uninterrupted one
+        epoch, done_in_epoch = divmod(it, per_epoch)
+        data.epoch = epoch
+        order = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed * 100003 + epoch))
+        todo = order[done_in_epoch * batch : per_epoch * batch].tolist()
+        for batch_data in DataLoader(Subset(data, todo), batch_size=batch, shuffle=False, drop_last=True,
+                                     num_workers=loader_workers):
             if it >= iters:
                 break
-            rgb, ref, depth, valid = (batch[k].to(device) for k in ("rgb", "reference", "depth", "valid"))
-            logits = net(rgb, ref if net_config.use_reference else None)
-            half = logits.shape[-2:]
-            depth_h = torch.nn.functional.interpolate(depth, size=half, mode="nearest")
-            valid_h = torch.nn.functional.interpolate(valid.float(), size=half, mode="nearest") > 0.5
-            ref_h = torch.nn.functional.interpolate(ref, size=half, mode="bilinear", align_corners=False)
-            target = depth_h - ref_h if net_config.global_skip else depth_h
-            losses = laserline_loss(logits, target, valid_h, net.centres, config.alpha, config.classification, config.regression)
+            lr = learning_rate(config.lr, config.lr_schedule, it, iters)
+            for group in opt.param_groups:
+                group["lr"] = lr
+            losses = _step_losses(net, batch_data, config, device)
             opt.zero_grad()
             losses["loss"].backward()
             opt.step()
             it += 1
+            row = None
             if it % log_every == 0 or it == iters:
-                row = {"iteration": it, **{k: v.item() for k, v in losses.items()}, "seconds": time.perf_counter() - t0}
+                row = {"iteration": it, "lr": lr, **{k: v.item() for k, v in losses.items()}}
+            if val_data is not None and (it == iters or (val_every and it % val_every == 0)):
+                row = {"iteration": it, "lr": lr, **(row or {}), **validate(net, val_data, config, device, config.batch)}
+                if row["val_rms"] < best:
+                    best = row["val_rms"]
+                    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), out / "best.pt")
+            if row is not None:
+                row["seconds"] = time.perf_counter() - t0
                 log.write(json.dumps(row) + "\n")
                 log.flush()
+            if save_every and it % save_every == 0 and it < iters:
+                _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), out / "checkpoint.pt")
             if bar:
                 bar.update(1)
-                bar.set_postfix(loss=f"{losses['loss'].item():.3f}")
+                bar.set_postfix(loss=f"{losses['loss'].item():.3f}", rms=f"{losses['rms'].item():.3f}")
     if bar:
         bar.close()
     log.close()
     path = out / "checkpoint.pt"
-    torch.save({
-        "model": net.state_dict(), "optimizer": opt.state_dict(), "iteration": it,
-        "net_config": asdict(net_config), "train_config": {**asdict(config), "net": asdict(config.net)},
-        "normalisation": {"mean": IMAGENET_MEAN.tolist(), "std": IMAGENET_STD.tolist()},
-        "records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
-        "records_expect": _expectations(records, config.size),
-    }, path)
+    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), path)
     return path
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[LaserlineNet, dict]:
     """The network (eval mode) and the checkpoint's metadata."""
-    ck = torch.load(path, map_location=device, weights_only=False)
-    cfg = dict(ck["net_config"])
+    try:
+        ck = torch.load(path, map_location=device, weights_only=False)
+        cfg = dict(ck["net_config"])
+    except Exception as exc:  # a truncated or foreign file
+        raise LaserlineError(f"{path}: not a laserline checkpoint ({type(exc).__name__}: {exc})") from exc
     cfg["decoder_channels"] = tuple(cfg["decoder_channels"])
     net = LaserlineNet(NetConfig(**cfg)).to(device)
     net.load_state_dict(ck["model"])

@@ -47,3 +47,21 @@ def test_true_laser_is_horizontal_at_the_height(synth_set):
     p = view.position_world + R_wl @ np.array([np.cos(theta), np.sin(theta), 0.0]) * r[k]
     assert p[2] == pytest.approx(view.position_world[2])  # horizontal from the camera's axis...
     assert gt.data["laser_heights_m"].tolist() == [0.8, 0.4]
+
+
+def test_a_scaled_room_looks_the_same_at_scaled_depth():
+    """What the ablation relies on: with rooms of varying scale one image cannot know the scale."""
+    import numpy as np
+
+    from laserline.datasets.synthetic_rooms import RoomView, make_room, render_view, scale_room
+    from laserline.geometry.camera import NYU_COLOR_CAMERA
+
+    room = make_room(np.random.default_rng(5))
+    cam = NYU_COLOR_CAMERA.resize(160, 120)
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # level, looking along +x
+    view = RoomView(R, np.array([0.6, room["size"][1] / 2, 1.3]))
+    d1, rgb1 = render_view(room, view, cam)
+    d2, rgb2 = render_view(scale_room(room, 1.5), RoomView(R, view.position_world * 1.5), cam)
+    hit = (d1 > 0) & (d2 > 0)
+    assert hit.mean() > 0.95 and np.allclose(d2[hit], 1.5 * d1[hit], rtol=1e-5)
+    assert np.mean(np.abs(rgb1.astype(int) - rgb2.astype(int)) > 2) < 0.01  # the same image, bar edge pixels

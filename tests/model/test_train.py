@@ -36,8 +36,58 @@ def test_checkpoint_round_trip_gives_the_same_predictions(tiny_records, tmp_path
         la = a(item["rgb"][None], item["reference"][None])
         lb = b(item["rgb"][None], item["reference"][None])
     assert torch.equal(la, lb)
-    resumed = train([str(tiny_records)], tmp_path / "more", CONFIGS["tiny"], iters=5, resume=ck, progress=False)
+
+
+def test_a_resumed_run_equals_an_uninterrupted_one(tiny_records, tmp_path):
+    from dataclasses import replace
+
+    # 2 batches an epoch: resumes mid-epoch; constant rate, as a schedule over 3 is not one over 5
+    cfg = replace(CONFIGS["tiny"], batch=2, augment=True, lr_schedule="constant")
+    whole = train([str(tiny_records)], tmp_path / "whole", cfg, iters=5, progress=False)
+    part = train([str(tiny_records)], tmp_path / "part", cfg, iters=3, progress=False)
+    assert load_checkpoint(part)[1]["iteration"] == 3
+    resumed = train([str(tiny_records)], tmp_path / "resumed", cfg, iters=5, resume=part, progress=False)
+    a, b = load_checkpoint(whole)[0].state_dict(), load_checkpoint(resumed)[0].state_dict()
     assert load_checkpoint(resumed)[1]["iteration"] == 5
+    for k in a:
+        assert torch.allclose(a[k].float(), b[k].float(), atol=1e-6), k
+
+
+def test_resume_refuses_other_records(tiny_records, synth_set, tmp_path):
+    from laserline.errors import LaserlineError
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+
+    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
+    other = tmp_path / "other"
+    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", other, NyuPrepOptions(sizes=((64, 48),), frames=(5, 6)), progress=False)
+    with pytest.raises(LaserlineError, match="trained on other records"):
+        train([str(other)], tmp_path / "m2", CONFIGS["tiny"], iters=4, resume=ck, progress=False)
+
+
+def test_validation_rows_best_checkpoint_and_epochs(tiny_records, tmp_path):
+    from click.testing import CliRunner
+
+    from laserline.cli import main
+
+    r = CliRunner().invoke(main, ["train", "--records", str(tiny_records), "--val-records", str(tiny_records), "--epochs", "3",
+                                  "--val-every", "2", "--out", str(tmp_path / "m")])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(line) for line in (tmp_path / "m" / "log.jsonl").read_text().splitlines()]
+    val = [row for row in rows if "val_rms" in row]
+    assert [row["iteration"] for row in val] == [2, 3]  # 4 samples, batch 4: 1 iteration an epoch
+    best = min(val, key=lambda row: row["val_rms"])
+    assert load_checkpoint(tmp_path / "m" / "best.pt")[1]["iteration"] == best["iteration"]
+
+
+def test_learning_rate_schedules():
+    from laserline.model.train import learning_rate
+
+    assert learning_rate(1.0, "constant", 50, 100) == 1.0
+    assert learning_rate(1.0, "poly", 0, 100) == 1.0 and learning_rate(1.0, "poly", 100, 100) == 0.0
+    assert abs(learning_rate(1.0, "poly", 50, 100) - 0.5**0.9) < 1e-12
+    assert [learning_rate(1.0, "step", i, 100) for i in (59, 60, 85)] == [1.0, 0.1, pytest.approx(0.01)]
+    with pytest.raises(ValueError, match="unknown"):
+        learning_rate(1.0, "cosine", 1, 2)
 
 
 def test_evaluate_scores_and_refuses_mismatched_records(tiny_records, synth_set, tmp_path):
@@ -62,7 +112,7 @@ def test_evaluate_scores_and_refuses_mismatched_records(tiny_records, synth_set,
 
 
 def test_median_refinement_removes_a_spike():
-    from laserline.model.evaluate import median_refine
+    from laserline.model.predict import median_refine
 
     d = torch.ones(1, 1, 7, 7)
     d[0, 0, 3, 3] = 50.0
@@ -100,4 +150,82 @@ def test_sweep_bands_and_plot(tiny_records, tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "s" / "sweep.png").exists()
     rows = (tmp_path / "s" / "sweep.csv").read_text().splitlines()
-    assert rows[0].startswith("model,height_m,pixels,rms") and len(rows) == 6
+    assert rows[0].startswith("model,set,height_m,pixels,rms") and len(rows) == 6
+
+
+def test_sweep_with_the_laser_mounted_at_each_height(synth_set, tmp_path):
+    """The mounted references equal what prep-nyu renders with the laser at that height."""
+    from click.testing import CliRunner
+
+    from laserline.cli import main
+    from laserline.evaluation.sweep import read_sweep
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+    from laserline.records import RecordSet
+
+    rec = tmp_path / "r"
+    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", rec, NyuPrepOptions(heights_m=(0.8, 0.4), sizes=((64, 48),), frames=(1, 2)), progress=False)
+    r = CliRunner().invoke(main, ["sweep", "--records", str(rec), "--out", str(tmp_path / "s"), "--heights", "0.4,0.8,3.5", "--mount-laser"])
+    assert r.exit_code == 0, r.output
+    rs, spec = read_sweep(tmp_path / "s")
+    assert spec["mounted"]
+    over = RecordSet(rec, overlay=rec / "laser-0.40m")
+    for i in range(len(rs)):
+        s = rs.sample(i, ["mounted_reference_64x48", "mounted_laser_valid", "reference_64x48"])
+        assert list(s["mounted_laser_valid"]) == [1, 1, 0]  # 3.5 m: above the synthetic rooms' ceilings
+        assert np.abs(s["mounted_reference_64x48"][1] - s["reference_64x48"]).max() < 0.01
+        assert np.abs(s["mounted_reference_64x48"][0] - over.sample(i, ["reference_64x48"])["reference_64x48"]).max() < 0.01
+    ck = train([str(rec)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
+    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--sweep", str(tmp_path / "s")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "s" / "sweep_mounted.png").exists()
+    rows = [line.split(",") for line in (tmp_path / "s" / "sweep.csv").read_text().splitlines()[1:]]
+    mounted = [row for row in rows if row[1] == "mounted"]
+    assert [row[2] for row in mounted] == ["0.4", "0.8", "3.5"] and mounted[2][3] == "0" and mounted[2][4] == "nan"
+
+
+def test_predict_from_an_image_and_a_scan_file_equals_predict_from_records(tiny_records, tmp_path):
+    import cv2
+    from click.testing import CliRunner
+
+    from laserline.cli import main
+    from laserline.datasets.scan_file import read_scan_file, write_scan_file
+    from laserline.geometry.scan import LaserScan
+    from laserline.records import RecordSet
+
+    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
+    s = RecordSet(tiny_records).sample(0)
+    scan = LaserScan(float(s["scan_angles"][0]), float(s["scan_angles"][1] - s["scan_angles"][0]), s["scan_ranges"].astype(float),
+                     s["laser_origin_level"].astype(float), float(s["laser_height_m"]))
+    write_scan_file(tmp_path / "scan.json", scan, s["gravity_cam"])
+    back, g = read_scan_file(tmp_path / "scan.json")
+    assert np.array_equal(np.isnan(back.ranges_m), np.isnan(scan.ranges_m)) and np.allclose(g, s["gravity_cam"] / np.linalg.norm(s["gravity_cam"]))
+    cv2.imwrite(str(tmp_path / "frame.png"), s["rgb"][..., ::-1])
+    K = s["intrinsics"]
+    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--image", str(tmp_path / "frame.png"), "--scan", str(tmp_path / "scan.json"),
+                                  "--intrinsics", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}", "--out", str(tmp_path / "img")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(tiny_records), "--out", str(tmp_path / "rec"), "--limit", "1"])
+    assert r.exit_code == 0, r.output
+    from_image = cv2.imread(str(tmp_path / "img" / "frame_depth.png"), cv2.IMREAD_UNCHANGED).astype(int)
+    from_records = cv2.imread(str(sorted((tmp_path / "rec").glob("*[0-9].png"))[0]), cv2.IMREAD_UNCHANGED).astype(int)
+    assert from_image.shape == from_records.shape == (480, 640)
+    assert np.abs(from_image - from_records).max() <= 1  # mm: float32 rendering of the same reference
+
+
+def test_bad_scan_files_are_named(tmp_path):
+    from laserline.datasets.scan_file import read_scan_file
+    from laserline.errors import InputFileError
+
+    cases = {
+        "not_json.json": "{ranges",
+        "missing.json": '{"angle_min_rad": 0, "ranges_m": [1, 2]}',
+        "where.json": '{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1, 0]}',
+        "gravity.json": '{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1], "laser_below_camera_m": 0.5}',
+    }
+    problems = {"not_json.json": "not a JSON scan file", "missing.json": "missing angle_increment_rad, gravity_cam",
+                "where.json": "where the laser is", "gravity.json": "must be 3 finite numbers"}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(InputFileError, match=problems[name]) as e:
+            read_scan_file(tmp_path / name)
+        assert name in str(e.value)

@@ -1,0 +1,98 @@
+"""A laser scan file: one horizontal scan plus what places it relative to the camera.
+
+JSON (``.json``), written by ``write_scan_file`` and by robots that log their own scans::
+
+    {
+      "format": "laserline-scan/1",
+      "angle_min_rad": -1.5708, "angle_increment_rad": 0.00436,
+      "ranges_m": [2.31, null, 2.29, ...],      # horizontal ranges; null (or NaN, 0) = no return
+      "gravity_cam": [0.0, 0.998, -0.06],       # gravity in the camera frame (x right, y down, z forward)
+      "laser_origin_level_m": [0.0, 0.0, -0.45],  # the laser in the level frame, camera centre at 0
+      "height_m": 0.80                          # optional: the laser above the floor
+    }
+
+The level frame is the one of ``laserline.geometry.gravity.R_level_cam_from_gravity``: +z up,
++x the camera's forward direction on the floor; bearings count counter-clockwise from +x.
+Instead of ``laser_origin_level_m`` a laser straight below the camera can give
+``laser_below_camera_m`` (metres, positive down).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError
+from ..geometry.scan import LaserScan
+
+__all__ = ["SCAN_FORMAT", "read_scan_file", "write_scan_file"]
+
+SCAN_FORMAT = "laserline-scan/1"
+
+
+def write_scan_file(path: str | os.PathLike, scan: LaserScan, gravity_cam: np.ndarray) -> Path:
+    """Write ``scan`` (NaN = no return) and the camera's gravity as a scan file (JSON)."""
+    path = Path(path)
+    obj = {
+        "format": SCAN_FORMAT,
+        "angle_min_rad": float(scan.angle_min_rad),
+        "angle_increment_rad": float(scan.angle_increment_rad),
+        "ranges_m": [float(r) if np.isfinite(r) else None for r in np.asarray(scan.ranges_m, float)],
+        "gravity_cam": [float(v) for v in np.asarray(gravity_cam, float)],
+        "laser_origin_level_m": [float(v) for v in np.asarray(scan.origin_level, float)],
+        "height_m": float(scan.height_m),
+        "full_circle": bool(scan.full_circle),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def _vector(obj: dict, key: str, path: Path) -> np.ndarray:
+    try:
+        v = np.asarray(obj[key], dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputFileError(path, f"{key!r} is not a list of numbers") from exc
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise InputFileError(path, f"{key!r} must be 3 finite numbers, got {obj[key]!r}")
+    return v
+
+
+def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
+    """(scan with NaN for no return, unit gravity in the camera frame) from a scan file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "no such scan file")
+    try:
+        obj = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputFileError(path, f"not a JSON scan file ({exc})") from exc
+    if not isinstance(obj, dict):
+        raise InputFileError(path, "a scan file holds one JSON object")
+    missing = [k for k in ("angle_min_rad", "angle_increment_rad", "ranges_m", "gravity_cam") if k not in obj]
+    if missing:
+        raise InputFileError(path, f"missing {', '.join(missing)} (see laserline.datasets.scan_file for the format)")
+    try:
+        ranges = np.array([np.nan if r is None else float(r) for r in obj["ranges_m"]], dtype=np.float64)
+        a0, inc = float(obj["angle_min_rad"]), float(obj["angle_increment_rad"])
+    except (TypeError, ValueError) as exc:
+        raise InputFileError(path, f"angles and ranges must be numbers ({exc})") from exc
+    if len(ranges) < 2 or not (math.isfinite(a0) and math.isfinite(inc) and inc > 0):
+        raise InputFileError(path, f"need >= 2 beams and a positive angle increment (got {len(ranges)} beams, {inc})")
+    ranges[~(ranges > 0)] = np.nan  # 0 and negative ranges: no return, as ROS drivers write them
+    gravity = _vector(obj, "gravity_cam", path)
+    if np.linalg.norm(gravity) < 1e-9:
+        raise InputFileError(path, "gravity_cam is the zero vector")
+    if "laser_origin_level_m" in obj:
+        origin = _vector(obj, "laser_origin_level_m", path)
+    elif "laser_below_camera_m" in obj:
+        origin = np.array([0.0, 0.0, -float(obj["laser_below_camera_m"])])
+    else:
+        raise InputFileError(path, "give laser_origin_level_m or laser_below_camera_m: where the laser is")
+    scan = LaserScan(a0, inc, ranges, origin, float(obj.get("height_m", math.nan)), bool(obj.get("full_circle", False)))
+    return scan, gravity / np.linalg.norm(gravity)

@@ -1,0 +1,135 @@
+"""Prediction: a checkpoint on record sets, or on one image plus a laser scan file and intrinsics.
+
+Depth is written as 16-bit PNG in millimetres (0 = none) with a colour visualisation beside it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..errors import InputFileError, LaserlineError
+from ..geometry.camera import PinholeCamera
+from ..geometry.gravity import R_level_cam_from_gravity
+from ..geometry.reference import render_reference_depth
+from ..geometry.scan import NoReturnsError, filter_scan
+from ..records import RecordSet
+from .data import RecordsDataset, to_tensors
+from .train import check_records_match, load_checkpoint
+
+__all__ = ["median_refine", "predict_depth", "predict_records", "predict_image", "write_depth_png", "parse_intrinsics"]
+
+
+def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
+    """The paper's refinement: a size x size median filter on the predicted depth (B,1,H,W)."""
+    pad = size // 2
+    x = F.pad(depth, (pad, pad, pad, pad), mode="replicate")
+    patches = x.unfold(2, size, 1).unfold(3, size, 1)
+    return patches.reshape(*patches.shape[:4], -1).median(dim=-1).values
+
+
+def predict_depth(net, item: dict, shape: tuple[int, int], refine: bool, device: str) -> np.ndarray:
+    """One sample's depth (H, W) metres at the ground truth's resolution: the network's half-
+    resolution prediction, bilinearly upsampled, then (optionally) median-refined.
+
+    (Adding the upsampled residual to the full-resolution reference instead, to keep the
+    reference's sharp edges, was measured worse: rms 0.491 against 0.481 in the synthetic
+    ablation, where the reference's edges are wrong more often than they help.)"""
+    ref = item["reference"][None].to(device)
+    logits = net(item["rgb"][None].to(device), ref if net.config.use_reference else None)
+    ref_half = F.interpolate(ref, size=logits.shape[-2:], mode="bilinear", align_corners=False)
+    depth = F.interpolate(net.depth(logits, ref_half), size=shape, mode="bilinear", align_corners=False)
+    if refine:
+        depth = median_refine(depth)
+    return depth[0, 0].cpu().numpy()
+
+
+def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path, refine: bool = True,
+                    device: str = "cpu", limit: int | None = None) -> list[Path]:
+    """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
+    colour visualisation; returns the PNG paths."""
+    net, meta = load_checkpoint(checkpoint, device)
+    rs = RecordSet(records)
+    check_records_match(meta, rs, allow_other_laser=True)
+    size = meta.get("records_expect", {}).get("size")
+    data = RecordsDataset([records], size, None, verify=False)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with torch.no_grad():
+        for i in range(len(data) if limit is None else min(limit, len(data))):
+            s = rs.sample(i, ["frame_id", "depth"])
+            d = predict_depth(net, data[i], s["depth"].shape, refine, device)
+            paths.append(write_depth_png(out / f"{str(s['frame_id']).replace('/', '_')}.png", d))
+    return paths
+
+
+def write_depth_png(path: str | os.PathLike, depth_m: np.ndarray) -> Path:
+    """Depth as a 16-bit PNG in millimetres, and ``<stem>_colour.png`` beside it."""
+    import cv2
+
+    from ..viz.previews import colorize_depth
+
+    path = Path(path)
+    cv2.imwrite(str(path), np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16))
+    cv2.imwrite(str(path.with_name(path.stem + "_colour.png")), colorize_depth(depth_m, float(np.percentile(depth_m, 99)))[..., ::-1])
+    return path
+
+
+def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
+    """``fx,fy,cx,cy`` in the image's pixels, or ``nyu`` (the NYU colour camera, scaled to the image)."""
+    from ..geometry.camera import NYU_COLOR_CAMERA
+
+    if text.strip().lower() == "nyu":
+        return NYU_COLOR_CAMERA.resize(width, height)
+    try:
+        fx, fy, cx, cy = (float(v) for v in text.split(","))
+    except ValueError:
+        raise LaserlineError(f"intrinsics {text!r}: give fx,fy,cx,cy in pixels, or nyu") from None
+    if fx <= 0 or fy <= 0:
+        raise LaserlineError(f"intrinsics {text!r}: focal lengths must be positive")
+    return PinholeCamera(fx, fy, cx, cy, width, height)
+
+
+def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_file: str | os.PathLike,
+                  intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
+                  device: str = "cpu") -> Path:
+    """One image plus its laser scan: the reference is made as the records' was (median filter,
+    interpolation, extrusion along gravity, rendered at the checkpoint's input size), the depth
+    predicted and written at the image's resolution to ``out`` (a .png path or a folder)."""
+    import cv2
+
+    from ..datasets.scan_file import read_scan_file
+    from ..prep.nyu_sample import resize_image
+
+    bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputFileError(image, "not an image OpenCV can read")
+    rgb = bgr[..., ::-1]
+    h, w = rgb.shape[:2]
+    camera = intrinsics if isinstance(intrinsics, PinholeCamera) else parse_intrinsics(intrinsics, w, h)
+    if (camera.width, camera.height) != (w, h):
+        raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
+    scan, gravity_cam = read_scan_file(scan_file)
+    net, meta = load_checkpoint(checkpoint, device)
+    ref_params = {"median_window": 5, "min_depth_m": 0.1, "max_depth_m": 10.0, **meta.get("reference_params", {})}
+    try:
+        filtered = filter_scan(scan, int(ref_params["median_window"]))
+    except NoReturnsError as exc:
+        raise InputFileError(scan_file, f"no reference can be made: {exc}") from exc
+    size = meta.get("records_expect", {}).get("size")
+    in_w, in_h = (int(v) for v in size.split("x")) if size else (w, h)
+    reference = render_reference_depth(filtered, camera.resize(in_w, in_h), R_level_cam_from_gravity(gravity_cam),
+                                       float(ref_params["min_depth_m"]), float(ref_params["max_depth_m"]))
+    rgb_in = resize_image(np.ascontiguousarray(rgb), in_w, in_h) if (in_w, in_h) != (w, h) else rgb
+    with torch.no_grad():
+        depth = predict_depth(net, to_tensors(rgb_in, reference), (h, w), refine, device)
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        out.mkdir(parents=True, exist_ok=True)
+        out = out / f"{Path(image).stem}_depth.png"
+    return write_depth_png(out, depth)
