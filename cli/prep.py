@@ -24,10 +24,26 @@ from .options import SizeType, parse_number_list, sensor_from_option
 @click.option("--sensor", default="paper", show_default=True,
               help="Sensor preset (paper, hokuyo-utm30lx, sick-lms111, rplidar-a2) or key=value,... pairs.")
 @click.option("--camera-height-m", type=float, default=None, help="Known camera height (skips the floor estimate).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
-def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, workers, sensor, camera_height_m, seed) -> None:
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise and of --sample.")
+@click.option("--raw", "raw_root", type=click.Path(path_type=Path), default=None,
+              help="Raw scenes instead: the folder of scene folders (r-*.ppm, d-*.pgm, a-*.dump). --mat then only "
+                   "tells each scene's split.")
+@click.option("--sample", type=click.IntRange(1), default=None, help="With --raw: N frames spread evenly in time (paper: 50000).")
+@click.option("--scene", "scenes", multiple=True, help="With --raw: only these scenes (repeatable).")
+@click.option("--max-offset-s", type=float, default=0.05, show_default=True, help="With --raw: flag frames whose colour "
+              "or accelerometer record is further off in time.")
+@click.option("--accel-disagree-deg", type=float, default=5.0, show_default=True,
+              help="With --raw: flag frames where accelerometer and Gupta gravity differ more.")
+@click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
+              help="dask: run the per-shard tasks on a Dask cluster (pip install -e '.[dist]').")
+@click.option("--scheduler", default=None, help="With --executor dask: the scheduler address (default: a local cluster "
+              "of --workers processes). Workers must see --out and the inputs at the same paths.")
+def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, workers, sensor, camera_height_m, seed,
+                 raw_root, sample, scenes, max_offset_s, accel_disagree_deg, executor, scheduler) -> None:
     """Gravity, floor, simulated laser scan(s) and reference depth for every frame, as sharded
-    HDF5 records with a manifest. Re-running the same command resumes an interrupted run."""
+    HDF5 records with a manifest. Re-running the same command resumes an interrupted run.
+
+    Labeled frames from --mat, or (--raw) synchronised, registered frames of the raw scenes."""
     from laserline.prep.nyu import NyuPrepOptions, prep_nyu
 
     options = NyuPrepOptions(
@@ -40,7 +56,16 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
         camera_height_m=camera_height_m,
         seed=seed,
     )
-    summary = prep_nyu(mat, out, options, splits, workers)
+    if raw_root is None:
+        if sample or scenes or executor != "process" or scheduler:
+            raise click.UsageError("--sample, --scene, --executor and --scheduler go with --raw")
+        summary = prep_nyu(mat, out, options, splits, workers)
+    else:
+        from laserline.prep.nyu_raw import NyuRawOptions, prep_nyu_raw
+
+        raw = NyuRawOptions(sample=sample, max_offset_s=max_offset_s, accel_disagree_deg=accel_disagree_deg,
+                            scenes=tuple(scenes) or None)
+        summary = prep_nyu_raw(raw_root, mat, out, options, raw, splits, workers, executor=executor, scheduler=scheduler)
     for line in summary.lines():
         click.echo(line)
 

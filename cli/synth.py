@@ -23,12 +23,22 @@ def synth() -> None:
 @click.option("--laser-height-m", "heights", type=float, multiple=True, default=(0.8,), show_default=True,
               help="Heights of the true 2D laser stored in ground_truth.h5 (repeatable).")
 @click.option("--sensor", default="paper", show_default=True, help="Sensor preset or key=value,... pairs.")
-def synth_nyu_cmd(out: Path, frames: int, seed: int, frames_per_room: int, heights: tuple[float, ...], sensor: str) -> None:
+@click.option("--scale-range", default="1:1", show_default=True,
+              help="LOW:HIGH: each room scaled by a log-uniform factor, textures with it (one image cannot tell the scale).")
+def synth_nyu_cmd(out: Path, frames: int, seed: int, frames_per_room: int, heights: tuple[float, ...], sensor: str,
+                  scale_range: str) -> None:
     """Rooms with furniture and clutter, NYU colour camera, 640x480: nyu_depth_v2_labeled.mat
     (MATLAB v7.3), splits.mat and ground_truth.h5."""
     from laserline.datasets.synthetic import synth_nyu
 
-    synth_nyu(out, frames, seed, frames_per_room, tuple(heights), sensor_from_option(sensor), progress=True)
+    try:
+        lo, hi = (float(v) for v in scale_range.split(":"))
+    except ValueError:
+        raise click.BadParameter(f"{scale_range!r} is not LOW:HIGH", param_hint="--scale-range") from None
+    if not 0 < lo <= hi:
+        raise click.BadParameter(f"{scale_range!r}: need 0 < LOW <= HIGH", param_hint="--scale-range")
+    synth_nyu(out, frames, seed, frames_per_room, tuple(heights), sensor_from_option(sensor), progress=True,
+              scale_range=(lo, hi))
     click.echo(f"wrote {out / 'nyu_depth_v2_labeled.mat'}, {out / 'splits.mat'}, {out / 'ground_truth.h5'}")
 
 
@@ -43,3 +53,20 @@ def synth_kitti_cmd(out: Path, frames: int, seed: int) -> None:
 
     synth_kitti(out, frames, seed, progress=True)
     click.echo(f"wrote {out / '2011_09_26'} (drive 0001, {frames} frames) and {out / 'ground_truth.h5'}")
+
+
+@synth.command("nyu-raw")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output folder of scene folders.")
+@click.option("--scenes", type=click.IntRange(1), default=3, show_default=True)
+@click.option("--frames-per-scene", type=click.IntRange(2), default=10, show_default=True, help="Depth frames per scene.")
+@click.option("--fps", type=float, default=10.0, show_default=True, help="Depth frame rate (colour and accelerometer drift against it).")
+@click.option("--test-scenes", type=click.IntRange(0), default=1, show_default=True, help="Scenes put in the test split.")
+@click.option("--seed", type=int, default=0, show_default=True)
+def synth_nyu_raw_cmd(out: Path, scenes: int, frames_per_scene: int, fps: float, test_scenes: int, seed: int) -> None:
+    """Rooms filmed along a short path, written as NYU raw scenes (r-*.ppm through the colour lens,
+    d-*.pgm 11-bit disparity through the depth lens, a-*.dump accelerometer records, unsynchronised
+    times), with a labeled .mat and splits.mat naming the scenes, and ground_truth_raw.h5."""
+    from laserline.datasets.synthetic_raw import synth_nyu_raw
+
+    synth_nyu_raw(out, scenes, frames_per_scene, seed, fps, test_scenes, progress=True)
+    click.echo(f"wrote {scenes} raw scenes, nyu_depth_v2_labeled.mat, splits.mat and ground_truth_raw.h5 under {out}")

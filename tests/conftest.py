@@ -25,3 +25,11 @@ def synth_set(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("synth")
     return synth_nyu(out, frames=8, seed=3, frames_per_room=2, laser_heights_m=(0.8, 0.4))
+
+
+@pytest.fixture(scope="session")
+def synth_raw(tmp_path_factory) -> Path:
+    """3 synthetic raw scenes of 5 depth frames (scenes 1-2 train, 3 test), with their truth."""
+    from laserline.datasets.synthetic_raw import synth_nyu_raw
+
+    return synth_nyu_raw(tmp_path_factory.mktemp("raw"), scenes=3, frames_per_scene=5, seed=1, test_scenes=1)

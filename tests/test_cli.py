@@ -66,4 +66,19 @@ def test_demo_runs_end_to_end(tmp_path):
     assert r.exit_code == 0, r.output
     assert "checksums verified" in r.output and "against ground truth" in r.output
     assert "test metrics" in r.output and (tmp_path / "demo" / "sweep" / "sweep.png").exists()
+    assert (tmp_path / "demo" / "sweep" / "sweep_mounted.png").exists()
     assert (tmp_path / "demo" / "records-test" / "previews" / "sample-00000.png").exists()
+
+
+def test_synth_raw_then_prep_raw_from_the_command_line(tmp_path):
+    raw = tmp_path / "raw"
+    r = CliRunner().invoke(main, ["synth", "nyu-raw", "--out", str(raw), "--scenes", "2", "--frames-per-scene", "3"])
+    assert r.exit_code == 0, r.output
+    base = ["prep-nyu", "--mat", str(raw / "nyu_depth_v2_labeled.mat"), "--splits", str(raw / "splits.mat"), "--split", "train"]
+    r = CliRunner().invoke(main, base + ["--out", str(tmp_path / "x"), "--sample", "2"])
+    assert r.exit_code == 2 and "go with --raw" in r.output  # --sample without --raw
+    r = CliRunner().invoke(main, base + ["--raw", str(raw), "--sample", "2", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 0, r.output
+    assert "samples written 2" in r.output
+    r = CliRunner().invoke(main, base + ["--raw", str(raw), "--scene", "nowhere_0001", "--out", str(tmp_path / "s")])
+    assert r.exit_code == 2 and "no scene folder(s) nowhere_0001" in r.output and not (tmp_path / "s").exists()

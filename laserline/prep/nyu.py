@@ -73,6 +73,7 @@ class PrepSummary:
     reused_shards: int
     wall_s: float
     timings_s: dict[str, float] = field(default_factory=dict)
+    skipped_scenes: list[dict] = field(default_factory=list)  # raw scenes that could not be used
 
     def lines(self) -> list[str]:
         done = self.frames_requested - len(self.skipped)
@@ -88,6 +89,8 @@ class PrepSummary:
             out.append(f"  skipped frame {s['frame_id']}: {s['reason']}: {s['problem']}")
         if len(self.skipped) > 20:
             out.append(f"  ... and {len(self.skipped) - 20} more (see manifest.json)")
+        for s in self.skipped_scenes:
+            out.append(f"  skipped scene {s['scene']}: {s['problem']}")
         if self.timings_s and done:
             stages = ", ".join(f"{k} {1000 * v / done:.0f}" for k, v in self.timings_s.items())
             out.append(f"time per frame (ms, summed over workers): {stages}")
@@ -117,7 +120,7 @@ def select_frames(n_frames: int, splits_path: str | os.PathLike | None, split: s
     return chosen
 
 
-def _quality(geom) -> str:
+def _quality(geom, flags: list[str] | None = None) -> str:
     g, f = geom.gravity, geom.floor
     return json.dumps(
         {
@@ -127,7 +130,7 @@ def _quality(geom) -> str:
             "floor_rule": f.rule,
             "floor_confidence": round(float(f.confidence), 4),
             "floor_support_px": f.support_px,
-            "flags": list(geom.flags),
+            "flags": list(geom.flags) if flags is None else list(flags),
         },
         sort_keys=True,
     )
@@ -152,10 +155,18 @@ def _prep_shard(task: dict) -> dict:
     def put(cols, key, value):
         cols.setdefault(key, []).append(value)
 
+    accel_limit_deg = task.get("accel_disagree_deg", 5.0)
     for idx in task["indices"]:
         t0 = time.perf_counter()
-        frame = reader.frame(int(idx))
-        timings["read"] += time.perf_counter() - t0
+        try:
+            frame = reader.frame(int(idx))
+        except InputFileError as exc:
+            if not task.get("skip_bad_files"):  # the labeled .mat: a bad read is a bad input file
+                raise
+            skipped.append({"frame_id": reader.frame_id(int(idx)), "reason": "bad_file", "problem": str(exc)})
+            continue
+        finally:
+            timings["read"] += time.perf_counter() - t0
         try:
             if np.mean(frame.depth_m > 0) < 0.01:
                 raise FrameError(frame.frame_id, "no_valid_depth", "less than 1% of the pixels have depth")
@@ -184,8 +195,19 @@ def _prep_shard(task: dict) -> dict:
         except FrameError as exc:
             skipped.append({"frame_id": exc.frame_id, "reason": exc.reason, "problem": exc.problem})
             continue
-        flagged.extend(geom.flags)
+        frame_flags = list(geom.flags) + list(getattr(frame, "flags", ()))
         c = base_cols
+        g_accel = getattr(frame, "gravity_accel_cam", None)
+        if g_accel is not None:  # raw frames: the accelerometer's gravity as a second opinion
+            cosine = float(np.clip(np.dot(g_accel, geom.gravity.gravity_cam), -1.0, 1.0)) if np.isfinite(g_accel).all() else np.nan
+            angle = float(np.degrees(np.arccos(cosine))) if np.isfinite(cosine) else float("nan")
+            if not angle <= accel_limit_deg:
+                frame_flags.append("accel_disagrees")
+            put(c, "gravity_accel_cam", np.asarray(g_accel, np.float32))
+            put(c, "gravity_accel_angle_deg", np.float32(angle))
+        for key, value in getattr(frame, "extras", {}).items():
+            put(c, key, value)
+        flagged.extend(frame_flags)
         put(c, "rgb", frame.rgb)
         put(c, "depth", frame.depth_m.astype(np.float32))
         put(c, "raw_depth", frame.raw_depth_m.astype(np.float32))
@@ -194,7 +216,7 @@ def _prep_shard(task: dict) -> dict:
         put(c, "camera_height_m", np.float32(geom.floor.camera_height_m))
         put(c, "frame_id", frame.frame_id)
         put(c, "scene", frame.scene)
-        put(c, "quality", _quality(geom))
+        put(c, "quality", _quality(geom, frame_flags))
         for w, hh in opts.sizes:
             name = _size_name(w, hh)
             put(c, f"rgb_{name}", resize_image(frame.rgb, w, hh))

@@ -20,7 +20,7 @@ from typing import Any, Callable
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
-from ..errors import OutputDirectoryError
+from ..errors import LaserlineError, OutputDirectoryError
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, SCHEMA_VERSION, Manifest, file_sha256, fingerprint
 
 __all__ = ["run_shard_job", "shard_name", "check_output_directory"]
@@ -78,6 +78,38 @@ def _one_thread_per_worker() -> None:
     threadpool_limits(1)
 
 
+def _run_on_dask(worker, tasks, todo, scheduler, workers, job_fp, record, bar, frames_per_task) -> None:
+    """The per-shard tasks on a Dask cluster, recorded as they finish (resume works the same)."""
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_as_completed
+    except ImportError as exc:
+        raise LaserlineError("--executor dask needs dask.distributed: pip install -e '.[dist]'") from exc
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise LaserlineError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+    try:
+        client.run(_one_thread_per_worker)
+        keys = [f"laserline-{job_fp[:12]}-shard-{k:05d}" for k in todo]
+        futures = client.map(worker, [tasks[k] for k in todo], key=keys, pure=False)
+        index = {f.key: k for f, k in zip(futures, todo)}
+        for fut in dask_as_completed(futures):
+            k = index[fut.key]
+            record(k, fut.result())
+            if bar:
+                bar.update(frames_per_task[k] if frames_per_task else 1)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_shard_job(
     out: str | os.PathLike,
     tasks: list[Any],
@@ -87,6 +119,8 @@ def run_shard_job(
     workers: int = 1,
     progress: bool = True,
     frames_per_task: list[int] | None = None,
+    executor: str = "process",
+    scheduler: str | None = None,
 ) -> tuple[Manifest, dict]:
     """Run ``worker(task)`` for every task not already done; write manifests; return (manifest, stats).
 
@@ -94,7 +128,13 @@ def run_shard_job(
     fingerprinted). worker(task) returns {"file", "samples", "sha256", "skipped", "flagged",
     "timings_s", "overlays": [{"file", "sha256"}, ...]}; task k writes shard k.
     overlays: {subdir: extra manifest fields} of the overlay sets the tasks also write.
+    executor: "process" (``workers`` local processes; 1 = in this process) or "dask": the same
+    tasks on a Dask distributed cluster at ``scheduler`` (an address such as tcp://host:8786;
+    None starts a local cluster of ``workers`` processes). Dask workers write the shards
+    themselves, so ``out`` must be a path they share; this process writes the manifests.
     """
+    if executor not in ("process", "dask"):
+        raise ValueError(f"executor must be process or dask, got {executor!r}")
     out = Path(out)
     job_fp = fingerprint({"params": manifest_fields["params"], "source": manifest_fields["source"]})
     done = check_output_directory(out, job_fp)
@@ -129,7 +169,9 @@ def run_shard_job(
     try:
         # One BLAS thread per process: the workers share the cores.
         with threadpool_limits(1):
-            if workers <= 1:
+            if executor == "dask":
+                _run_on_dask(worker, tasks, todo, scheduler, workers, job_fp, record, bar, frames_per_task)
+            elif workers <= 1:
                 for k in todo:
                     record(k, worker(tasks[k]))
                     if bar:

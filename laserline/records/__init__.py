@@ -1,7 +1,7 @@
 """Sharded HDF5 training records with a manifest (plain h5py; no torch).
 
 A record set is a directory: ``manifest.json`` + ``shard-00000.h5``, ``shard-00001.h5``, ...
-Each shard stacks its samples along axis 0, one sample per chunk, lzf-compressed. A shard is
+Each shard stacks its samples along axis 0, one sample per chunk, deflate level 1 (deterministic). A shard is
 written under a temporary name and renamed when complete; the manifest is written last.
 """
 

@@ -20,10 +20,13 @@ def write_shard(
 
     Arrays named in ``shared`` hold one value for every sample (e.g. ``scan_angles``) and are
     marked so (attribute ``shared``); the rest have a per-sample first axis. Those are chunked
-    one sample per chunk, byte-shuffled and lzf-compressed (for float maps 40 % smaller and
-    faster to write than lzf alone); lists of str become variable-length UTF-8 strings.
-    No timestamps are stored, so the same arrays give the same bytes. The file appears under
-    its name only when complete.
+    one sample per chunk, byte-shuffled and deflate-compressed at level 1; lists of str become
+    variable-length UTF-8 strings. No timestamps are stored, so the same arrays give the same
+    bytes. (Not lzf: h5py's lzf leaves its hash table uninitialised, so the same chunk can
+    compress to different bytes in different processes - seen as 3 bytes' difference in one
+    chunk of a raw-prep shard. Deflate level 1 is deterministic, reads as fast and is 15 %
+    smaller; writing costs ~25 ms more per 640x480 frame.) The file appears under its name only
+    when complete.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
@@ -39,7 +42,8 @@ def write_shard(
                 f.create_dataset(name, data=value, track_times=False).attrs["shared"] = True
             elif value.ndim >= 2 and value.shape[0] > 0:
                 f.create_dataset(
-                    name, data=value, chunks=(1,) + value.shape[1:], compression="lzf", shuffle=True, track_times=False
+                    name, data=value, chunks=(1,) + value.shape[1:], compression="gzip", compression_opts=1, shuffle=True,
+                    track_times=False,
                 )
             else:
                 f.create_dataset(name, data=value, track_times=False)

@@ -1,25 +1,18 @@
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
 
-from laserline.datasets.nyu import LabeledMatWriter, NyuLabeled
+from laserline.datasets.nyu import LabeledMatWriter
 from laserline.errors import LaserlineError, OutputDirectoryError
 from laserline.geometry.camera import NYU_COLOR_CAMERA
 from laserline.geometry.gravity import R_level_cam_from_gravity
 from laserline.geometry.reference import render_reference_depth
 from laserline.geometry.scan import LaserScan
 from laserline.prep.nyu import NyuPrepOptions, prep_nyu
-from laserline.records import RecordSet, file_sha256
+from laserline.records import RecordSet
 
-
-def shas(directory):
-    return {p.relative_to(directory).as_posix(): file_sha256(p) for p in sorted(directory.rglob("*.h5"))}
+from .helpers import kill_then_resume, shas
 
 
 @pytest.fixture(scope="module")
@@ -155,22 +148,7 @@ class TestBadFrames:
 def test_killed_run_resumes_to_the_same_bytes(synth_set, tmp_path):
     mat, splits = synth_set / "nyu_depth_v2_labeled.mat", synth_set / "splits.mat"
     args = ["prep-nyu", "--mat", str(mat), "--splits", str(splits), "--split", "all", "--shard-size", "1", "--height-m", "0.8"]
-    cmd = [sys.executable, "-c", "from laserline.cli import main; main()"]
-    ref = tmp_path / "uninterrupted"
-    subprocess.run(cmd + args + ["--out", str(ref)], check=True, capture_output=True)
-
-    out = tmp_path / "killed"
-    proc = subprocess.Popen(cmd + args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while not (out / "shard-00001.h5").exists() and time.time() < deadline:
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / "manifest.json").exists(), "the run finished before it could be killed"
-    assert (out / "manifest.partial.json").exists()
-    done = subprocess.run(cmd + args + ["--out", str(out)], check=True, capture_output=True, text=True)
-    assert "shards reused from an earlier run" in done.stdout
-    reused = int(done.stdout.split("shards reused from an earlier run ")[1].split()[0])
+    ref, out, reused = kill_then_resume(args, tmp_path, kill_after_shard=1)
     assert 1 <= reused < 8
     assert shas(out) == shas(ref)
     assert (out / "manifest.json").read_text() == (ref / "manifest.json").read_text()

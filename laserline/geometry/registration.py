@@ -1,0 +1,112 @@
+"""Registering a depth camera's map into a colour camera (the NYU toolbox's project_depth_map).
+
+Pure functions of arrays and camera parameters; the NYU constants live in
+``laserline.datasets.nyu_raw_params``. Pixels are 0-based throughout.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from .camera import PinholeCamera
+
+__all__ = ["disparity_to_depth", "undistorted_rays", "register_depth", "undistort_image", "distort_points"]
+
+
+def disparity_to_depth(raw: np.ndarray, param1: float, param2: float, min_valid: int, invalid_at_or_above: int,
+                       max_depth_m: float) -> np.ndarray:
+    """Kinect 11-bit disparity -> metres: param1 / (param2 - raw), clipped to max_depth_m;
+    raw >= invalid_at_or_above or < min_valid -> 0 (no depth)."""
+    r = np.asarray(raw, dtype=np.float64)
+    ok = (r >= min_valid) & (r < invalid_at_or_above) & (r < param2)
+    depth = np.zeros(r.shape, np.float64)
+    depth[ok] = param1 / (param2 - r[ok])
+    return np.minimum(depth, max_depth_m).astype(np.float32)
+
+
+def _camera_matrix(camera: PinholeCamera) -> np.ndarray:
+    return np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+
+
+@lru_cache(maxsize=8)
+def _rays_cached(camera: PinholeCamera, distortion: tuple[float, ...]) -> np.ndarray:
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+    xd = np.stack([(u.ravel() - camera.cx) / camera.fx, (v.ravel() - camera.cy) / camera.fy], axis=-1)
+    k1, k2, p1, p2, k3 = distortion[:5]
+    xy = xd.copy()
+    for _ in range(100):  # the fixed point x = (x_d - tangential(x)) / radial(x), as OpenCV iterates it
+        x, y = xy[:, 0], xy[:, 1]
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        new = np.stack([(xd[:, 0] - dx) / radial, (xd[:, 1] - dy) / radial], axis=-1)
+        if np.abs(new - xy).max() < 1e-14:
+            xy = new
+            break
+        xy = new
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1).reshape(camera.height, camera.width, 3)
+    rays.setflags(write=False)
+    return rays
+
+
+def undistorted_rays(camera: PinholeCamera, distortion: np.ndarray) -> np.ndarray:
+    """(H, W, 3) ray (x, y, 1) of every pixel of a distorted image: the inverse of the lens
+    model, solved iteratively (cached per camera)."""
+    return _rays_cached(camera, tuple(float(d) for d in np.asarray(distortion).ravel()))
+
+
+def distort_points(xy: np.ndarray, camera: PinholeCamera, distortion: np.ndarray) -> np.ndarray:
+    """(N, 2) normalised undistorted coordinates -> (N, 2) distorted pixel coordinates."""
+    k1, k2, p1, p2, k3 = (float(d) for d in np.asarray(distortion).ravel()[:5])
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy], axis=-1)
+
+
+def register_depth(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.ndarray,
+                   R_depth_to_rgb: np.ndarray, t_depth_to_rgb_m: np.ndarray, rgb_camera: PinholeCamera) -> np.ndarray:
+    """Depth (H, W) metres of the distorted depth camera (0 = none) -> depth in the undistorted
+    colour camera (rgb_camera's size, 0 = none).
+
+    Each depth pixel's ray (lens distortion undone exactly), times its depth, moved by the
+    extrinsics, projected with the colour intrinsics to the nearest pixel; where several points
+    land on one pixel the nearest wins (a z-buffer, as project_depth_map's sorted writes do).
+    The value is the colour camera's z (project_depth_map keeps the depth camera's z, which
+    differs by up to ~1 cm at the image edges; the colour camera's is what the labels need)."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    if d.shape != (depth_camera.height, depth_camera.width):
+        raise ValueError(f"depth {d.shape} is not the depth camera's {depth_camera.height}x{depth_camera.width}")
+    ok = d > 0
+    P = undistorted_rays(depth_camera, depth_distortion)[ok] * d[ok][:, None]
+    Q = P @ np.asarray(R_depth_to_rgb, float).T + np.asarray(t_depth_to_rgb_m, float)
+    z = Q[:, 2]
+    front = z > 1e-6
+    Q, z = Q[front], z[front]
+    u = np.rint(rgb_camera.fx * Q[:, 0] / z + rgb_camera.cx).astype(np.int64)
+    v = np.rint(rgb_camera.fy * Q[:, 1] / z + rgb_camera.cy).astype(np.int64)
+    inside = (u >= 0) & (u < rgb_camera.width) & (v >= 0) & (v < rgb_camera.height)
+    u, v, z = u[inside], v[inside], z[inside]
+    out = np.full(rgb_camera.height * rgb_camera.width, np.inf)
+    np.minimum.at(out, v * rgb_camera.width + u, z)
+    out[~np.isfinite(out)] = 0.0
+    return out.reshape(rgb_camera.height, rgb_camera.width).astype(np.float32)
+
+
+@lru_cache(maxsize=8)
+def _undistort_maps(camera: PinholeCamera, distortion: tuple[float, ...]):
+    K = _camera_matrix(camera)
+    return cv2.initUndistortRectifyMap(K, np.asarray(distortion), None, K, (camera.width, camera.height), cv2.CV_32FC1)
+
+
+def undistort_image(image: np.ndarray, camera: PinholeCamera, distortion: np.ndarray,
+                    interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """The image as the same camera without lens distortion would see it (same intrinsics)."""
+    mx, my = _undistort_maps(camera, tuple(float(d) for d in np.asarray(distortion).ravel()))
+    return cv2.remap(image, mx, my, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

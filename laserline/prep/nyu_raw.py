@@ -1,0 +1,182 @@
+"""NYU Depth V2 raw scenes -> records (``laserline prep-nyu --raw``).
+
+Scenes: the folders under the raw root whose name is the scene of labeled frames in the chosen
+split (a raw scene belongs to the split of the labeled frames taken from it); other folders are
+listed as not in the split. Each scene is synchronised (datasets.nyu_raw); scenes that cannot be
+(empty, no accelerometer files, ...) are listed as skipped, not fatal.
+
+Sampling: ``sample`` frames spread evenly in time over the chosen scenes - the scenes' durations
+laid end to end, one position per stratum of equal length, jittered within it by ``seed``, each
+taking the depth frame nearest it (deterministic for a seed; the paper's setting is 50,000 from
+the training scenes). Without ``sample``, every synchronised frame.
+
+Per frame, the labeled pipeline (prep.nyu): Gupta gravity on the registered depth, the floor, the
+simulated laser and the reference. The accelerometer's gravity is recorded beside Gupta's with
+the angle between them; a frame over ``accel_disagree_deg`` is flagged ``accel_disagrees``.
+Missing depth stays 0 in the records (raw frames are not filled) and training masks it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..datasets.nyu import NyuLabeled, read_nyu_splits
+from ..datasets.nyu_raw import RawFrame, RawSceneError, SyncedFrame, load_raw_frame, synchronise
+from ..errors import InputFileError, LaserlineError
+from .nyu import NyuPrepOptions, PrepSummary, _prep_shard, _size_name, overlay_dir_name
+from .shards import run_shard_job
+
+__all__ = ["NyuRawOptions", "RawFrameSource", "scenes_of_split", "sample_evenly_in_time", "plan_raw_frames", "prep_nyu_raw"]
+
+
+@dataclass(frozen=True)
+class NyuRawOptions:
+    sample: int | None = None  # frames to sample over the chosen scenes; None = all
+    max_offset_s: float = 0.05  # colour / accelerometer offset over which a frame is flagged
+    accel_disagree_deg: float = 5.0  # accelerometer vs Gupta angle over which a frame is flagged
+    scenes: tuple[str, ...] | None = None  # only these scenes (names), within the split
+
+
+class RawFrameSource:
+    """The planned frames, read and registered one at a time (picklable: paths only)."""
+
+    def __init__(self, frames: list[SyncedFrame]) -> None:
+        self.frames = frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def frame_id(self, i: int) -> str:
+        return self.frames[i].frame_id
+
+    def frame(self, i: int) -> RawFrame:
+        return load_raw_frame(self.frames[i], i)
+
+
+def scenes_of_split(labeled_mat: str | os.PathLike, splits_path: str | os.PathLike | None, split: str) -> set[str]:
+    """Names of the scenes whose labeled frames are in ``split`` (all scenes for "all")."""
+    reader = NyuLabeled(labeled_mat)
+    n = len(reader)
+    names = [reader._cell_string("scenes", i) for i in range(n)]
+    if not any(names):
+        raise InputFileError(labeled_mat, "has no 'scenes' cell array: cannot tell which raw scene is in which split")
+    if split == "all":
+        return set(names)
+    if splits_path is None:
+        raise LaserlineError(f"--split {split} needs --splits (NYU's splits.mat)")
+    sets = read_nyu_splits(splits_path, n)
+    chosen = {names[i] for i in sets[split]}
+    other = {names[i] for i in sets["test" if split == "train" else "train"]}
+    both = sorted(chosen & other)
+    if both:
+        raise LaserlineError(f"{splits_path}: scene(s) {', '.join(both[:5])} have labeled frames in both splits")
+    return chosen
+
+
+def _time_cells(times: np.ndarray) -> np.ndarray:
+    """Edges of the stretch of time each frame stands for: half-way to its neighbours, and half
+    the usual frame interval beyond the first and last."""
+    half = 0.5 * float(np.median(np.diff(times))) if len(times) > 1 else 0.5
+    return np.concatenate([[times[0] - half], 0.5 * (times[1:] + times[:-1]), [times[-1] + half]])
+
+
+def sample_evenly_in_time(scene_frames: list[list[SyncedFrame]], n: int, seed: int) -> list[SyncedFrame]:
+    """``n`` frames spread evenly in time over the scenes (see the module doc), in scene order."""
+    cells = [_time_cells(np.array([f.time_s for f in frames])) for frames in scene_frames]
+    lengths = np.array([c[-1] - c[0] for c in cells])
+    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    positions = (np.arange(n) + np.random.default_rng(seed).random(n)) * float(lengths.sum()) / n
+    picked: dict[tuple[int, int], None] = {}
+    for p in positions:
+        s = int(np.clip(np.searchsorted(starts, p, side="right") - 1, 0, len(scene_frames) - 1))
+        k = int(np.clip(np.searchsorted(cells[s], cells[s][0] + p - starts[s], side="right") - 1, 0, len(scene_frames[s]) - 1))
+        picked[(s, k)] = None  # more samples than frames somewhere: a frame is kept once
+    return [scene_frames[s][k] for s, k in sorted(picked)]
+
+
+def plan_raw_frames(raw_root: str | os.PathLike, scene_names: set[str], options: NyuRawOptions, seed: int
+                    ) -> tuple[list[SyncedFrame], list[dict], list[str]]:
+    """(frames to prepare, skipped scenes [{scene, problem}], folders not in the split)."""
+    root = Path(raw_root)
+    if not root.is_dir():
+        raise InputFileError(root, "no such raw-scene folder")
+    folders = sorted(p for p in root.iterdir() if p.is_dir())
+    wanted = set(options.scenes) if options.scenes else None
+    if wanted:
+        unknown = sorted(wanted - {p.name for p in folders})
+        if unknown:
+            raise LaserlineError(f"{root}: no scene folder(s) {', '.join(unknown[:5])}")
+    not_in_split = [p.name for p in folders if p.name not in scene_names]
+    chosen = [p for p in folders if p.name in scene_names and (wanted is None or p.name in wanted)]
+    synced, skipped = [], []
+    for p in chosen:
+        try:
+            synced.append(synchronise(p, options.max_offset_s))
+        except RawSceneError as exc:
+            skipped.append({"scene": p.name, "problem": exc.problem})
+    if not synced:
+        raise LaserlineError(f"{root}: no usable raw scene in the split ({len(chosen)} chosen, {len(skipped)} skipped"
+                             + (f": {skipped[0]['scene']}: {skipped[0]['problem']}" if skipped else "") + ")")
+    frames = sample_evenly_in_time(synced, options.sample, seed) if options.sample else [f for s in synced for f in s]
+    return frames, skipped, not_in_split
+
+
+def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, out: str | os.PathLike,
+                 options: NyuPrepOptions = NyuPrepOptions(), raw: NyuRawOptions = NyuRawOptions(),
+                 splits_path: str | os.PathLike | None = None, workers: int = 1, progress: bool = True,
+                 executor: str = "process", scheduler: str | None = None) -> PrepSummary:
+    """Records from raw scenes (see the module doc); resumable per shard, like prep_nyu."""
+    if options.frames is not None:
+        raise LaserlineError("--frames picks labeled frames; for raw scenes use --sample or --scene")
+    scene_names = scenes_of_split(labeled_mat, splits_path, options.split)
+    frames, skipped_scenes, not_in_split = plan_raw_frames(raw_root, scene_names, raw, options.seed)
+    source = RawFrameSource(frames)
+    n = len(frames)
+    chunks = [list(range(i, min(i + options.shard_size, n))) for i in range(0, n, options.shard_size)]
+    tasks = [{"reader": source, "options": options, "out": str(out), "shard": k, "indices": c, "skip_bad_files": True,
+              "accel_disagree_deg": raw.accel_disagree_deg} for k, c in enumerate(chunks)]
+    params = {**asdict(options), "raw": asdict(raw)}
+    listing = "\n".join(f"{f.frame_id} {f.rgb.path.name} {f.accel.path.name}" for f in frames)
+    fields = {
+        "dataset": "nyu-raw",
+        "split": options.split,
+        "image_size": [640, 480],
+        "sizes": [_size_name(w, h) for w, h in options.sizes],
+        "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
+        "params": params,
+        "source": {"frames_sha256": hashlib.sha256(listing.encode()).hexdigest(), "frames": n,
+                   "raw_root": str(Path(raw_root).resolve())},
+        "laser_height_m": options.heights_m[0],
+        "frames_requested": n,
+        "scenes": sorted({f.scene for f in frames}),
+        "skipped_scenes": skipped_scenes,
+        "folders_not_in_split": len(not_in_split),
+    }
+    overlays = {overlay_dir_name(h): {"laser_height_m": h} for h in options.heights_m[1:]}
+    manifest, stats = run_shard_job(out, tasks, _prep_shard, fields, overlays, workers, progress, [len(c) for c in chunks],
+                                    executor=executor, scheduler=scheduler)
+    skipped = [s for e in manifest["shards"] for s in e.get("skipped", [])]
+    flagged: dict[str, int] = {}
+    for e in manifest["shards"]:
+        for f in e.get("flagged", []):
+            flagged[f] = flagged.get(f, 0) + 1
+    return PrepSummary(Path(out), n, manifest["samples"], skipped, flagged, stats["reused_shards"], stats["wall_s"],
+                       stats["timings_s"], skipped_scenes)
+
+
+def accel_agreement(records: str | os.PathLike) -> dict[str, float]:
+    """Median and 95th percentile of the accelerometer-vs-Gupta angle over a raw record set."""
+    from ..records import RecordSet
+
+    rs = RecordSet(records)
+    angles = np.array([float(rs.sample(i, ["gravity_accel_angle_deg"])["gravity_accel_angle_deg"]) for i in range(len(rs))])
+    angles = angles[np.isfinite(angles)]
+    if not len(angles):
+        return {"frames": 0}
+    return {"frames": int(len(angles)), "median_deg": float(np.median(angles)), "p95_deg": float(np.percentile(angles, 95))}
+
