@@ -1,6 +1,6 @@
 """The ablations of the paper's Table I on synthetic NYU-format rooms whose scale varies.
 
-    python examples/ablation_synthetic.py --out /tmp/ablation            # ~30 min on 2 cores
+    python examples/ablation_synthetic.py --out /tmp/ablation            # ~40 min on 2 cores
     python examples/ablation_synthetic.py --out /tmp/ablation --frames 60 --iters 300   # a quick look
 
 Every room (with its camera poses and textures) is scaled by a log-uniform factor in
@@ -58,9 +58,11 @@ def reference_alone(records: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--frames", type=int, default=360, help="synthetic frames in all (train and test rooms)")
+    ap.add_argument("--frames", type=int, default=600, help="synthetic frames in all (train and test rooms)")
     ap.add_argument("--iters", type=int, default=4000, help="training iterations per row (tiny config)")
     ap.add_argument("--scale-range", type=float, nargs=2, default=(0.6, 1.6))
+    ap.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
+                    help="the paper's online augmentation (the tiny config's own default is off, for its short runs)")
     ap.add_argument("--lr-schedule", default="poly", choices=["constant", "poly", "step"],
                     help="the tiny config's own is constant (best for its short runs); poly for longer ones")
     ap.add_argument("--seed", type=int, default=0)
@@ -80,7 +82,7 @@ def main() -> None:
     for name, (use_ref, skip, regression, _) in ROWS.items():
         cfg = CONFIGS["tiny"]
         cfg = replace(cfg, net=replace(cfg.net, use_reference=use_ref, global_skip=skip), regression=regression,
-                      lr_schedule=args.lr_schedule)
+                      lr_schedule=args.lr_schedule, augment=args.augment)
         run = out / "runs" / name.replace(" ", "").replace(",", "_").replace("+", "-")
         ck = run / "checkpoint.pt"
         if not ck.exists():
@@ -92,7 +94,7 @@ def main() -> None:
     table = format_table(results)
     ratio = results["rgb+ref+skip"]["rms"] / results["rgb"]["rms"]
     text = (f"{results['rgb']['images']} test images; {results['rgb']['protocol']}; tiny config, {args.iters} iterations, "
-            f"{args.lr_schedule} rate; {args.frames} frames; "
+            f"{args.lr_schedule} rate, augmentation {'on' if args.augment else 'off'}; {args.frames} frames; "
             f"room scale {args.scale_range[0]}..{args.scale_range[1]}\n{table}\n"
             f"rms(rgb+ref+skip) / rms(rgb) = {ratio:.3f}  (the laser must pay: <= 0.5)\n"
             f"{time.perf_counter() - t0:.0f} s in all")
