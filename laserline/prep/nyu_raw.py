@@ -43,19 +43,21 @@ class NyuRawOptions:
 
 
 class RawFrameSource:
-    """The planned frames, read and registered one at a time (picklable: paths only)."""
+    """Planned frames ``start``, ``start + 1``, ... of a job, read and registered one at a time
+    (picklable, paths only: each shard task carries just its own frames)."""
 
-    def __init__(self, frames: list[SyncedFrame]) -> None:
+    def __init__(self, frames: list[SyncedFrame], start: int = 0) -> None:
         self.frames = frames
+        self.start = start
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def frame_id(self, i: int) -> str:
-        return self.frames[i].frame_id
+        return self.frames[i - self.start].frame_id
 
     def frame(self, i: int) -> RawFrame:
-        return load_raw_frame(self.frames[i], i)
+        return load_raw_frame(self.frames[i - self.start], i)
 
 
 def scenes_of_split(labeled_mat: str | os.PathLike, splits_path: str | os.PathLike | None, split: str) -> set[str]:
@@ -135,10 +137,9 @@ def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, ou
         raise LaserlineError("--frames picks labeled frames; for raw scenes use --sample or --scene")
     scene_names = scenes_of_split(labeled_mat, splits_path, options.split)
     frames, skipped_scenes, not_in_split = plan_raw_frames(raw_root, scene_names, raw, options.seed)
-    source = RawFrameSource(frames)
     n = len(frames)
     chunks = [list(range(i, min(i + options.shard_size, n))) for i in range(0, n, options.shard_size)]
-    tasks = [{"reader": source, "options": options, "out": str(out), "shard": k, "indices": c, "skip_bad_files": True,
+    tasks = [{"reader": RawFrameSource(frames[c[0] : c[-1] + 1], c[0]), "options": options, "out": str(out), "shard": k, "indices": c, "skip_bad_files": True,
               "accel_disagree_deg": raw.accel_disagree_deg} for k, c in enumerate(chunks)]
     params = {**asdict(options), "raw": asdict(raw)}
     listing = "\n".join(f"{f.frame_id} {f.rgb.path.name} {f.accel.path.name}" for f in frames)
