@@ -28,7 +28,7 @@ from .options import parse_heights
 @click.option("--global-skip/--no-global-skip", default=True, show_default=True)
 @click.option("--loss", "loss_kind", type=click.Choice(["c+r", "c"]), default="c+r", show_default=True)
 @click.option("--lr", type=float, default=None, help="Base learning rate [default: the config's].")
-@click.option("--lr-schedule", type=click.Choice(["constant", "poly", "step"]), default=None, help="[default: the config's, poly]")
+@click.option("--lr-schedule", type=click.Choice(["constant", "poly", "step"]), default=None, help="[default: the config's: constant for tiny, poly for small and paper]")
 @click.option("--batch", type=click.IntRange(1), default=None, help="[default: the config's]")
 @click.option("--augment/--no-augment", default=None, help="[default: the config's]")
 @click.option("--val-every", type=click.IntRange(0), default=100, show_default=True)
