@@ -1,6 +1,6 @@
 """The ablations of the paper's Table I on synthetic NYU-format rooms whose scale varies.
 
-    python examples/ablation_synthetic.py --out /tmp/ablation            # ~40 min on 2 cores
+    python examples/ablation_synthetic.py --out /tmp/ablation            # 50 min on 2 shared cores
     python examples/ablation_synthetic.py --out /tmp/ablation --frames 60 --iters 300   # a quick look
 
 Every room (with its camera poses and textures) is scaled by a log-uniform factor in
