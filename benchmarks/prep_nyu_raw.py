@@ -23,12 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from laserline.datasets import nyu_raw_params as P
-from laserline.datasets.nyu_raw import (
-    RawFrame, accel_gravity_cam, raw_depth_to_metres, read_accel_dump, read_pgm, read_ppm, synchronise,
-)
+from laserline.datasets.nyu_raw import read_raw_files, register_raw_frame, synchronise
 from laserline.datasets.synthetic_raw import synth_nyu_raw
-from laserline.geometry.registration import register_depth, undistort_image
 from laserline.prep.nyu import NyuPrepOptions
 from laserline.prep.nyu_raw import NyuRawOptions, prep_nyu_raw
 
@@ -39,12 +35,9 @@ def read_and_register(root: Path) -> tuple[int, float, float]:
     for scene in sorted(p for p in root.iterdir() if p.is_dir()):
         for f in synchronise(scene):
             t0 = time.perf_counter()
-            disparity, rgb, counts = read_pgm(f.depth.path), read_ppm(f.rgb.path), read_accel_dump(f.accel.path)
+            files = read_raw_files(f)
             t1 = time.perf_counter()
-            depth = register_depth(raw_depth_to_metres(disparity), P.DEPTH_CAMERA, P.DEPTH_DISTORTION,
-                                   P.R_DEPTH_TO_RGB, P.T_DEPTH_TO_RGB_M, P.RGB_CAMERA)
-            RawFrame(n, f.frame_id, f.scene, undistort_image(rgb, P.RGB_CAMERA, P.RGB_DISTORTION), depth, depth, P.RGB_CAMERA,
-                     f.time_s, f.rgb_offset_s, f.accel_offset_s, counts, accel_gravity_cam(counts))
+            register_raw_frame(f, *files)
             t2 = time.perf_counter()
             n, t_read, t_reg = n + 1, t_read + t1 - t0, t_reg + t2 - t1
     return n, t_read, t_reg

@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import re
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,7 @@ from . import nyu_raw_params as P
 __all__ = [
     "RawFile", "SyncedFrame", "RawFrame", "RawSceneError", "list_scene", "synchronise",
     "read_pgm", "write_pgm", "read_ppm", "write_ppm", "read_accel_dump", "write_accel_dump",
-    "accel_gravity_cam", "raw_depth_to_metres", "load_raw_frame",
+    "accel_gravity_cam", "raw_depth_to_metres", "read_raw_files", "register_raw_frame", "load_raw_frame",
 ]
 
 _NAME = re.compile(r"^([rda])-(\d+(?:\.\d+)?)-(\d+)\.(ppm|pgm|dump)$")
@@ -241,37 +241,59 @@ class RawFrame:
     """A synchronised raw frame, registered: the fields prep uses for labeled frames too."""
 
     index: int
-    frame_id: str
-    scene: str
+    sync: SyncedFrame
     rgb: np.ndarray  # (480, 640, 3) undistorted colour
     depth_m: np.ndarray  # registered into the colour camera, 0 = missing
-    raw_depth_m: np.ndarray  # the same (raw frames have no filled depth)
     camera: PinholeCamera
-    time_s: float
-    rgb_offset_s: float
-    accel_offset_s: float
     accel_counts: np.ndarray  # (4,) x, y, z counts and tilt angle (deg)
-    gravity_accel_cam: np.ndarray  # (3,) from the accelerometer
-    flags: tuple[str, ...] = ()
-    extras: dict = field(default_factory=dict)
+
+    @property
+    def frame_id(self) -> str:
+        return self.sync.frame_id
+
+    @property
+    def scene(self) -> str:
+        return self.sync.scene
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        return self.sync.flags
+
+    @property
+    def raw_depth_m(self) -> np.ndarray:
+        return self.depth_m  # raw frames have no filled depth
+
+    @property
+    def gravity_accel_cam(self) -> np.ndarray:
+        return accel_gravity_cam(self.accel_counts)
+
+    @property
+    def extras(self) -> dict:
+        """Per-sample columns the records add for raw frames."""
+        return {"time_s": np.float64(self.sync.time_s), "rgb_offset_s": np.float32(self.sync.rgb_offset_s),
+                "accel_offset_s": np.float32(self.sync.accel_offset_s), "accel_counts": self.accel_counts.astype(np.float32)}
 
 
-def load_raw_frame(sf: SyncedFrame, index: int = 0) -> RawFrame:
-    """Read, convert and register one synchronised frame. InputFileError names a bad file."""
-    cam = P.RGB_CAMERA
+def read_raw_files(sf: SyncedFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(disparity (480, 640) uint16, distorted rgb (480, 640, 3), accelerometer (4,)) of one
+    synchronised frame. InputFileError names a bad file."""
     disparity = read_pgm(sf.depth.path)
     if disparity.shape != (P.DEPTH_CAMERA.height, P.DEPTH_CAMERA.width):
         raise InputFileError(sf.depth.path, f"{disparity.shape[1]}x{disparity.shape[0]} depth, expected "
                                             f"{P.DEPTH_CAMERA.width}x{P.DEPTH_CAMERA.height}")
-    rgb_raw = read_ppm(sf.rgb.path, (cam.width, cam.height))
-    counts = read_accel_dump(sf.accel.path)
-    depth_d = raw_depth_to_metres(disparity)
-    depth = register_depth(depth_d, P.DEPTH_CAMERA, P.DEPTH_DISTORTION, P.R_DEPTH_TO_RGB, P.T_DEPTH_TO_RGB_M, cam)
-    rgb = undistort_image(rgb_raw, cam, P.RGB_DISTORTION)
-    g_acc = accel_gravity_cam(counts)
-    extras = {
-        "time_s": np.float64(sf.time_s), "rgb_offset_s": np.float32(sf.rgb_offset_s),
-        "accel_offset_s": np.float32(sf.accel_offset_s), "accel_counts": counts.astype(np.float32),
-    }
-    return RawFrame(index, sf.frame_id, sf.scene, rgb, depth, depth.copy(), cam, sf.time_s, sf.rgb_offset_s,
-                    sf.accel_offset_s, counts, g_acc, sf.flags, extras)
+    rgb = read_ppm(sf.rgb.path, (P.RGB_CAMERA.width, P.RGB_CAMERA.height))
+    return disparity, rgb, read_accel_dump(sf.accel.path)
+
+
+def register_raw_frame(sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np.ndarray, accel_counts: np.ndarray,
+                       index: int = 0) -> RawFrame:
+    """Disparity -> metres -> the colour camera; the colour image undistorted."""
+    cam = P.RGB_CAMERA
+    depth = register_depth(raw_depth_to_metres(disparity), P.DEPTH_CAMERA, P.DEPTH_DISTORTION, P.R_DEPTH_TO_RGB,
+                           P.T_DEPTH_TO_RGB_M, cam)
+    return RawFrame(index, sf, undistort_image(rgb_distorted, cam, P.RGB_DISTORTION), depth, cam, accel_counts)
+
+
+def load_raw_frame(sf: SyncedFrame, index: int = 0) -> RawFrame:
+    """Read, convert and register one synchronised frame. InputFileError names a bad file."""
+    return register_raw_frame(sf, *read_raw_files(sf), index)

@@ -42,6 +42,11 @@ def _pose_at(start: RoomView, velocity_mps: np.ndarray, yaw_rate_rps: float, t: 
     return RoomView(Rz @ start.R_world_cam, start.position_world + velocity_mps * t)
 
 
+def _raw_name(kind: str, t: float) -> str:
+    """A raw file's name as the Kinect logger wrote it: <kind>-<unix time>-<counter>.<ext>."""
+    return f"{kind}-{t:.6f}-{int(t * 1000) % 2**31}.{ {'r': 'ppm', 'd': 'pgm', 'a': 'dump'}[kind] }"
+
+
 def _disparity_from_depth(z_m: np.ndarray) -> np.ndarray:
     """The Kinect's 11-bit value for each depth (the inverse of depth_rel2depth_abs, rounded);
     2047 where there is no hit or the depth is outside what the 600..2046 values encode."""
@@ -101,25 +106,25 @@ def synth_nyu_raw(out_dir: str | os.PathLike, scenes: int = 2, frames_per_scene:
         for t in t_rgb:
             view = _pose_at(start, velocity, yaw_rate, t - t0)
             _, rgb = render_view(room, view, cam, mesh, rays_cam=rays_rgb)
-            write_ppm(d / f"r-{t:.6f}-{int(t * 1000) % 2**31}.ppm", rgb)
+            write_ppm(d / _raw_name("r", t), rgb)
         for t in t_acc:
             view = _pose_at(start, velocity, yaw_rate, t - t0)
-            write_accel_dump(d / f"a-{t:.6f}-{int(t * 1000) % 2**31}.dump", _accel_counts(view, rng, accel_noise_counts),
+            write_accel_dump(d / _raw_name("a", t), _accel_counts(view, rng, accel_noise_counts),
                              tilt_deg=float(np.degrees(np.arcsin(np.clip(view.gravity_cam[2], -1, 1)))))
         for i, t in enumerate(t_depth):
             view = _pose_at(start, velocity, yaw_rate, t - t0)
             # P_rgb = R P_depth + T: the depth camera's axes are R's columns, its centre T
             depth_view = RoomView(view.R_world_cam @ P.R_DEPTH_TO_RGB, view.position_world + view.R_world_cam @ P.T_DEPTH_TO_RGB_M)
             z_depth, _ = render_view(room, depth_view, P.DEPTH_CAMERA, mesh, rays_cam=rays_depth)
-            depth_file = f"d-{t:.6f}-{int(t * 1000) % 2**31}.pgm"
+            depth_file = _raw_name("d", t)
             write_pgm(d / depth_file, _disparity_from_depth(z_depth))
             z_true, rgb_true = render_view(room, view, cam, mesh)
             j_rgb = int(np.argmin(np.abs(t_rgb - t)))
             j_acc = int(np.argmin(np.abs(t_acc - t)))
             truth["scene"].append(name)
             truth["depth_file"].append(depth_file)
-            truth["rgb_file"].append(f"r-{t_rgb[j_rgb]:.6f}-{int(t_rgb[j_rgb] * 1000) % 2**31}.ppm")
-            truth["accel_file"].append(f"a-{t_acc[j_acc]:.6f}-{int(t_acc[j_acc] * 1000) % 2**31}.dump")
+            truth["rgb_file"].append(_raw_name("r", t_rgb[j_rgb]))
+            truth["accel_file"].append(_raw_name("a", t_acc[j_acc]))
             truth["time_s"].append(t)
             truth["gravity_cam"].append(view.gravity_cam)
             truth["camera_height_m"].append(view.camera_height_m)

@@ -133,15 +133,18 @@ def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, devic
     return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
 
 
-def _checkpoint(net, opt, it, iters, net_config, config, records, val_records) -> dict:
+def _records_meta(records: list[str], size: str | None) -> dict:
+    """What a checkpoint records about its training records (read once per run)."""
+    return {"records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
+            "records_expect": _expectations(records, size), "reference_params": _reference_params(records)}
+
+
+def _checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records) -> dict:
     return {
         "model": net.state_dict(), "optimizer": opt.state_dict(), "iteration": it, "iterations_planned": iters,
         "net_config": asdict(net_config), "train_config": {**asdict(config), "net": asdict(config.net)},
         "normalisation": {"mean": IMAGENET_MEAN.tolist(), "std": IMAGENET_STD.tolist()},
-        "records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
-        "val_records": [str(r) for r in val_records],
-        "records_expect": _expectations(records, config.size),
-        "reference_params": _reference_params(records),
+        "val_records": [str(r) for r in val_records], **records_meta,
     }
 
 
@@ -167,10 +170,11 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
     data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed)
     if len(data) == 0:
         raise LaserlineError(f"no samples in {', '.join(map(str, records))}")
+    records_meta = _records_meta(records, config.size)
     start = 0
     if resume is not None:
         ck = torch.load(resume, map_location="cpu", weights_only=False)
-        if ck.get("records_manifest_hash") != _records_hashes(records):
+        if ck.get("records_manifest_hash") != records_meta["records_manifest_hash"]:
             raise LaserlineError(f"{resume}: was trained on other records ({', '.join(ck.get('records', []))}); "
                                  "resume with the same --records")
         net_config = NetConfig(**{**ck["net_config"], "decoder_channels": tuple(ck["net_config"]["decoder_channels"])})
@@ -223,13 +227,13 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
                 row = {"iteration": it, "lr": lr, **(row or {}), **validate(net, val_data, config, device, config.batch)}
                 if row["val_rms"] < best:
                     best = row["val_rms"]
-                    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), out / "best.pt")
+                    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records), out / "best.pt")
             if row is not None:
                 row["seconds"] = time.perf_counter() - t0
                 log.write(json.dumps(row) + "\n")
                 log.flush()
             if save_every and it % save_every == 0 and it < iters:
-                _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), out / "checkpoint.pt")
+                _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records), out / "checkpoint.pt")
             if bar:
                 bar.update(1)
                 bar.set_postfix(loss=f"{losses['loss'].item():.3f}", rms=f"{losses['rms'].item():.3f}")
@@ -237,7 +241,7 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
         bar.close()
     log.close()
     path = out / "checkpoint.pt"
-    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records, val_records), path)
+    _save_atomic(_checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records), path)
     return path
 
 

@@ -168,16 +168,3 @@ def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, ou
             flagged[f] = flagged.get(f, 0) + 1
     return PrepSummary(Path(out), n, manifest["samples"], skipped, flagged, stats["reused_shards"], stats["wall_s"],
                        stats["timings_s"], skipped_scenes)
-
-
-def accel_agreement(records: str | os.PathLike) -> dict[str, float]:
-    """Median and 95th percentile of the accelerometer-vs-Gupta angle over a raw record set."""
-    from ..records import RecordSet
-
-    rs = RecordSet(records)
-    angles = np.array([float(rs.sample(i, ["gravity_accel_angle_deg"])["gravity_accel_angle_deg"]) for i in range(len(rs))])
-    angles = angles[np.isfinite(angles)]
-    if not len(angles):
-        return {"frames": 0}
-    return {"frames": int(len(angles)), "median_deg": float(np.median(angles)), "p95_deg": float(np.percentile(angles, 95))}
-
