@@ -23,7 +23,8 @@ from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.raycast import MeshScene
 from laserline.datasets.synthetic_streets import synth_kitti
 from laserline.geometry.reference_check import chord_cast_depth, extruded_scan_mesh
-from laserline.prep.kitti import KittiPrepOptions, kitti_frame_sample
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.prep.kitti import KittiPrepOptions, kitti_sample
 
 
 def main() -> None:
@@ -40,22 +41,23 @@ def main() -> None:
         worst_cast, worst_exact, n_disputed, gt_ok, gt_n, gt_err = 0.0, 0.0, 0, 0, 0, []
         for i in drive.frames():
             for rule in within:
-                s = kitti_frame_sample(drive, i, KittiPrepOptions(collapse=rule))
-                both = np.isfinite(s["scan"].ranges_m) & np.isfinite(true_scan[i])
-                within[rule][0] += int((np.abs(s["scan"].ranges_m - true_scan[i])[both] < 0.05).sum())
+                s = kitti_sample(tmp, "2011_09_26", "0001", i, KittiPrepOptions(collapse=rule))
+                laser, R = s.lasers[0].maps, R_level_cam_from_gravity(s.gravity_cam)
+                both = np.isfinite(laser.scan.ranges_m) & np.isfinite(true_scan[i])
+                within[rule][0] += int((np.abs(laser.scan.ranges_m - true_scan[i])[both] < 0.05).sum())
                 within[rule][1] += int(both.sum())
                 if rule == "ring":
-                    cam = s["camera"]
-                    t = MeshScene([extruded_scan_mesh(s["scan_filtered"])]).cast(np.zeros(3), cam.pixel_rays() @ s["R_level_cam"].T)["t_hit"]
+                    cam = s.camera
+                    t = MeshScene([extruded_scan_mesh(laser.scan_filtered)]).cast(np.zeros(3), cam.pixel_rays() @ R.T)["t_hit"]
                     cast = np.clip(np.where(np.isfinite(t), t, 80.0), 0.1, 80.0)
-                    diff = np.abs(cast - s["reference"])
+                    diff = np.abs(cast - laser.full)
                     worst_cast = max(worst_cast, float(diff.max()))
                     disputed = np.argwhere(diff > 1e-3)
                     if len(disputed):  # open3d is float32: settle these in float64
-                        exact = chord_cast_depth(s["scan_filtered"], cam.pixel_rays()[tuple(disputed.T)] @ s["R_level_cam"].T)
-                        worst_exact = max(worst_exact, float(np.abs(exact - s["reference"][tuple(disputed.T)]).max()))
+                        exact = chord_cast_depth(laser.scan_filtered, cam.pixel_rays()[tuple(disputed.T)] @ R.T)
+                        worst_exact = max(worst_exact, float(np.abs(exact - laser.full[tuple(disputed.T)]).max()))
                         n_disputed += len(disputed)
-                    proj = s["raw_depth"]
+                    proj = s.raw_depth_m
                     m = (proj > 0) & (true_depth[i] > 0)
                     d = np.abs(proj - true_depth[i])[m]
                     gt_ok += int((d < 0.05).sum())

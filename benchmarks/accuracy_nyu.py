@@ -22,8 +22,8 @@ from laserline.datasets.nyu import NyuLabeled
 from laserline.datasets.synthetic import GroundTruth, synth_nyu
 from laserline.geometry.gravity import R_level_cam_from_gravity, angle_between_deg, gupta_gravity
 from laserline.geometry.normals import gupta_normals
-from laserline.geometry.scan import NoReturnsError
-from laserline.prep.nyu_sample import frame_geometry, laser_sample
+from laserline.geometry.reference import ReferenceSpec
+from laserline.prep.nyu_sample import frame_geometry
 
 
 def visible_beams(gt: GroundTruth, i: int, ranges: np.ndarray, height_m: float, camera, depth: np.ndarray) -> np.ndarray:
@@ -95,15 +95,16 @@ def main() -> None:
             "both": 0, "agree": 0, "agree_filtered": 0, "both_vis": 0, "agree_vis": 0, "no_returns": False,
         }
         true = gt.data["laser_ranges_m"][i, k_height]
-        try:
-            ls = laser_sample(geom, f.camera, args.height_m, gt.sensor, np.random.default_rng(0))
+        ls = ReferenceSpec(gt.sensor).simulate_lasers(depth, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m,
+                                                      f.frame_id, (args.height_m,))[0]
+        if ls is not None:
             sim = ls.scan.ranges_m
             both = np.isfinite(true) & np.isfinite(sim)
             good = both & (np.abs(sim - true) < 0.02)
             good_f = both & (np.abs(ls.scan_filtered.ranges_m - true) < 0.02)
             vis = visible_beams(gt, i, np.nan_to_num(true), args.height_m, f.camera, f.depth_m) & np.isfinite(true)
             row.update(both=int(both.sum()), agree=int(good.sum()), agree_filtered=int(good_f.sum()), both_vis=int((both & vis).sum()), agree_vis=int((good & vis).sum()))
-        except NoReturnsError:
+        else:
             row["no_returns"] = True
         rows.append(row)
 

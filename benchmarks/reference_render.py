@@ -19,10 +19,11 @@ import numpy as np
 from laserline.datasets.nyu import NyuLabeled
 from laserline.datasets.raycast import MeshScene
 from laserline.datasets.synthetic import synth_nyu
-from laserline.geometry.reference import render_reference_depth
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.geometry.reference import ReferenceSpec, render_reference_depth
 from laserline.geometry.reference_check import extruded_scan_mesh
-from laserline.geometry.scan import SENSOR_PRESETS, NoReturnsError
-from laserline.prep.nyu_sample import frame_geometry, laser_sample
+from laserline.geometry.scan import SENSOR_PRESETS
+from laserline.prep.nyu_sample import frame_geometry
 
 
 def main() -> None:
@@ -39,11 +40,11 @@ def main() -> None:
         for i in range(len(reader)):
             f = reader.frame(i)
             geom = frame_geometry(f.depth_m, f.raw_depth_m, f.camera)
-            try:
-                ls = laser_sample(geom, f.camera, 0.8, SENSOR_PRESETS["paper"], np.random.default_rng(0))
-            except NoReturnsError:
+            ls = ReferenceSpec(SENSOR_PRESETS["paper"]).simulate_lasers(
+                f.depth_m, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m, f.frame_id, (0.8,))[0]
+            if ls is None:
                 continue
-            scan, R = ls.scan_filtered, geom.R_level_cam
+            scan, R = ls.scan_filtered, R_level_cam_from_gravity(np.float32(geom.gravity.gravity_cam))
             t0 = time.perf_counter()
             for _ in range(args.repeat):
                 closed = render_reference_depth(scan, f.camera, R, 0.1, 10.0)

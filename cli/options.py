@@ -4,22 +4,22 @@ from __future__ import annotations
 
 import click
 
+from laserline.geometry.camera import Size
 from laserline.geometry.scan import SENSOR_PRESETS, SensorModel
 
 
 class SizeType(click.ParamType):
+    """WIDTHxHEIGHT -> geometry.camera.Size."""
+
     name = "WxH"
 
     def convert(self, value, param, ctx):
-        if isinstance(value, tuple):
+        if isinstance(value, Size):
             return value
         try:
-            w, h = (int(x) for x in str(value).lower().split("x"))
-        except ValueError:
-            self.fail(f"{value!r} is not WIDTHxHEIGHT (e.g. 320x256)", param, ctx)
-        if w < 8 or h < 8:
-            self.fail(f"{value!r} is too small", param, ctx)
-        return (w, h)
+            return Size.parse(value)
+        except ValueError as exc:
+            self.fail(str(exc), param, ctx)
 
 
 def sensor_from_option(value: str) -> SensorModel:
@@ -76,3 +76,18 @@ def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
     if not hs or any(h <= 0 for h in hs):
         raise click.BadParameter(f"{text!r}: heights must be positive", param_hint=param_hint)
     return hs
+
+
+EXECUTOR_OPTIONS = (
+    click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
+                 help="dask: run the per-shard tasks on a Dask cluster (pip install -e '.[dist]')."),
+    click.option("--scheduler", default=None, help="With --executor dask: the scheduler address (default: a local "
+                 "cluster of --workers processes). Workers must see --out and the inputs at the same paths."),
+)
+
+
+def executor_options(command):
+    """--executor and --scheduler, shared by every prep command."""
+    for option in reversed(EXECUTOR_OPTIONS):
+        command = option(command)
+    return command

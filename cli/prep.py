@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from . import main
-from .options import SizeType, parse_number_list, sensor_from_option
+from .options import SizeType, executor_options, parse_number_list, sensor_from_option
 
 
 @main.command("prep-nyu")
@@ -34,10 +34,7 @@ from .options import SizeType, parse_number_list, sensor_from_option
               "or accelerometer record is further off in time.")
 @click.option("--accel-disagree-deg", type=float, default=5.0, show_default=True,
               help="With --raw: flag frames where accelerometer and Gupta gravity differ more.")
-@click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
-              help="dask: run the per-shard tasks on a Dask cluster (pip install -e '.[dist]').")
-@click.option("--scheduler", default=None, help="With --executor dask: the scheduler address (default: a local cluster "
-              "of --workers processes). Workers must see --out and the inputs at the same paths.")
+@executor_options
 def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, workers, sensor, camera_height_m, seed,
                  raw_root, sample, scenes, max_offset_s, accel_disagree_deg, executor, scheduler) -> None:
     """Gravity, floor, simulated laser scan(s) and reference depth for every frame, as sharded
@@ -57,9 +54,9 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
         seed=seed,
     )
     if raw_root is None:
-        if sample or scenes or executor != "process" or scheduler:
-            raise click.UsageError("--sample, --scene, --executor and --scheduler go with --raw")
-        summary = prep_nyu(mat, out, options, splits, workers)
+        if sample or scenes:
+            raise click.UsageError("--sample and --scene go with --raw")
+        summary = prep_nyu(mat, out, options, splits, workers, executor=executor, scheduler=scheduler)
     else:
         from laserline.prep.nyu_raw import NyuRawOptions, prep_nyu_raw
 
@@ -93,8 +90,9 @@ def _parse_frames(text: str | None) -> tuple[int, ...] | None:
 @click.option("--gravity", type=click.Choice(["velodyne", "oxts"]), default="velodyne", show_default=True)
 @click.option("--shard-size", type=click.IntRange(1), default=32, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
+@executor_options
 def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_halfwidth_deg, collapse, resolution_deg,
-                   sizes, gt, benchmark_dir, gravity, shard_size, workers) -> None:
+                   sizes, gt, benchmark_dir, gravity, shard_size, workers, executor, scheduler) -> None:
     """The Velodyne band at 88 +- 2 deg as the 2D scan, the whole sweep projected as ground
     truth, the exact reference depth; same record schema as prep-nyu; resumable."""
     from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti, right_camera_lines
@@ -108,6 +106,6 @@ def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_
     if split_file and (right := right_camera_lines(split_file)):
         click.echo(f"{right} split lines name the right camera ('r', image_03): left out, only image_02 is prepared")
     name = split_file.parent.name + "/" + split_file.stem if split_file else f"{date}_drive_{drive}"
-    summary = prep_kitti(base, out, chosen, options, workers, split_name=name)
+    summary = prep_kitti(base, out, chosen, options, workers, split_name=name, executor=executor, scheduler=scheduler)
     for line in summary.lines():
         click.echo(line)

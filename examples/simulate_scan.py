@@ -12,7 +12,8 @@ import numpy as np
 
 from laserline.datasets.nyu import NyuLabeled
 from laserline.geometry.scan import SENSOR_PRESETS
-from laserline.prep.nyu_sample import frame_geometry, laser_sample
+from laserline.geometry.reference import ReferenceSpec
+from laserline.prep.nyu_sample import frame_geometry
 from laserline.viz.previews import colorize_depth
 
 
@@ -21,9 +22,14 @@ def main(mat: str, index: str = "0", height_m: str = "0.8", sensor: str = "paper
     geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera)
     print(f"gravity_cam {np.round(geom.gravity.gravity_cam, 4)} ({geom.gravity.rule}), "
           f"camera {geom.floor.camera_height_m:.3f} m above the floor ({geom.floor.rule}), flags {geom.flags}")
-    sample = laser_sample(geom, frame.camera, float(height_m), SENSOR_PRESETS[sensor], np.random.default_rng(0))
-    print(f"{sample.scan.valid_count}/{len(sample.scan.ranges_m)} beams returned at {float(height_m):.2f} m")
-    cv2.imwrite("reference.png", colorize_depth(sample.reference_m, 10.0)[..., ::-1])
+    spec = ReferenceSpec(SENSOR_PRESETS[sensor])  # the paper's filter and depth limits; noise seeded by frame id
+    laser = spec.simulate_lasers(frame.depth_m, frame.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m,
+                                 frame.frame_id, (float(height_m),))[0]
+    if laser is None:
+        sys.exit(f"the laser plane at {float(height_m):.2f} m meets nothing in frame {frame.frame_id}")
+    print(f"{laser.scan.valid_count}/{len(laser.scan.ranges_m)} beams returned at {float(height_m):.2f} m")
+    if not cv2.imwrite("reference.png", colorize_depth(laser.full, 10.0)[..., ::-1]):
+        sys.exit("could not write reference.png")
 
 
 if __name__ == "__main__":

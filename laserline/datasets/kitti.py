@@ -23,12 +23,17 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import cv2
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import FrameError, InputFileError
 from ..geometry.camera import PinholeCamera
+from ..geometry.gravity import gravity_from_roll_pitch
+from ..geometry.velodyne import project_to_depth
+from ..quality import GravityRule, SkipReason
+from .frame import Frame, clean_depth
 
 __all__ = [
     "parse_calib_file",
@@ -38,6 +43,8 @@ __all__ = [
     "SplitEntry",
     "read_split_file",
     "read_velodyne_bin",
+    "KittiFrameSource",
+    "benchmark_depth_path",
 ]
 
 _NUMBER = re.compile(r"^[-+0-9.eE\s]+$")
@@ -212,3 +219,100 @@ def read_split_file(path: str | os.PathLike) -> list[SplitEntry]:
             raise InputFileError(p, f"line {n} is not '<date>/<date>_drive_NNNN_sync <frame> <l|r>': {line[:80]!r}")
         out.append(SplitEntry(m.group(1), m.group(2), int(parts[1]), parts[2]))
     return out
+
+
+def benchmark_depth_path(benchmark_dir: str | os.PathLike, date: str, drive: str, frame: int) -> Path:
+    """The official depth benchmark's map of a frame: ``<dir>/<date>_drive_<NNNN>_sync/proj_depth/
+    groundtruth/image_02/<frame>.png`` (uint16, metres = value / 256, 0 = invalid)."""
+    return (Path(benchmark_dir) / f"{date}_drive_{drive}_sync" / "proj_depth" / "groundtruth" / "image_02"
+            / f"{frame:010d}.png")
+
+
+class KittiFrameSource:
+    """KITTI raw frames (date, drive, file number) of image_02 as a FrameSource.
+
+    Each frame carries the Velodyne sweep as its laser (``laser_points`` (N, 3) in the Velodyne
+    frame, ``T_cam_laser`` = T_cam2_velo), the sweep projected into image_02 as raw depth
+    (P_rect_02 R_rect_00 Tr_velo_to_cam, nearest point per pixel), the ground truth (that
+    projection, or with ``gt="benchmark"`` the official map under ``benchmark_dir``), and the
+    gravity prior: the Velodyne's -z (``gravity="velodyne"``), corrected by the frame's OXTS roll
+    and pitch with ``gravity="oxts"``. A frame with a bad or missing file raises FrameError.
+    """
+
+    def __init__(self, base: str | os.PathLike, frames: Sequence[tuple[str, str, int]], gt: str = "velodyne",
+                 benchmark_dir: str | os.PathLike | None = None, gravity: str = "velodyne") -> None:
+        if gt not in ("velodyne", "benchmark"):
+            raise ValueError(f"gt must be velodyne or benchmark, got {gt!r}")
+        if gt == "benchmark" and not benchmark_dir:
+            raise ValueError("gt=benchmark needs benchmark_dir (the data_depth_annotated train or val folder)")
+        if gravity not in (GravityRule.VELODYNE, GravityRule.OXTS):
+            raise ValueError(f"gravity must be velodyne or oxts, got {gravity!r}")
+        self.base = str(base)
+        self.frames = [(str(d), f"{int(v):04d}", int(f)) for d, v, f in frames]
+        self.gt, self.benchmark_dir, self.gravity = gt, None if benchmark_dir is None else str(benchmark_dir), gravity
+        self._drives: dict[tuple[str, str], KittiDrive] = {}
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_drives": {}}
+
+    def frame_id(self, i: int) -> str:
+        date, drive, frame = self.frames[i]
+        return f"{date}/{drive}/{frame:010d}"
+
+    def drive_of(self, i: int) -> str:
+        date, drive, _ = self.frames[i]
+        return f"{date}_drive_{drive}"
+
+    def subset(self, indices: Sequence[int]) -> "KittiFrameSource":
+        sub = KittiFrameSource(self.base, [self.frames[int(i)] for i in indices], self.gt, self.benchmark_dir, self.gravity)
+        sub._drives = self._drives
+        return sub
+
+    def drive(self, i: int) -> KittiDrive:
+        date, drive, _ = self.frames[i]
+        if (date, drive) not in self._drives:
+            self._drives[(date, drive)] = KittiDrive(self.base, date, drive)
+        return self._drives[(date, drive)]
+
+    def frame(self, i: int) -> Frame:
+        date, drive_name, frame = self.frames[i]
+        fid = self.frame_id(i)
+        d = self.drive(i)
+        try:
+            velo = d.velo(frame)
+            rgb = d.image(frame)
+        except InputFileError as exc:
+            raise FrameError(fid, SkipReason.BAD_FILE, str(exc)) from exc
+        W, H = d.calib.image_size
+        points = velo[:, :3].astype(np.float64)
+        raw, _ = clean_depth(project_to_depth(points, d.calib.P_image02_velo, W, H))
+        if self.gt == "benchmark":
+            depth = self._benchmark_depth(fid, date, drive_name, frame, W, H)
+        else:
+            depth = raw
+        return Frame(fid, self.drive_of(i), rgb, depth, raw, d.calib.camera,
+                     gravity_prior_cam=self._gravity_cam(d, fid, frame), gravity_prior_rule=self.gravity,
+                     laser_points=points, T_cam_laser=d.calib.T_cam2_velo)
+
+    def _benchmark_depth(self, fid: str, date: str, drive: str, frame: int, W: int, H: int) -> np.ndarray:
+        p = benchmark_depth_path(self.benchmark_dir, date, drive, frame)
+        if not p.exists():
+            raise FrameError(fid, SkipReason.NO_BENCHMARK_GT, f"{p}: no official ground truth for this frame")
+        png = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if png is None or png.dtype != np.uint16 or png.shape != (H, W):
+            raise FrameError(fid, SkipReason.BAD_BENCHMARK_GT, f"{p}: expected a {W}x{H} uint16 PNG")
+        return png.astype(np.float32) / 256.0
+
+    def _gravity_cam(self, d: KittiDrive, fid: str, frame: int) -> np.ndarray:
+        """Unit gravity in camera 2: the Velodyne's -z, or with OXTS the IMU's level through calib_imu_to_velo."""
+        g_velo = np.array([0.0, 0.0, -1.0])
+        if self.gravity == GravityRule.OXTS:
+            rp = d.oxts_roll_pitch(frame)
+            if rp is None:
+                raise FrameError(fid, SkipReason.NO_OXTS, "--gravity oxts but the frame has no OXTS file")
+            g_velo = d.calib.T_velo_imu[:3, :3] @ gravity_from_roll_pitch(*rp)
+        g = d.calib.T_cam2_velo[:3, :3] @ g_velo
+        return g / np.linalg.norm(g)

@@ -11,8 +11,8 @@ The writer here produces the same layout, for the synthetic sets the tests run o
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import h5py
 import numpy as np
@@ -20,9 +20,10 @@ import scipy.io
 
 from ..errors import InputFileError
 from ..geometry.camera import NYU_COLOR_CAMERA, PinholeCamera
+from ..quality import Flag
+from .frame import Frame, clean_depth
 
 __all__ = [
-    "NyuFrame",
     "NyuLabeled",
     "read_nyu_splits",
     "write_nyu_splits",
@@ -37,29 +38,12 @@ _MATLAB_HEADER = (
 )
 
 
-@dataclass(frozen=True)
-class NyuFrame:
-    """One labeled frame: rgb (H, W, 3) uint8, depth_m (filled) and raw_depth_m (0 = missing)."""
-
-    index: int  # 0-based index into the labeled set
-    rgb: np.ndarray
-    depth_m: np.ndarray
-    raw_depth_m: np.ndarray
-    accel: np.ndarray  # (4,) accelData row
-    scene: str
-    scene_type: str
-    camera: PinholeCamera
-
-    @property
-    def frame_id(self) -> str:
-        return f"{self.index + 1:05d}"  # NYU's own 1-based numbering
-
-
 class NyuLabeled:
-    """Lazy reader of ``nyu_depth_v2_labeled.mat``: validated on open, one frame read at a time.
+    """Lazy reader of ``nyu_depth_v2_labeled.mat`` (a FrameSource): validated on open, one frame
+    read at a time. ``frame(i)`` takes a 0-based index; the frame id is NYU's own 1-based number.
 
     The HDF5 handle is opened on first use in each process, so an instance can be sent to worker
-    processes before any frame is read.
+    processes before any frame is read. ``subset(indices)`` narrows it to some frames.
     """
 
     REQUIRED = ("images", "depths")
@@ -70,6 +54,7 @@ class NyuLabeled:
         self._file: h5py.File | None = None
         self._pid: int | None = None
         self._validate()
+        self.indices = np.arange(self._n)  # the frames this source serves, in order
 
     # -- validation ---------------------------------------------------------------------------
     def _validate(self) -> None:
@@ -118,12 +103,43 @@ class NyuLabeled:
         return self._file
 
     def __len__(self) -> int:
+        return len(self.indices)
+
+    @property
+    def labeled_count(self) -> int:
+        """Frames in the whole .mat file (a subset serves fewer)."""
         return self._n
+
+    def subset(self, indices: Sequence[int]) -> "NyuLabeled":
+        """A source of frames ``indices`` of this one (no file is opened)."""
+        sub = object.__new__(NyuLabeled)
+        sub.__dict__.update(self.__getstate__())
+        sub.indices = self.indices[np.asarray(indices, dtype=np.int64)]
+        return sub
+
+    def frame_id(self, i: int) -> str:
+        return f"{int(self.indices[i]) + 1:05d}"  # NYU's own 1-based numbering
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_file"] = None
         return state
+
+    def scene(self, i: int) -> str:
+        """The scene name of frame i (e.g. "bedroom_0001"), "" where the file has none."""
+        return self._cell_string("scenes", int(self.indices[i]))
+
+    def scene_type(self, i: int) -> str:
+        return self._cell_string("sceneTypes", int(self.indices[i]))
+
+    def scene_names(self) -> list[str]:
+        """The scene of every frame of this source, in order."""
+        return [self.scene(i) for i in range(len(self))]
+
+    def accel(self, i: int) -> np.ndarray:
+        """(4,) the ``accelData`` row of frame i (NaN where the file has none)."""
+        f = self._h5()
+        return f["accelData"][:, int(self.indices[i])].astype(np.float64) if "accelData" in f else np.full(4, np.nan)
 
     def _cell_string(self, key: str, i: int) -> str:
         f = self._h5()
@@ -133,23 +149,27 @@ class NyuLabeled:
         chars = np.asarray(f[ref][()]).reshape(-1)
         return "".join(map(chr, chars.astype(np.int64)))
 
-    def frame(self, i: int) -> NyuFrame:
-        """Frame i (0-based). Raises IndexError outside 0..N-1 and InputFileError on a bad read."""
-        if not 0 <= i < self._n:
-            raise IndexError(f"{self.path}: frame index {i} outside 0..{self._n - 1}")
+    def frame(self, i: int) -> Frame:
+        """Frame i of this source. Raises IndexError outside 0..len-1 and InputFileError on a bad read.
+
+        NaN, inf and negative depths become 0 (missing), flagged ``depth_not_finite``."""
+        if not 0 <= i < len(self):
+            raise IndexError(f"{self.path}: frame index {i} outside 0..{len(self) - 1}")
+        k = int(self.indices[i])
         f = self._h5()
         try:
-            rgb = np.ascontiguousarray(f["images"][i].T)  # (H, W, 3)
-            depth = np.ascontiguousarray(f["depths"][i].T).astype(np.float32)
-            raw = np.ascontiguousarray(f["rawDepths"][i].T).astype(np.float32) if self.has_raw else depth.copy()
-            accel = f["accelData"][:, i].astype(np.float64) if "accelData" in f else np.full(4, np.nan)
+            rgb = np.ascontiguousarray(f["images"][k].T)  # (H, W, 3)
+            depth = np.ascontiguousarray(f["depths"][k].T)
+            raw = np.ascontiguousarray(f["rawDepths"][k].T) if self.has_raw else depth
         except (OSError, KeyError) as exc:
-            raise InputFileError(self.path, f"cannot read frame {i}: {exc}") from exc
+            raise InputFileError(self.path, f"cannot read frame {k}: {exc}") from exc
         if rgb.dtype != np.uint8:
             raise InputFileError(self.path, f"'images' has dtype {rgb.dtype}, expected uint8")
-        return NyuFrame(
-            i, rgb, depth, raw, accel, self._cell_string("scenes", i), self._cell_string("sceneTypes", i), self.camera
-        )
+        depth, bad = clean_depth(depth)
+        raw, bad_raw = clean_depth(raw)
+        flags = (Flag.DEPTH_NOT_FINITE,) if bad or bad_raw else ()
+        return Frame(self.frame_id(i), self.scene(i), rgb, depth, raw if self.has_raw else depth.copy(), self.camera,
+                     flags=flags)
 
     def close(self) -> None:
         if self._file is not None:

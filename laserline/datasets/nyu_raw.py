@@ -21,16 +21,18 @@ import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputFileError
-from ..geometry.camera import PinholeCamera
+from ..errors import FrameError, InputFileError
+from ..quality import Flag, SkipReason
 from ..geometry.registration import disparity_to_depth, register_depth, undistort_image
 from . import nyu_raw_params as P
+from .frame import Frame, clean_depth
 
 __all__ = [
-    "RawFile", "SyncedFrame", "RawFrame", "RawSceneError", "list_scene", "synchronise",
+    "RawFile", "SyncedFrame", "RawFrameSource", "RawSceneError", "list_scene", "synchronise",
     "read_pgm", "write_pgm", "read_ppm", "write_ppm", "read_accel_dump", "write_accel_dump",
     "accel_gravity_cam", "raw_depth_to_metres", "read_raw_files", "register_raw_frame", "load_raw_frame",
 ]
@@ -59,7 +61,7 @@ class SyncedFrame:
     depth: RawFile
     rgb: RawFile
     accel: RawFile
-    flags: tuple[str, ...] = ()
+    flags: tuple[Flag, ...] = ()
 
     @property
     def time_s(self) -> float:
@@ -122,9 +124,9 @@ def synchronise(scene_dir: str | os.PathLike, max_offset_s: float = 0.05) -> lis
         rgb, acc = files["r"][j_rgb[k]], files["a"][j_acc[k]]
         flags = []
         if abs(rgb.time_s - df.time_s) > max_offset_s:
-            flags.append("rgb_offset")
+            flags.append(Flag.RGB_OFFSET)
         if abs(acc.time_s - df.time_s) > max_offset_s:
-            flags.append("accel_offset")
+            flags.append(Flag.ACCEL_OFFSET)
         out.append(SyncedFrame(d.name, df, rgb, acc, tuple(flags)))
     return out
 
@@ -236,44 +238,6 @@ def raw_depth_to_metres(disparity: np.ndarray) -> np.ndarray:
                               P.RAW_INVALID_AT_OR_ABOVE, P.MAX_DEPTH_M)
 
 
-@dataclass
-class RawFrame:
-    """A synchronised raw frame, registered: the fields prep uses for labeled frames too."""
-
-    index: int
-    sync: SyncedFrame
-    rgb: np.ndarray  # (480, 640, 3) undistorted colour
-    depth_m: np.ndarray  # registered into the colour camera, 0 = missing
-    camera: PinholeCamera
-    accel_counts: np.ndarray  # (4,) x, y, z counts and tilt angle (deg)
-
-    @property
-    def frame_id(self) -> str:
-        return self.sync.frame_id
-
-    @property
-    def scene(self) -> str:
-        return self.sync.scene
-
-    @property
-    def flags(self) -> tuple[str, ...]:
-        return self.sync.flags
-
-    @property
-    def raw_depth_m(self) -> np.ndarray:
-        return self.depth_m  # raw frames have no filled depth
-
-    @property
-    def gravity_accel_cam(self) -> np.ndarray:
-        return accel_gravity_cam(self.accel_counts)
-
-    @property
-    def extras(self) -> dict:
-        """Per-sample columns the records add for raw frames."""
-        return {"time_s": np.float64(self.sync.time_s), "rgb_offset_s": np.float32(self.sync.rgb_offset_s),
-                "accel_offset_s": np.float32(self.sync.accel_offset_s), "accel_counts": self.accel_counts.astype(np.float32)}
-
-
 def read_raw_files(sf: SyncedFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(disparity (480, 640) uint16, distorted rgb (480, 640, 3), accelerometer (4,)) of one
     synchronised frame. InputFileError names a bad file."""
@@ -285,15 +249,43 @@ def read_raw_files(sf: SyncedFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return disparity, rgb, read_accel_dump(sf.accel.path)
 
 
-def register_raw_frame(sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np.ndarray, accel_counts: np.ndarray,
-                       index: int = 0) -> RawFrame:
-    """Disparity -> metres -> the colour camera; the colour image undistorted."""
+def register_raw_frame(sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np.ndarray, accel_counts: np.ndarray) -> Frame:
+    """Disparity -> metres -> the colour camera; the colour image undistorted; the accelerometer's
+    gravity as the frame's prior. Raw frames fill nothing: depth_m and raw_depth_m are one array."""
     cam = P.RGB_CAMERA
-    depth = register_depth(raw_depth_to_metres(disparity), P.DEPTH_CAMERA, P.DEPTH_DISTORTION, P.R_DEPTH_TO_RGB,
-                           P.T_DEPTH_TO_RGB_M, cam)
-    return RawFrame(index, sf, undistort_image(rgb_distorted, cam, P.RGB_DISTORTION), depth, cam, accel_counts)
+    depth, bad = clean_depth(register_depth(raw_depth_to_metres(disparity), P.DEPTH_CAMERA, P.DEPTH_DISTORTION,
+                                            P.R_DEPTH_TO_RGB, P.T_DEPTH_TO_RGB_M, cam))
+    extras = {"time_s": np.float64(sf.time_s), "rgb_offset_s": np.float32(sf.rgb_offset_s),
+              "accel_offset_s": np.float32(sf.accel_offset_s), "accel_counts": np.asarray(accel_counts, np.float32)}
+    flags = sf.flags + ((Flag.DEPTH_NOT_FINITE,) if bad else ())
+    return Frame(sf.frame_id, sf.scene, undistort_image(rgb_distorted, cam, P.RGB_DISTORTION), depth, depth, cam,
+                 time_s=sf.time_s, gravity_prior_cam=accel_gravity_cam(accel_counts), gravity_prior_rule="accelerometer",
+                 extras=extras, flags=flags)
 
 
-def load_raw_frame(sf: SyncedFrame, index: int = 0) -> RawFrame:
+def load_raw_frame(sf: SyncedFrame) -> Frame:
     """Read, convert and register one synchronised frame. InputFileError names a bad file."""
-    return register_raw_frame(sf, *read_raw_files(sf), index)
+    return register_raw_frame(sf, *read_raw_files(sf))
+
+
+class RawFrameSource:
+    """Synchronised raw frames as a FrameSource: each read, registered, one at a time; a bad
+    file skips its frame (FrameError ``bad_file``). Picklable (paths only)."""
+
+    def __init__(self, frames: Sequence[SyncedFrame]) -> None:
+        self.frames = list(frames)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def frame_id(self, i: int) -> str:
+        return self.frames[i].frame_id
+
+    def frame(self, i: int) -> Frame:
+        try:
+            return load_raw_frame(self.frames[i])
+        except InputFileError as exc:
+            raise FrameError(self.frames[i].frame_id, SkipReason.BAD_FILE, str(exc)) from exc
+
+    def subset(self, indices: Sequence[int]) -> "RawFrameSource":
+        return RawFrameSource([self.frames[int(i)] for i in indices])

@@ -64,7 +64,10 @@ def _vector(obj: dict, key: str, path: Path) -> np.ndarray:
 
 
 def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
-    """(scan with NaN for no return, unit gravity in the camera frame) from a scan file."""
+    """(scan with NaN for no return, gravity in the camera frame) from a scan file.
+
+    The gravity is returned as written (any non-zero length; every user normalises it, as
+    ``R_level_cam_from_gravity`` does), so a scan file written from a record replays it exactly."""
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "no such scan file")
@@ -95,4 +98,4 @@ def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
     else:
         raise InputFileError(path, "give laser_origin_level_m or laser_below_camera_m: where the laser is")
     scan = LaserScan(a0, inc, ranges, origin, float(obj.get("height_m", math.nan)), bool(obj.get("full_circle", False)))
-    return scan, gravity / np.linalg.norm(gravity)
+    return scan, gravity

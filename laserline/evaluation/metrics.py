@@ -25,6 +25,7 @@ __all__ = [
     "EvalProtocol",
     "NYU_PROTOCOL",
     "KITTI_PROTOCOL",
+    "protocol_for",
     "garg_crop",
     "eigen_crop_nyu",
     "image_metrics",
@@ -83,6 +84,11 @@ class EvalProtocol:
 
 NYU_PROTOCOL = EvalProtocol("nyu", "eigen_nyu", 1e-3, NYU_MAX_DEPTH_M)
 KITTI_PROTOCOL = EvalProtocol("kitti", "garg", 1e-3, KITTI_MAX_DEPTH_M)
+
+
+def protocol_for(dataset: str | None) -> EvalProtocol:
+    """The standard protocol of a record set's dataset: KITTI's for "kitti-raw", else NYU's."""
+    return KITTI_PROTOCOL if dataset == "kitti-raw" else NYU_PROTOCOL
 
 
 def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL,

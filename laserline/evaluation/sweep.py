@@ -13,58 +13,53 @@ set), beside the band of pixels at each height under the records' own laser (the
 from __future__ import annotations
 
 import csv
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import LaserlineError
-from ..geometry.camera import PinholeCamera
-from ..geometry.gravity import R_level_cam_from_gravity
+from ..errors import InputFileError, LaserlineError
+from ..geometry.camera import PinholeCamera, Size
+from ..geometry.gravity import up_along_rays
+from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
-from ..records.manifest import SCHEMA_VERSION, Manifest, fingerprint, write_json_atomic
+from ..records.manifest import Manifest, fingerprint, write_json_atomic
+from ..records.schema import Layer, build_manifest, column_name, pack_columns
 from ..records.writer import write_shard
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, EvalProtocol, image_metrics, mean_metrics
 
-__all__ = ["height_above_floor", "mounted_references", "make_sweep", "read_sweep", "write_sweep_csv", "write_sweep_report", "plot_sweep"]
+__all__ = ["height_above_floor", "mounted_references", "make_sweep", "read_sweep", "SweepScores", "write_sweep_csv",
+           "write_sweep_report", "plot_sweep"]
 
 
 def height_above_floor(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, camera_height_m: float) -> np.ndarray:
     """(H, W) height of each pixel's 3D point above the floor plane; NaN where depth is 0."""
     h, w = depth_m.shape
-    cam = PinholeCamera.from_matrix(K, w, h)
-    up = R_level_cam_from_gravity(np.asarray(gravity_cam, float))[2]
-    z = (cam.pixel_rays() @ up) * depth_m
+    z = up_along_rays(PinholeCamera.from_matrix(K, w, h), gravity_cam) * depth_m
     return np.where(depth_m > 0, camera_height_m + z, np.nan).astype(np.float32)
 
 
-def mounted_references(sample: dict, heights_m: list[float], sizes: list[str], sensor, median_window: int,
-                       min_depth_m: float, max_depth_m: float, rng_seed: list[int]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Reference maps with the laser mounted at each height above the floor, simulated from the
-    sample's own depth, gravity and floor as prep-nyu does: ({"<size>": (n_heights, h, w)},
-    laser_valid (n_heights,) uint8: 0 where the laser plane meets nothing, its maps 0)."""
-    from ..geometry.reference import render_reference_depth
-    from ..geometry.scan import NoReturnsError, filter_scan, simulate_scan_from_depth
-
-    depth = np.asarray(sample["depth"], np.float64)
+def mounted_references(sample: dict, spec: ReferenceSpec, heights_m: list[float], sizes: list[Size | None]
+                       ) -> tuple[dict[Size | None, np.ndarray], np.ndarray]:
+    """Reference maps with the laser mounted at each height above the floor, replayed from the
+    sample's stored depth, intrinsics, gravity, camera height and frame id through the records'
+    own ReferenceSpec - so at the records' own laser height they equal the stored reference bit
+    for bit: ({size (None = full): (n_heights, h, w)}, laser_valid (n_heights,) uint8: 0 where the
+    laser plane meets nothing, its maps 0)."""
+    depth = np.asarray(sample["depth"], np.float32)
     h, w = depth.shape
     cam = PinholeCamera.from_matrix(sample["intrinsics"], w, h)
-    R = R_level_cam_from_gravity(np.asarray(sample["gravity_cam"], float))
-    points = (cam.pixel_rays().reshape(-1, 3) @ R.T).reshape(h, w, 3) * depth[..., None]
-    cams = {size: cam.resize(*(int(v) for v in size.split("x"))) if size != "full" else cam for size in sizes}
-    maps = {size: np.zeros((len(heights_m), c.height, c.width), np.float32) for size, c in cams.items()}
+    resized = tuple(s for s in sizes if s is not None)
+    lasers = spec.simulate_lasers(depth, cam, sample["gravity_cam"], float(sample["camera_height_m"]),
+                                  str(sample["frame_id"]), tuple(heights_m), resized)
+    maps = {s: np.zeros((len(heights_m),) + ((h, w) if s is None else (s.height, s.width)), np.float32) for s in sizes}
     valid = np.zeros(len(heights_m), np.uint8)
-    for k, hm in enumerate(heights_m):
-        rng = np.random.default_rng([*rng_seed, int(round(hm * 1000))])
-        scan = simulate_scan_from_depth(points, depth > 0, float(sample["camera_height_m"]), hm, sensor, rng)
-        try:
-            filtered = filter_scan(scan, median_window)
-        except NoReturnsError:
+    for k, laser in enumerate(lasers):
+        if laser is None:
             continue
         valid[k] = 1
-        for size, c in cams.items():
-            maps[size][k] = render_reference_depth(filtered, c, R, min_depth_m, max_depth_m)
+        for s in sizes:
+            maps[s][k] = laser.full if s is None else laser.resized[s]
     return maps, valid
 
 
@@ -74,59 +69,96 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
 
     With ``mount_laser`` the overlay also holds, per sample, new reference maps with the laser at
     each height (``mounted_reference[_<size>]``, (n_heights, H, W), at every size the records
-    have, or at full resolution where they have none), simulated with the records' own sensor
-    model and filter (NYU records only: a KITTI Velodyne cannot be re-mounted after the fact)."""
+    have, or at full resolution where they have none), made by the records' own ReferenceSpec
+    (NYU records only: a KITTI Velodyne cannot be re-mounted after the fact)."""
     from tqdm import tqdm
 
     rs = RecordSet(records, verify=True)
     m = rs.manifest
     out = Path(out)
+    spec = rs.reference_spec
+    if mount_laser and (spec is None or spec.sensor is None):
+        raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
+                             f"these are {m.get('dataset')!r}")
+    sizes: list[Size | None] = [Size.parse(x) for x in m.get("sizes") or []] or [None]
     out.mkdir(parents=True, exist_ok=True)
-    mount = None
-    if mount_laser:
-        params = m.get("params", {})
-        if "sensor" not in params or m.get("dataset") == "kitti-raw":
-            raise LaserlineError(f"{records}: --mount-laser needs records simulated from depth (prep-nyu); "
-                                 f"these are {m.get('dataset')!r}")
-        from ..geometry.scan import SensorModel
-
-        mount = {"sensor": SensorModel(**params["sensor"]), "median_window": int(params.get("median_window", 5)),
-                 "min_depth_m": float(params.get("min_depth_m", 0.1)), "max_depth_m": float(params.get("max_depth_m", 10.0)),
-                 "sizes": list(m.get("sizes") or []) or ["full"], "seed": int(params.get("seed", 0))}
-    columns_by_shard: list[dict[str, list]] = [{} for _ in rs.shards]
+    columns_by_shard: list[list[dict]] = [[] for _ in rs.shards]
     for i in tqdm(range(len(rs)), desc="sweep", unit="sample", disable=not progress):
         # samples in order, so each shard's maps come in its own order
-        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m"])
-        cols = columns_by_shard[rs.locate(i)[0]]
-        hmap = height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"], float(s["camera_height_m"]))
-        cols.setdefault("height_above_floor_m", []).append(hmap)
-        if mount is not None:
-            maps, valid = mounted_references(s, heights_m, mount["sizes"], mount["sensor"], mount["median_window"],
-                                             mount["min_depth_m"], mount["max_depth_m"], [mount["seed"], i])
-            for size, stack in maps.items():
-                cols.setdefault("mounted_reference" + ("" if size == "full" else f"_{size}"), []).append(stack)
-            cols.setdefault("mounted_laser_valid", []).append(valid)
+        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
+        row = {"height_above_floor_m": height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"],
+                                                          float(s["camera_height_m"]))}
+        if mount_laser:
+            maps, valid = mounted_references(s, spec, heights_m, sizes)
+            row.update({column_name("mounted_reference", size): stack for size, stack in maps.items()})
+            row["mounted_laser_valid"] = valid
+        columns_by_shard[rs.locate(i)[0]].append(row)
     shards = []
-    for entry, cols in zip(rs.shards, columns_by_shard):
-        arrays = {k: np.stack(v) for k, v in cols.items()} if cols else {"height_above_floor_m": np.zeros((0, 1, 1), np.float32)}
-        sha = write_shard(out / entry["file"], arrays)
+    for entry, rows in zip(rs.shards, columns_by_shard):
+        sha = write_shard(out / entry["file"], pack_columns(rows))
         shards.append({"file": entry["file"], "samples": entry["samples"], "sha256": sha})
-    spec = {"heights_m": [float(h) for h in heights_m], "band_half_width_m": float(band_half_width_m), "mounted": mount is not None}
-    Manifest({
-        "schema_version": SCHEMA_VERSION, "kind": "overlay", "dataset": m.get("dataset"),
-        "split": m.get("split"), "base": {"fingerprint": m["fingerprint"], "path": str(Path(records).resolve())},
-        "fingerprint": fingerprint({"base": m["fingerprint"], **spec}), "shards": shards,
-        "samples": len(rs), "sweep": spec,
-    }).save(out)
-    write_json_atomic(out / "sweep.json", {**spec, "records": str(Path(records).resolve())})
+    sweep = {"heights_m": [float(h) for h in heights_m], "band_half_width_m": float(band_half_width_m), "mounted": bool(mount_laser)}
+    fields = {k: m.get(k) for k in ("dataset", "split", "image_size", "sizes")}
+    base = {"fingerprint": m["fingerprint"], "path": os.path.relpath(Path(records).resolve(), out.resolve())}
+    columns = sorted({c for rows in columns_by_shard for r in rows for c in r})
+    Manifest(build_manifest(Layer.SWEEP, {**fields, "sweep": sweep}, fingerprint({"base": m["fingerprint"], **sweep}),
+                            shards, columns, spec, base)).save(out)
+    write_json_atomic(out / "sweep.json", sweep)
     return out
 
 
+SWEEP_SETS = ("band", "mounted")
+
+
+class SweepScores:
+    """Metrics per height of a sweep, accumulated image by image (numpy only).
+
+    Set "band": the pixels whose ground-truth point lies within ``band_half_width_m`` of each
+    height, under the records' own laser. Set "mounted": the whole image, with the reference
+    of the laser mounted at each height; frames whose mounted laser sees nothing are left out."""
+
+    def __init__(self, heights_m: list[float], band_half_width_m: float, protocol: EvalProtocol) -> None:
+        self.heights_m, self.half_width, self.protocol = list(heights_m), float(band_half_width_m), protocol
+        self.per = {(kind, h): [] for kind in SWEEP_SETS for h in self.heights_m}
+        self.pixels = {key: 0 for key in self.per}
+
+    def _scored(self, gt: np.ndarray) -> np.ndarray:
+        p = self.protocol
+        return p.mask(*gt.shape) & (gt > p.min_depth_m) & (gt < p.max_depth_m)
+
+    def add_band(self, pred_m: np.ndarray, gt_m: np.ndarray, height_above_floor_m: np.ndarray) -> None:
+        """One image under the recorded laser: scored in the band at every height."""
+        scored = self._scored(gt_m)
+        for h in self.heights_m:
+            band = np.abs(height_above_floor_m - h) <= self.half_width
+            self.pixels["band", h] += int((band & scored).sum())  # the pixels actually scored
+            self.per["band", h].append(image_metrics(pred_m, gt_m, self.protocol, valid=band))
+
+    def add_mounted(self, k: int, pred_m: np.ndarray, gt_m: np.ndarray) -> None:
+        """One image with the laser mounted at height ``heights_m[k]``: scored on the whole image."""
+        h = self.heights_m[k]
+        self.pixels["mounted", h] += int(self._scored(gt_m).sum())
+        self.per["mounted", h].append(image_metrics(pred_m, gt_m, self.protocol))
+
+    def rows(self, model: str, sets: tuple[str, ...] = SWEEP_SETS) -> list[dict]:
+        """CSV rows: model, set, height_m, pixels and the mean metrics (NaN where nothing was scored)."""
+        out = []
+        for kind in sets:
+            for h in self.heights_m:
+                valid_rows = [r for r in self.per[kind, h] if r is not None]
+                m = mean_metrics(valid_rows) if valid_rows else {n: float("nan") for n in METRIC_NAMES}
+                out.append({"model": model, "set": kind, "height_m": h, "pixels": self.pixels[kind, h],
+                            **{n: m[n] for n in METRIC_NAMES}})
+        return out
+
+
 def read_sweep(directory: str | os.PathLike) -> tuple[RecordSet, dict]:
-    """(records with the sweep overlay, sweep spec)."""
+    """(records with the sweep overlay, sweep spec: heights_m, band_half_width_m, mounted)."""
     d = Path(directory)
-    spec = json.loads((d / "sweep.json").read_text())
-    return RecordSet(spec["records"], overlay=d), spec
+    overlay = Manifest.load(d)
+    if overlay.get("layer") != Layer.SWEEP.value:
+        raise InputFileError(d / "manifest.json", "not a sweep set (make one with laserline sweep)")
+    return RecordSet((d / overlay["base"]["path"]).resolve(), overlay=d), overlay["sweep"]
 
 
 def write_sweep_csv(path: str | os.PathLike, rows: list[dict]) -> None:

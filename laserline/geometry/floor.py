@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from ..quality import Flag, FloorRule
+
 __all__ = ["FloorEstimate", "estimate_floor", "GUPTA_FALLBACK_HEIGHT_M"]
 
 # Gupta's processDepthImage: the lowest point if it is at least 0.90 m below, else 1.30 m.
@@ -70,7 +72,7 @@ def estimate_floor(
     if camera_height_m is not None:
         if not np.isfinite(camera_height_m) or camera_height_m <= 0:
             raise ValueError(f"camera_height_m must be positive, got {camera_height_m}")
-        return FloorEstimate(float(camera_height_m), "given", 1.0, 0)
+        return FloorEstimate(float(camera_height_m), FloorRule.GIVEN, 1.0, 0)
     P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
     nz = np.asarray(normals_up, dtype=np.float64).reshape(-1)
     if len(P) != len(nz):
@@ -79,7 +81,7 @@ def estimate_floor(
     P, nz = P[finite], nz[finite]
     h = P[:, 2]
     if len(h) == 0:
-        return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, "gupta_default", 0.0, 0, ("no_valid_depth",))
+        return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, FloorRule.GUPTA_DEFAULT, 0.0, 0, (Flag.NO_FLOOR_DEPTH,))
 
     horizontal = np.abs(np.nan_to_num(nz)) > np.cos(np.radians(horizontal_deg))
     in_range = horizontal & (h < -min_drop_m) & (h > -max_drop_m)
@@ -98,9 +100,9 @@ def estimate_floor(
             # failing that the lowest point (Gupta's rule).
             weak = np.flatnonzero((smooth[:k] >= min_weak_support_px) & local_max_any[:k])
             if len(weak) == 0:
-                return _gupta_fallback(lowest, ("weak_floor",))
+                return _gupta_fallback(lowest, (Flag.WEAK_FLOOR,))
             k = weak[0]
-            flags = ("weak_floor",)
+            flags = (Flag.WEAK_FLOOR,)
         centre = 0.5 * (edges[k] + edges[k + 1])
         near = cand_pts[np.abs(cand - centre) <= 3 * bin_m]
         height = float(-np.median(near[:, 2]))
@@ -110,22 +112,22 @@ def estimate_floor(
                 height = dist
         if height < GUPTA_MIN_DROP_M:
             # A plane this close under a hand-held camera is a bed or table top, not the floor.
-            return _gupta_fallback(lowest, flags + ("floor_plane_too_high",))
+            return _gupta_fallback(lowest, flags + (Flag.FLOOR_PLANE_TOO_HIGH,))
         below = float(np.mean(h < -(height + 0.05)))  # points well under the chosen floor
         support = int(len(near))
         conf = min(1.0, support / (0.05 * len(h))) * (1.0 - min(1.0, below / 0.05))
         if below > 0.02:
-            flags += ("points_below_floor",)
-        return FloorEstimate(height, "dominant_plane", float(round(conf, 4)), support, flags)
+            flags += (Flag.POINTS_BELOW_FLOOR,)
+        return FloorEstimate(height, FloorRule.DOMINANT_PLANE, float(round(conf, 4)), support, flags)
 
-    return _gupta_fallback(lowest, ("no_floor_plane",))
+    return _gupta_fallback(lowest, (Flag.NO_FLOOR_PLANE,))
 
 
 def _gupta_fallback(lowest_m: float, flags: tuple[str, ...]) -> FloorEstimate:
     """Gupta's rule: the lowest point (2nd percentile) if at least 0.90 m down, else 1.30 m."""
     if lowest_m >= GUPTA_MIN_DROP_M:
-        return FloorEstimate(lowest_m, "lowest_point", 0.1, 0, flags)
-    return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, "gupta_default", 0.0, 0, flags + ("no_floor_in_view",))
+        return FloorEstimate(lowest_m, FloorRule.LOWEST_POINT, 0.1, 0, flags)
+    return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, FloorRule.GUPTA_DEFAULT, 0.0, 0, flags + (Flag.NO_FLOOR_IN_VIEW,))
 
 
 def refine_up_with_floor(

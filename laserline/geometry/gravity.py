@@ -11,12 +11,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..quality import Flag, GravityRule
+from .camera import PinholeCamera
+
 __all__ = [
     "gupta_gravity",
     "estimate_gravity",
     "GravityEstimate",
     "R_level_cam_from_gravity",
     "angle_between_deg",
+    "back_project_level",
+    "up_along_rays",
+    "T_level_sensor",
+    "gravity_from_roll_pitch",
 ]
 
 GUPTA_Y0 = (0.0, 1.0, 0.0)
@@ -161,7 +168,7 @@ def estimate_gravity(
     g0 = _gupta(nn, GUPTA_Y0)
     sound, support = check(g0)
     if sound:
-        return GravityEstimate(g0, "gupta", support, angle_between_deg(g0, down))
+        return GravityEstimate(g0, GravityRule.GUPTA, support, angle_between_deg(g0, down))
 
     best: tuple[float, np.ndarray] | None = None
     for pitch_deg in (-40.0, -20.0, 0.0, 20.0):
@@ -178,7 +185,7 @@ def estimate_gravity(
     if best is not None:
         g = best[1]
         _, support = check(g)
-        return GravityEstimate(g, "gupta_restart", support, angle_between_deg(g, down), ("gravity_recovered",))
+        return GravityEstimate(g, GravityRule.GUPTA_RESTART, support, angle_between_deg(g, down), (Flag.GRAVITY_RECOVERED,))
     # Under-determined (one wall, say): gravity lies in the plane perpendicular to the dominant
     # normal; take the direction there closest to the camera's own down axis.
     scatter = nn @ nn.T / nn.shape[1]
@@ -187,8 +194,8 @@ def estimate_gravity(
     if np.linalg.norm(g) > 1e-6 and angle_between_deg(g, down) <= max_tilt_deg:
         g = g / np.linalg.norm(g)
         par, perp = _support(nn, g)
-        return GravityEstimate(g, "prior_in_wall_plane", par + perp, angle_between_deg(g, down), ("gravity_unreliable",))
-    return GravityEstimate(g0, "gupta_unchecked", support, angle_between_deg(g0, down), ("gravity_unreliable",))
+        return GravityEstimate(g, GravityRule.PRIOR_IN_WALL_PLANE, par + perp, angle_between_deg(g, down), (Flag.GRAVITY_UNRELIABLE,))
+    return GravityEstimate(g0, GravityRule.GUPTA_UNCHECKED, support, angle_between_deg(g0, down), (Flag.GRAVITY_UNRELIABLE,))
 
 
 def R_level_cam_from_gravity(gravity_cam: np.ndarray) -> np.ndarray:
@@ -202,3 +209,35 @@ def R_level_cam_from_gravity(gravity_cam: np.ndarray) -> np.ndarray:
     x = forward / np.linalg.norm(forward)
     y = np.cross(up, x)
     return np.stack([x, y, up])
+
+
+def back_project_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: np.ndarray) -> np.ndarray:
+    """depth (H, W) metres (0 = missing) -> points (H, W, 3) metres in the level frame.
+
+    Missing pixels come out at the origin (depth 0); callers mask them with ``depth_m > 0``."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
+    rays = camera.pixel_rays().reshape(-1, 3)
+    return (rays @ np.asarray(R_level_cam, np.float64).T).reshape(depth.shape + (3,)) * depth[..., None]
+
+
+def up_along_rays(camera: PinholeCamera, gravity_cam: np.ndarray) -> np.ndarray:
+    """(H, W) level-frame height gained per metre of camera depth along each pixel's ray."""
+    up = R_level_cam_from_gravity(np.asarray(gravity_cam, np.float64))[2]
+    return camera.pixel_rays() @ up
+
+
+def T_level_sensor(R_level_cam: np.ndarray, T_cam_sensor: np.ndarray) -> np.ndarray:
+    """(4, 4) sensor coordinates -> level frame: the level rotation after ``T_cam_sensor`` (4, 4)."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R_level_cam, np.float64)
+    return T @ np.asarray(T_cam_sensor, np.float64)
+
+
+def gravity_from_roll_pitch(roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """(3,) unit gravity (down) in a body frame (x forward, y left, z up; REP 103) whose roll and
+    pitch against the local level are given (OXTS convention: R_world_body = R_y(pitch) R_x(roll))."""
+    cr, sr, cp, sp = np.cos(roll_rad), np.sin(roll_rad), np.cos(pitch_rad), np.sin(pitch_rad)
+    R_world_body = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return R_world_body.T @ np.array([0.0, 0.0, -1.0])

@@ -8,12 +8,143 @@ form per pixel. Beyond the scan's angular span the nearest edge beam's range is 
 
 from __future__ import annotations
 
+import hashlib
+from dataclasses import asdict, dataclass, field, replace
+
 import numpy as np
 
-from .camera import PinholeCamera
-from .scan import LaserScan
+from .camera import PinholeCamera, Size
+from .scan import LaserScan, SensorModel, filter_scan, simulate_scan_from_depth
 
-__all__ = ["render_reference_depth"]
+__all__ = ["render_reference_depth", "ReferenceSpec", "ReferenceMaps", "as_float32_exact"]
+
+
+def as_float32_exact(scan: LaserScan) -> LaserScan:
+    """The scan with ranges and origin rounded to float32, as the records store them.
+
+    Every reference is made from the stored (float32) scan, so that anyone who reads a record
+    back (sweeps, predict from a scan file) makes the same reference bit for bit."""
+    return replace(scan, ranges_m=np.asarray(scan.ranges_m, np.float32).astype(np.float64),
+                   origin_level=np.asarray(scan.origin_level, np.float32).astype(np.float64))
+
+
+@dataclass(frozen=True)
+class ReferenceMaps:
+    """One laser's part of a sample: the raw scan (NaN = no return), the filtered scan, and the
+    reference depth (H, W) float32 metres at full resolution and at each requested size."""
+
+    scan: LaserScan
+    scan_filtered: LaserScan
+    full: np.ndarray
+    resized: dict[Size, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """The one recipe scan -> filtered scan -> reference maps (DESIGN.md section 1).
+
+    sensor: the simulated laser's model (NYU), or None where the scan is a real laser's (KITTI,
+    robot bags). median_window: the median filter along the beams (odd). min_depth_m,
+    max_depth_m: the reference is clipped to them. seed: with the frame id and the laser height,
+    the seed of the sensor's noise (``noise_rng``), so a frame's scan at a height is one draw
+    wherever it is simulated. The spec is written into every manifest and checkpoint
+    (``to_dict``) and replayed from there (``from_dict``).
+    """
+
+    sensor: SensorModel | None = None
+    median_window: int = 5
+    min_depth_m: float = 0.1
+    max_depth_m: float = 10.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if int(self.median_window) != self.median_window or self.median_window < 1 or self.median_window % 2 == 0:
+            raise ValueError(f"median_window must be an odd whole number >= 1, got {self.median_window}")
+        if not (np.isfinite(self.min_depth_m) and np.isfinite(self.max_depth_m) and 0 < self.min_depth_m < self.max_depth_m):
+            raise ValueError(f"depth limits must satisfy 0 < min < max, got {self.min_depth_m}..{self.max_depth_m} m")
+
+    # -- the recipe ---------------------------------------------------------------------------
+    def noise_rng(self, frame_id: str, height_m: float) -> np.random.Generator:
+        """The sensor noise's generator for one frame at one laser height: seeded by (seed,
+        the frame id's sha256, the height in millimetres)."""
+        frame_key = int.from_bytes(hashlib.sha256(str(frame_id).encode()).digest()[:8], "little")
+        return np.random.default_rng([int(self.seed), frame_key, int(round(float(height_m) * 1000))])
+
+    def simulate(self, points_level: np.ndarray, valid: np.ndarray, camera_height_m: float, height_m: float,
+                 frame_id: str) -> LaserScan:
+        """The simulated laser at ``height_m`` above the floor (see scan.simulate_scan_from_depth),
+        with this spec's sensor and noise draw, rounded as the records store it."""
+        if self.sensor is None:
+            raise ValueError("this reference spec is for a real laser's scans (sensor None): nothing to simulate")
+        scan = simulate_scan_from_depth(points_level, valid, camera_height_m, height_m, self.sensor,
+                                        self.noise_rng(frame_id, height_m))
+        return as_float32_exact(scan)
+
+    def make(self, scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray,
+             sizes: tuple[Size, ...] = ()) -> ReferenceMaps:
+        """Filter ``scan`` (median + interpolation) and render the reference at the camera's own
+        size and at each of ``sizes``. Raises scan.NoReturnsError when the scan has no return."""
+        stored = as_float32_exact(scan)
+        filtered = filter_scan(stored, self.median_window)
+        full = self.render(filtered, camera, R_level_cam)
+        resized = {size: self.render(filtered, camera.resize(size), R_level_cam) for size in sizes}
+        return ReferenceMaps(stored, filtered, full, resized)
+
+    def simulate_lasers(self, depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray,
+                        camera_height_m: float, frame_id: str, heights_m: tuple[float, ...],
+                        sizes: tuple[Size, ...] = (), timings_s: dict | None = None) -> list[ReferenceMaps | None]:
+        """The simulated laser at each height above the floor, filtered and rendered: one
+        ReferenceMaps per height, None where its plane meets nothing.
+
+        A function of what the records store: depth (float32), K, gravity and camera height
+        are taken as float32, as stored, so prep, ``sweep --mount-laser`` and anyone replaying a
+        record get the same maps bit for bit. Points without depth (0) are left out. With
+        ``timings_s``, the seconds spent are added to its "scan" and "render" entries."""
+        import time
+
+        from .gravity import R_level_cam_from_gravity, back_project_level
+        from .scan import NoReturnsError
+
+        depth = np.asarray(depth_m, np.float32)
+        cam = camera.as_float32()
+        R = R_level_cam_from_gravity(np.asarray(gravity_cam, np.float32).astype(np.float64))
+        height = float(np.float32(camera_height_m))
+        points = back_project_level(depth, cam, R)
+        out: list[ReferenceMaps | None] = []
+        spent = {"scan": 0.0, "render": 0.0}
+        for h in heights_m:
+            t0 = time.perf_counter()
+            scan = self.simulate(points, depth > 0, height, float(h), frame_id)
+            t1 = time.perf_counter()
+            try:
+                out.append(self.make(scan, cam, R, sizes))
+            except NoReturnsError:
+                out.append(None)
+            spent["scan"] += t1 - t0
+            spent["render"] += time.perf_counter() - t1
+        if timings_s is not None:
+            for k, v in spent.items():
+                timings_s[k] = timings_s.get(k, 0.0) + v
+        return out
+
+    def render(self, scan_filtered: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray) -> np.ndarray:
+        """(H, W) float32 reference of an already filtered scan, clipped to the spec's limits."""
+        return render_reference_depth(scan_filtered, camera, R_level_cam, self.min_depth_m, self.max_depth_m)
+
+    # -- where it is written ------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sensor"] = None if self.sensor is None else asdict(self.sensor)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ReferenceSpec":
+        """The spec a manifest or checkpoint holds; ValueError naming what is wrong."""
+        try:
+            sensor = None if d.get("sensor") is None else SensorModel(**d["sensor"])
+            return cls(sensor, int(d["median_window"]), float(d["min_depth_m"]), float(d["max_depth_m"]), int(d["seed"]))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a reference spec ({exc}): {d!r}") from exc
 
 
 def render_reference_depth(
@@ -75,8 +206,7 @@ def render_reference_depth(
 def _level_rays_xy(camera: PinholeCamera, R: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """(H, W) level-frame x and y of each pixel's ray (camera z = 1): linear in the pixel's
     x = (u - cx)/fx and y = (v - cy)/fy, so two broadcasts instead of a matrix product each."""
-    x = (np.arange(camera.width) - camera.cx) / camera.fx
-    y = (np.arange(camera.height) - camera.cy) / camera.fy
+    x, y = camera.normalized_coordinates()
     dx = (R[0, 0] * x).astype(dtype)[None, :] + (R[0, 1] * y + R[0, 2]).astype(dtype)[:, None]
     dy = (R[1, 0] * x).astype(dtype)[None, :] + (R[1, 1] * y + R[1, 2]).astype(dtype)[:, None]
     return dx, dy

@@ -27,14 +27,11 @@ def disparity_to_depth(raw: np.ndarray, param1: float, param2: float, min_valid:
     return np.minimum(depth, max_depth_m).astype(np.float32)
 
 
-def _camera_matrix(camera: PinholeCamera) -> np.ndarray:
-    return np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
-
-
 @lru_cache(maxsize=8)
 def _rays_cached(camera: PinholeCamera, distortion: tuple[float, ...]) -> np.ndarray:
-    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
-    xd = np.stack([(u.ravel() - camera.cx) / camera.fx, (v.ravel() - camera.cy) / camera.fy], axis=-1)
+    x, y = camera.normalized_coordinates()
+    xd = np.stack([np.broadcast_to(x[None, :], (camera.height, camera.width)).ravel(),
+                   np.broadcast_to(y[:, None], (camera.height, camera.width)).ravel()], axis=-1)
     k1, k2, p1, p2, k3 = distortion[:5]
     xy = xd.copy()
     for _ in range(100):  # the fixed point x = (x_d - tangential(x)) / radial(x), as OpenCV iterates it
@@ -101,7 +98,7 @@ def register_depth(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_disto
 
 @lru_cache(maxsize=8)
 def _undistort_maps(camera: PinholeCamera, distortion: tuple[float, ...]):
-    K = _camera_matrix(camera)
+    K = camera.K
     return cv2.initUndistortRectifyMap(K, np.asarray(distortion), None, K, (camera.width, camera.height), cv2.CV_32FC1)
 
 

@@ -21,6 +21,7 @@ __all__ = [
     "LaserScan",
     "NoReturnsError",
     "beam_angles",
+    "full_circle_bearings",
     "plane_crossings",
     "scan_from_segments",
     "simulate_scan_from_depth",
@@ -72,13 +73,20 @@ SENSOR_PRESETS: dict[str, SensorModel] = {
 
 def beam_angles(sensor: SensorModel) -> tuple[float, float, int]:
     """(angle_min_rad, angle_increment_rad, beam_count) for a sensor centred on +x."""
-    inc = np.radians(sensor.resolution_deg)
     if sensor.full_circle:
-        count = int(round(2 * np.pi / inc))
-        inc = 2 * np.pi / count
-        return -np.pi, inc, count
+        return full_circle_bearings(sensor.resolution_deg)
+    inc = np.radians(sensor.resolution_deg)
     count = int(np.floor(np.radians(sensor.fov_deg) / inc + 1e-9)) + 1
     return -0.5 * inc * (count - 1), inc, count
+
+
+def full_circle_bearings(resolution_deg: float) -> tuple[float, float, int]:
+    """(angle_min_rad = -pi, angle_increment_rad, count) of a full-circle bearing grid whose
+    increment is the nearest to ``resolution_deg`` that divides the circle evenly."""
+    if not resolution_deg > 0:
+        raise ValueError(f"resolution_deg must be positive, got {resolution_deg}")
+    count = int(round(360.0 / resolution_deg))
+    return -np.pi, 2 * np.pi / count, count
 
 
 @dataclass(frozen=True)

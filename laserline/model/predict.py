@@ -13,13 +13,12 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import InputFileError, LaserlineError
-from ..geometry.camera import PinholeCamera
+from ..geometry.camera import PinholeCamera, Size, resize_image
 from ..geometry.gravity import R_level_cam_from_gravity
-from ..geometry.reference import render_reference_depth
-from ..geometry.scan import NoReturnsError, filter_scan
+from ..geometry.scan import NoReturnsError
 from ..records import RecordSet
 from .data import RecordsDataset, to_tensors
-from .train import check_records_match, load_checkpoint
+from .train import check_records_match, checkpoint_reference_spec, load_checkpoint
 
 __all__ = ["median_refine", "predict_depth", "predict_records", "predict_image", "write_depth_png", "parse_intrinsics"]
 
@@ -98,13 +97,13 @@ def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
 def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_file: str | os.PathLike,
                   intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
                   device: str = "cpu") -> Path:
-    """One image plus its laser scan: the reference is made as the records' was (median filter,
-    interpolation, extrusion along gravity, rendered at the checkpoint's input size), the depth
+    """One image plus its laser scan: the reference is made by the training records' own
+    ReferenceSpec (median filter, interpolation, extrusion along gravity, clipping, rendered at
+    the checkpoint's input size; equal to a record's reference for that record's scan), the depth
     predicted and written at the image's resolution to ``out`` (a .png path or a folder)."""
     import cv2
 
     from ..datasets.scan_file import read_scan_file
-    from ..prep.nyu_sample import resize_image
 
     bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
     if bgr is None:
@@ -116,16 +115,14 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_
         raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
     scan, gravity_cam = read_scan_file(scan_file)
     net, meta = load_checkpoint(checkpoint, device)
-    ref_params = {"median_window": 5, "min_depth_m": 0.1, "max_depth_m": 10.0, **meta.get("reference_params", {})}
+    spec = checkpoint_reference_spec(meta)
+    size = meta.get("records_expect", {}).get("size")
+    in_size = Size.parse(size) if size else Size(w, h)
     try:
-        filtered = filter_scan(scan, int(ref_params["median_window"]))
+        reference = spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (in_size,)).resized[in_size]
     except NoReturnsError as exc:
         raise InputFileError(scan_file, f"no reference can be made: {exc}") from exc
-    size = meta.get("records_expect", {}).get("size")
-    in_w, in_h = (int(v) for v in size.split("x")) if size else (w, h)
-    reference = render_reference_depth(filtered, camera.resize(in_w, in_h), R_level_cam_from_gravity(gravity_cam),
-                                       float(ref_params["min_depth_m"]), float(ref_params["max_depth_m"]))
-    rgb_in = resize_image(np.ascontiguousarray(rgb), in_w, in_h) if (in_w, in_h) != (w, h) else rgb
+    rgb_in = resize_image(rgb, in_size) if in_size != Size(w, h) else rgb
     with torch.no_grad():
         depth = predict_depth(net, to_tensors(rgb_in, reference), (h, w), refine, device)
     out = Path(out)

@@ -13,12 +13,14 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader, Subset
 
 from ..errors import LaserlineError
+from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
 from .data import IMAGENET_MEAN, IMAGENET_STD, Augmentation, RecordsDataset
 from .losses import laserline_loss
 from .network import LaserlineNet, NetConfig
 
-__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "learning_rate", "train", "load_checkpoint", "check_records_match", "iterations_for_epochs"]
+__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "learning_rate", "train", "load_checkpoint", "check_records_match", "iterations_for_epochs",
+           "checkpoint_reference_spec"]
 
 LR_SCHEDULES = ("constant", "poly", "step")
 
@@ -89,10 +91,21 @@ def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool 
         raise LaserlineError(f"{records.directory}: does not match the checkpoint: " + "; ".join(problems))
 
 
-def _reference_params(directories) -> dict:
-    """How the training records made their reference maps, so predict can make the same."""
-    p = RecordSet(directories[0]).manifest.get("params", {})
-    return {k: p[k] for k in ("median_window", "min_depth_m", "max_depth_m") if k in p}
+def _reference_spec(directories) -> dict | None:
+    """How the training records made their reference maps (their ReferenceSpec), so predict and
+    sweeps can make the same; the records must agree on it."""
+    specs = [RecordSet(d).manifest.get("reference") for d in directories]
+    if any(sp != specs[0] for sp in specs[1:]):
+        raise LaserlineError(f"{directories[0]} and the other training records made their references differently")
+    return specs[0]
+
+
+def checkpoint_reference_spec(meta: dict) -> ReferenceSpec:
+    """The ReferenceSpec a checkpoint's training records used; LaserlineError for a checkpoint without one."""
+    d = meta.get("reference_spec")
+    if d is None:
+        raise LaserlineError("the checkpoint does not say how its references were made (trained before schema 2): train it again")
+    return ReferenceSpec.from_dict(d)
 
 
 def _records_hashes(directories) -> list[str]:
@@ -136,7 +149,7 @@ def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, devic
 def _records_meta(records: list[str], size: str | None) -> dict:
     """What a checkpoint records about its training records (read once per run)."""
     return {"records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
-            "records_expect": _expectations(records, size), "reference_params": _reference_params(records)}
+            "records_expect": _expectations(records, size), "reference_spec": _reference_spec(records)}
 
 
 def _checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records) -> dict:

@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.nyu import NyuLabeled, read_nyu_splits
-from ..datasets.nyu_raw import RawFrame, RawSceneError, SyncedFrame, load_raw_frame, synchronise
+from ..datasets.nyu_raw import RawFrameSource, RawSceneError, SyncedFrame, synchronise
 from ..errors import InputFileError, LaserlineError
-from .nyu import NyuPrepOptions, PrepSummary, _prep_shard, _size_name, overlay_dir_name
-from .shards import run_shard_job
+from .job import PrepSummary, plan_shards, run_prep
+from .nyu import NyuPrepOptions, nyu_manifest_fields, nyu_overlays
 
-__all__ = ["NyuRawOptions", "RawFrameSource", "scenes_of_split", "sample_evenly_in_time", "plan_raw_frames", "prep_nyu_raw"]
+__all__ = ["NyuRawOptions", "scenes_of_split", "sample_evenly_in_time", "plan_raw_frames", "prep_nyu_raw"]
 
 
 @dataclass(frozen=True)
@@ -42,29 +42,11 @@ class NyuRawOptions:
     scenes: tuple[str, ...] | None = None  # only these scenes (names), within the split
 
 
-class RawFrameSource:
-    """Planned frames ``start``, ``start + 1``, ... of a job, read and registered one at a time
-    (picklable, paths only: each shard task carries just its own frames)."""
-
-    def __init__(self, frames: list[SyncedFrame], start: int = 0) -> None:
-        self.frames = frames
-        self.start = start
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def frame_id(self, i: int) -> str:
-        return self.frames[i - self.start].frame_id
-
-    def frame(self, i: int) -> RawFrame:
-        return load_raw_frame(self.frames[i - self.start], i)
-
-
 def scenes_of_split(labeled_mat: str | os.PathLike, splits_path: str | os.PathLike | None, split: str) -> set[str]:
     """Names of the scenes whose labeled frames are in ``split`` (all scenes for "all")."""
     reader = NyuLabeled(labeled_mat)
     n = len(reader)
-    names = [reader._cell_string("scenes", i) for i in range(n)]
+    names = reader.scene_names()
     if not any(names):
         raise InputFileError(labeled_mat, "has no 'scenes' cell array: cannot tell which raw scene is in which split")
     if split == "all":
@@ -138,33 +120,14 @@ def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, ou
     scene_names = scenes_of_split(labeled_mat, splits_path, options.split)
     frames, skipped_scenes, not_in_split = plan_raw_frames(raw_root, scene_names, raw, options.seed)
     n = len(frames)
-    chunks = [list(range(i, min(i + options.shard_size, n))) for i in range(0, n, options.shard_size)]
-    tasks = [{"reader": RawFrameSource(frames[c[0] : c[-1] + 1], c[0]), "options": options, "out": str(out), "shard": k, "indices": c, "skip_bad_files": True,
-              "accel_disagree_deg": raw.accel_disagree_deg} for k, c in enumerate(chunks)]
-    params = {**asdict(options), "raw": asdict(raw)}
+    params = {**options.params(), "raw": asdict(raw)}
     listing = "\n".join(f"{f.frame_id} {f.rgb.path.name} {f.accel.path.name}" for f in frames)
-    fields = {
-        "dataset": "nyu-raw",
-        "split": options.split,
-        "image_size": [640, 480],
-        "sizes": [_size_name(w, h) for w, h in options.sizes],
-        "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
-        "params": params,
-        "source": {"frames_sha256": hashlib.sha256(listing.encode()).hexdigest(), "frames": n,
-                   "raw_root": str(Path(raw_root).resolve())},
-        "laser_height_m": options.heights_m[0],
-        "frames_requested": n,
-        "scenes": sorted({f.scene for f in frames}),
-        "skipped_scenes": skipped_scenes,
-        "folders_not_in_split": len(not_in_split),
-    }
-    overlays = {overlay_dir_name(h): {"laser_height_m": h} for h in options.heights_m[1:]}
-    manifest, stats = run_shard_job(out, tasks, _prep_shard, fields, overlays, workers, progress, [len(c) for c in chunks],
-                                    executor=executor, scheduler=scheduler)
-    skipped = [s for e in manifest["shards"] for s in e.get("skipped", [])]
-    flagged: dict[str, int] = {}
-    for e in manifest["shards"]:
-        for f in e.get("flagged", []):
-            flagged[f] = flagged.get(f, 0) + 1
-    return PrepSummary(Path(out), n, manifest["samples"], skipped, flagged, stats["reused_shards"], stats["wall_s"],
-                       stats["timings_s"], skipped_scenes)
+    source = {"frames_sha256": hashlib.sha256(listing.encode()).hexdigest(), "frames": n,
+              "raw_root": str(Path(raw_root).resolve())}
+    fields = {**nyu_manifest_fields("nyu-raw", options, [640, 480], params, source, n),
+              "scenes": sorted({f.scene for f in frames}), "skipped_scenes": skipped_scenes,
+              "folders_not_in_split": len(not_in_split)}
+    manifest, stats = run_prep(out, RawFrameSource(frames), plan_shards(n, options.shard_size),
+                               options.sample_maker(raw.accel_disagree_deg), fields, nyu_overlays(options), workers,
+                               progress, executor, scheduler)
+    return PrepSummary.from_run(out, n, manifest, stats, skipped_scenes)

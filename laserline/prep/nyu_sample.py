@@ -1,48 +1,48 @@
-"""One NYU frame -> one sample: gravity, floor, laser scans and reference depth maps."""
+"""The sample maker of depth-camera frames (NYU labeled and raw): gravity, floor, simulated
+laser scans at each height and their reference maps.
+
+``frame_geometry`` is what the laser does not change: Gupta normals, checked gravity (refined
+by the floor plane where there is one), the floor and the camera height. ``NyuSampleMaker``
+adds the lasers through the job's ReferenceSpec, and for frames with an accelerometer its
+gravity beside Gupta's with the angle between them.
+"""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
 
-from ..geometry.camera import PinholeCamera
+from ..datasets.frame import Frame
+from ..errors import FrameError
+from ..geometry.camera import PinholeCamera, Size
 from ..geometry.floor import FloorEstimate, estimate_floor, refine_up_with_floor
-from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, estimate_gravity
+from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, angle_between_deg, back_project_level, estimate_gravity
 from ..geometry.normals import gupta_normals
-from ..geometry.reference import render_reference_depth
-from ..geometry.scan import LaserScan, SensorModel, filter_scan, simulate_scan_from_depth
+from ..geometry.reference import ReferenceSpec
+from ..geometry.scan import beam_angles
+from ..quality import FLOOR_PLANE_SUFFIX, Flag, FloorRule, SkipReason
+from ..records.schema import LaserPart, Sample
+from .job import Timings
 
-__all__ = ["FrameGeometry", "LaserSample", "frame_geometry", "laser_sample", "resize_image", "resize_depth"]
+__all__ = ["FrameGeometry", "frame_geometry", "NyuSampleMaker"]
+
+MIN_DEPTH_COVERAGE = 0.01  # frames with depth on fewer pixels are skipped
 
 
 @dataclass
 class FrameGeometry:
-    """What the laser does not change: gravity, level frame, floor, and the level-frame points."""
+    """What the laser does not change: gravity, the level frame (p_level = R_level_cam p_cam), the floor."""
 
     gravity: GravityEstimate
     R_level_cam: np.ndarray
     floor: FloorEstimate
-    points_level: np.ndarray  # (H, W, 3)
-    valid: np.ndarray  # (H, W) bool: depth available for the scan simulation
     timings_s: dict = field(default_factory=dict)
 
     @property
     def flags(self) -> tuple[str, ...]:
         return self.gravity.flags + self.floor.flags
-
-
-@dataclass
-class LaserSample:
-    """The laser-dependent part of a sample at one height."""
-
-    height_m: float
-    scan: LaserScan  # raw simulated scan (NaN = no return)
-    scan_filtered: LaserScan
-    reference_m: np.ndarray  # (H, W) float32 at the frame's resolution
-    timings_s: dict = field(default_factory=dict)
 
 
 def frame_geometry(
@@ -64,57 +64,80 @@ def frame_geometry(
     t1 = time.perf_counter()
     gravity = estimate_gravity(normals)
     t2 = time.perf_counter()
-    depth = np.asarray(depth_m, dtype=np.float64)
     valid_raw = ~missing
-    rays = camera.pixel_rays().reshape(-1, 3)
     R = R_level_cam_from_gravity(gravity.gravity_cam)
-    points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
-    valid_points = points_level[valid_raw]
+    valid_points = back_project_level(depth_m, camera, R)[valid_raw]
     normals_up = normals[valid_raw] @ R[2]
     floor = estimate_floor(valid_points, normals_up, camera_height_m)
-    if refine_with_floor and floor.rule == "dominant_plane":
+    if refine_with_floor and floor.rule == FloorRule.DOMINANT_PLANE:
         refined = refine_up_with_floor(valid_points, normals_up, floor.camera_height_m)
         if refined is not None:
             up_level, height, _ = refined
             g_floor = -(R.T @ up_level)
-            gravity = replace(gravity, gravity_cam=g_floor, rule=gravity.rule + "+floor_plane", gupta_gravity_cam=gravity.gravity_cam)
+            gravity = replace(gravity, gravity_cam=g_floor, rule=gravity.rule + FLOOR_PLANE_SUFFIX,
+                              gupta_gravity_cam=gravity.gravity_cam)
             R = R_level_cam_from_gravity(g_floor)
-            points_level = (rays @ R.T).reshape(depth.shape + (3,)) * depth[..., None]
             floor = replace(floor, camera_height_m=height)
     t3 = time.perf_counter()
-    return FrameGeometry(
-        gravity, R, floor, points_level, depth > 0, {"normals": t1 - t0, "gravity": t2 - t1, "floor": t3 - t2}
-    )
+    return FrameGeometry(gravity, R, floor, {"normals": t1 - t0, "gravity": t2 - t1, "floor": t3 - t2})
 
 
-def laser_sample(
-    geom: FrameGeometry,
-    camera: PinholeCamera,
-    height_m: float,
-    sensor: SensorModel,
-    rng: np.random.Generator,
-    median_window: int = 5,
-    min_depth_m: float = 0.1,
-    max_depth_m: float = 10.0,
-) -> LaserSample:
-    """Simulate the scan at height_m above the floor, filter it, render the reference depth.
-
-    Raises NoReturnsError when the laser plane meets nothing. ``timings_s`` gets "scan" and
-    "render" added (seconds)."""
-    t0 = time.perf_counter()
-    scan = simulate_scan_from_depth(geom.points_level, geom.valid, geom.floor.camera_height_m, height_m, sensor, rng)
-    filtered = filter_scan(scan, median_window)
-    t1 = time.perf_counter()
-    ref = render_reference_depth(filtered, camera, geom.R_level_cam, min_depth_m, max_depth_m)
-    t2 = time.perf_counter()
-    return LaserSample(height_m, scan, filtered, ref, {"scan": t1 - t0, "render": t2 - t1})
 
 
-def resize_image(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Area-averaged resize of an (H, W, 3) uint8 image."""
-    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+@dataclass(frozen=True)
+class NyuSampleMaker:
+    """Frame -> Sample for depth-camera frames: frame_geometry, then the simulated laser at each
+    of ``heights_m`` through ``spec`` (the first height in the base set). A frame whose first
+    laser meets nothing is skipped; a further height with no return keeps the sample with an
+    empty laser. Frames with a gravity prior (NYU raw's accelerometer) also store that prior and
+    its angle to the chosen gravity, flagged ``accel_disagrees`` over ``accel_disagree_deg``."""
+
+    spec: ReferenceSpec
+    heights_m: tuple[float, ...] = (0.8,)
+    sizes: tuple[Size, ...] = ()
+    camera_height_m: float | None = None
+    normal_radius: int = 10
+    accel_disagree_deg: float = 5.0
+
+    def scan_angles(self) -> np.ndarray:
+        a0, inc, n = beam_angles(self.spec.sensor)
+        return (a0 + inc * np.arange(n)).astype(np.float32)
+
+    def __call__(self, frame: Frame, timings: Timings) -> Sample:
+        if np.mean(frame.depth_m > 0) < MIN_DEPTH_COVERAGE:
+            raise FrameError(frame.frame_id, SkipReason.NO_VALID_DEPTH, f"less than {MIN_DEPTH_COVERAGE:.0%} of the pixels have depth")
+        geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera, self.camera_height_m, self.normal_radius)
+        timings.add(geom.timings_s)
+        gravity = geom.gravity.gravity_cam.astype(np.float32)
+        height = np.float32(geom.floor.camera_height_m)
+        maps = self.spec.simulate_lasers(frame.depth_m, frame.camera, gravity, height, frame.frame_id, self.heights_m,
+                                         self.sizes, timings)
+        if maps[0] is None:
+            raise FrameError(frame.frame_id, SkipReason.NO_SCAN_RETURNS,
+                             f"laser at {self.heights_m[0]:.2f} m: its plane meets no surface in range")
+        beams = len(self.scan_angles())
+        lasers = tuple(LaserPart(h, np.array([0.0, 0.0, h - height], np.float32), beams, m) for h, m in zip(self.heights_m, maps))
+        flags = list(geom.flags) + list(frame.flags)
+        extras = dict(frame.extras)
+        if frame.gravity_prior_cam is not None:
+            prior = np.asarray(frame.gravity_prior_cam, np.float64)
+            angle = angle_between_deg(prior, gravity) if np.isfinite(prior).all() else float("nan")
+            if not angle <= self.accel_disagree_deg:
+                flags.append(Flag.ACCEL_DISAGREES)
+            extras["gravity_accel_cam"] = prior
+            extras["gravity_accel_angle_deg"] = angle
+        return Sample(frame.frame_id, frame.scene, frame.rgb, frame.depth_m, frame.raw_depth_m, frame.camera.as_float32(),
+                      gravity, float(height), _quality(geom, flags), lasers, extras)
 
 
-def resize_depth(depth: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Nearest-neighbour resize of a depth map, so 0 (missing) never blends into valid depth."""
-    return cv2.resize(np.asarray(depth, np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
+def _quality(geom: FrameGeometry, flags: list) -> dict:
+    g, f = geom.gravity, geom.floor
+    return {
+        "gravity_rule": str(g.rule),
+        "gravity_support": round(float(g.support), 4),
+        "gupta_gravity_cam": None if g.gupta_gravity_cam is None else [round(float(v), 6) for v in g.gupta_gravity_cam],
+        "floor_rule": str(f.rule),
+        "floor_confidence": round(float(f.confidence), 4),
+        "floor_support_px": int(f.support_px),
+        "flags": [str(x) for x in flags],
+    }

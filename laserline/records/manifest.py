@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputFileError
+from .schema import SCHEMA_VERSION
 
 __all__ = ["Manifest", "MANIFEST_NAME", "PARTIAL_NAME", "SCHEMA_VERSION", "file_sha256", "fingerprint", "write_json_atomic"]
 
 MANIFEST_NAME = "manifest.json"
 PARTIAL_NAME = "manifest.partial.json"  # progress of an unfinished run: the shards already done
-SCHEMA_VERSION = 1
 
 
 def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -32,9 +32,9 @@ def fingerprint(obj: Any) -> str:
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=True)
+        json.dump(obj, fh, indent=2, sort_keys=True, allow_nan=False)
         fh.write("\n")
         fh.flush()
         os.fsync(fh.fileno())
@@ -44,10 +44,11 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
 class Manifest(dict):
     """A manifest is a plain dict (see DESIGN §5) with helpers to load, save and check it.
 
-    Keys: schema_version, kind ("base" | "overlay"), dataset, split, image_size [W, H], sizes
-    (resized copies, "WxH"), params (every option that shaped the data), source, fingerprint
-    (of params + source: what identifies the job), laserline_version, shards [{file, samples,
-    sha256, skipped}], samples, and for overlays base {fingerprint, path}.
+    Built by ``records.schema.build_manifest`` (its docstring lists the keys): schema_version,
+    kind ("base" | "overlay"), layer, dataset, split, image_size [W, H], sizes (resized copies,
+    "WxH"), params (every option that shaped the data), source, fingerprint, columns, reference
+    (the ReferenceSpec), laserline_version, shards [{file, samples, sha256, skipped}], samples,
+    and for overlays base {fingerprint, path relative to the overlay}.
     """
 
     @classmethod
@@ -61,8 +62,14 @@ class Manifest(dict):
                 data = json.load(fh)
         except json.JSONDecodeError as exc:
             raise InputFileError(path, f"manifest is not valid JSON: {exc}") from exc
-        if not isinstance(data, dict) or data.get("schema_version") != SCHEMA_VERSION:
-            raise InputFileError(path, f"unsupported manifest schema {data.get('schema_version')!r}; expected {SCHEMA_VERSION}")
+        if not isinstance(data, dict):
+            raise InputFileError(path, "manifest is not a JSON object")
+        version = data.get("schema_version")
+        if version != SCHEMA_VERSION:
+            made_by = data.get("laserline_version", "an unknown version")
+            raise InputFileError(
+                path, f"record schema {version!r} (written by laserline {made_by}); this laserline reads schema "
+                      f"{SCHEMA_VERSION} only (see laserline/records/schema.py): prepare the records again")
         return cls(data)
 
     def save(self, directory: str | os.PathLike, name: str = MANIFEST_NAME) -> None:

@@ -9,7 +9,9 @@ import h5py
 import numpy as np
 
 from ..errors import InputFileError
+from ..geometry.reference import ReferenceSpec
 from .manifest import Manifest, file_sha256
+from .schema import split_column_name
 
 __all__ = ["RecordSet"]
 
@@ -38,6 +40,17 @@ class RecordSet:
 
     def __len__(self) -> int:
         return int(self._starts[-1])
+
+    @property
+    def reference_spec(self) -> ReferenceSpec | None:
+        """How these records made their reference maps (None for sets with no laser layer)."""
+        d = self.manifest.get("reference")
+        if d is None:
+            return None
+        try:
+            return ReferenceSpec.from_dict(d)
+        except ValueError as exc:
+            raise InputFileError(self.directory / "manifest.json", f"bad reference spec: {exc}") from None
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -86,6 +99,7 @@ class RecordSet:
         over = self.overlay._shard(k) if self.overlay is not None else None
         out: dict = {}
         for name in keys or self.keys():
+            split_column_name(name)  # KeyError for a name the schema does not know
             src = over if over is not None and name in over else f
             if name not in src:
                 raise KeyError(f"{self.directory}: no dataset {name!r} (has {sorted(src.keys())})")

@@ -26,10 +26,10 @@ def write_shard(
     compress to different bytes in different processes - seen as 3 bytes' difference in one
     chunk of a raw-prep shard. Deflate level 1 is deterministic, reads as fast and is 15 %
     smaller; writing costs ~25 ms more per 640x480 frame.) The file appears under its name only
-    when complete.
+    when complete, under a temporary name unique to the writing process until then.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
     with h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
         for name in sorted(arrays):
             value = arrays[name]

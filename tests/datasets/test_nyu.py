@@ -33,8 +33,19 @@ class TestLabeledMat:
         assert f.rgb.shape == (480, 640, 3) and np.array_equal(f.rgb, fr[1]["rgb"])
         assert tuple(f.rgb[0, -1]) == (255, 0, 0)  # not mirrored, not rotated
         assert np.array_equal(f.depth_m, fr[1]["depth_m"]) and np.array_equal(f.raw_depth_m, fr[1]["raw_depth_m"])
-        assert f.scene == "office_0001" and f.scene_type == "office" and f.frame_id == "00002"
-        assert f.accel == pytest.approx([1, 2, 3, 4])
+        assert f.scene == "office_0001" and d.scene_type(1) == "office" and f.frame_id == "00002"
+        assert d.accel(1) == pytest.approx([1, 2, 3, 4])
+        sub = d.subset([1])
+        assert len(sub) == 1 and sub.frame_id(0) == "00002" and np.array_equal(sub.frame(0).rgb, f.rgb)
+
+    def test_non_finite_depth_becomes_missing_and_is_flagged(self, tmp_path):
+        fr = frames()
+        fr[0]["depth_m"][0, :3] = [np.nan, np.inf, -1.0]
+        path = tmp_path / "nyu_depth_v2_labeled.mat"
+        write_labeled_mat(path, fr)
+        f = NyuLabeled(path).frame(0)
+        assert (f.depth_m[0, :3] == 0).all() and np.isfinite(f.depth_m).all()
+        assert "depth_not_finite" in f.flags and "depth_not_finite" not in NyuLabeled(path).frame(1).flags
 
     def test_layout_is_matlab_v73(self, tmp_path):
         path = tmp_path / "x.mat"

@@ -8,7 +8,8 @@ from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import hdl64_elevations_deg, synth_kitti
 from laserline.geometry.reference_check import chord_cast_depth
 from laserline.geometry.velodyne import polar_angles_deg, recover_rings
-from laserline.prep.kitti import KittiPrepOptions, kitti_frame_sample
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.prep.kitti import KittiPrepOptions, kitti_sample
 
 
 @pytest.fixture(scope="module")
@@ -36,19 +37,19 @@ def test_pykitti_loads_the_tree(street):
 
 
 def test_prep_agrees_with_the_truth(street):
-    drive = KittiDrive(street, "2011_09_26", "0001")
     with h5py.File(street / "ground_truth.h5", "r") as f:
         true_scan, true_depth = f["scan_ranges_m"][0], f["depth"][0]
-    s = kitti_frame_sample(drive, 0, KittiPrepOptions(collapse="ring"))
-    both = np.isfinite(s["scan"].ranges_m) & np.isfinite(true_scan)
+    s = kitti_sample(street, "2011_09_26", "0001", 0, KittiPrepOptions(collapse="ring"))
+    laser = s.lasers[0].maps
+    both = np.isfinite(laser.scan.ranges_m) & np.isfinite(true_scan)
     assert both.sum() > 800
-    assert np.mean(np.abs(s["scan"].ranges_m - true_scan)[both] < 0.05) > 0.9
-    proj = s["raw_depth"]
+    assert np.mean(np.abs(laser.scan.ranges_m - true_scan)[both] < 0.05) > 0.9
+    proj = s.raw_depth_m
     m = (proj > 0) & (true_depth > 0)
     assert np.median(np.abs(proj - true_depth)[m]) < 0.02
     # the reference against a float64 brute-force cast on a sample of pixels
     rng = np.random.default_rng(0)
     v, u = rng.integers(0, 375, 300), rng.integers(0, 1242, 300)
-    rays = s["camera"].pixel_rays()[v, u] @ s["R_level_cam"].T
-    exact = chord_cast_depth(s["scan_filtered"], rays)
-    assert np.max(np.abs(exact - s["reference"][v, u])) < 1e-3
+    rays = s.camera.pixel_rays()[v, u] @ R_level_cam_from_gravity(s.gravity_cam).T
+    exact = chord_cast_depth(laser.scan_filtered, rays)
+    assert np.max(np.abs(exact - laser.full[v, u])) < 1e-3

@@ -37,8 +37,8 @@ def test_real_frame_and_bad_frames_are_listed(kitti_base, tmp_path):
     summary = prep_kitti(kitti_base, tmp_path / "rec", frames, KittiPrepOptions(sizes=((320, 96),)), progress=False)
     assert summary.samples_written == 1
     reasons = {s["frame_id"].split("/")[-1]: (s["reason"], s["problem"]) for s in summary.skipped}
-    assert reasons["0000000006"][0] == "bad_input" and "image_02 frame not found" in reasons["0000000006"][1]
-    assert reasons["0000000007"][0] == "bad_input" and "not a multiple of 16" in reasons["0000000007"][1]
+    assert reasons["0000000006"][0] == "bad_file" and "image_02 frame not found" in reasons["0000000006"][1]
+    assert reasons["0000000007"][0] == "bad_file" and "not a multiple of 16" in reasons["0000000007"][1]
     assert reasons["0000000008"][0] == "no_scan_returns"
     rs = RecordSet(tmp_path / "rec", verify=True)
     s = rs.sample(0)
@@ -100,11 +100,11 @@ def test_cli(kitti_base, tmp_path):
 def test_oxts_corrects_gravity_by_the_frames_roll_and_pitch(kitti_base):
     from laserline.datasets.kitti import KittiDrive
     from laserline.geometry.gravity import angle_between_deg
-    from laserline.prep.kitti import kitti_frame_sample
+    from laserline.prep.kitti import kitti_sample
 
     d = KittiDrive(kitti_base, "2011_09_26", "0001")
-    mount = kitti_frame_sample(d, 5, KittiPrepOptions())["gravity_cam"]
-    oxts = kitti_frame_sample(d, 5, KittiPrepOptions(gravity="oxts"))["gravity_cam"]
+    mount = kitti_sample(kitti_base, "2011_09_26", "0001", 5, KittiPrepOptions()).gravity_cam
+    oxts = kitti_sample(kitti_base, "2011_09_26", "0001", 5, KittiPrepOptions(gravity="oxts")).gravity_cam
     roll, pitch = d.oxts_roll_pitch(5)  # 0.034 and 0.008 rad in the fixture
     tilt = np.degrees(np.arccos(np.cos(roll) * np.cos(pitch)))
     # the IMU is mounted almost level with the Velodyne (calib_imu_to_velo R ~ I, within 1 deg)

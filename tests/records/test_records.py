@@ -3,6 +3,7 @@ import pytest
 
 from laserline.errors import InputFileError
 from laserline.records import Manifest, RecordSet, file_sha256, write_shard
+from laserline.records.schema import Layer, build_manifest
 
 
 def arrays(n=3, seed=0):
@@ -20,7 +21,7 @@ def make_set(tmp_path, shards=2):
     for k in range(shards):
         sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k), shared=("scan_angles",))
         entries.append({"file": f"shard-{k:05d}.h5", "samples": 3, "sha256": sha})
-    Manifest({"schema_version": 1, "kind": "base", "fingerprint": "x", "shards": entries, "samples": 3 * shards}).save(tmp_path)
+    Manifest(build_manifest(Layer.BASE, {"dataset": "test"}, "x", entries, ["rgb", "depth", "frame_id", "scan_angles"])).save(tmp_path)
     return tmp_path
 
 
@@ -64,6 +65,16 @@ class TestRecordSet:
             RecordSet(tmp_path)
         (tmp_path / "manifest.json").write_text("{not json")
         with pytest.raises(InputFileError, match="not valid JSON"):
+            RecordSet(tmp_path)
+
+    def test_other_schema_version_is_refused_with_the_reason(self, tmp_path):
+        import json
+
+        make_set(tmp_path)
+        m = json.loads((tmp_path / "manifest.json").read_text())
+        m["schema_version"], m["laserline_version"] = 1, "0.3.0"
+        (tmp_path / "manifest.json").write_text(json.dumps(m))
+        with pytest.raises(InputFileError, match="record schema 1 \\(written by laserline 0.3.0\\); this laserline reads schema 2"):
             RecordSet(tmp_path)
 
     def test_handles_reopen_after_fork(self, tmp_path):

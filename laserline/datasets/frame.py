@@ -1,0 +1,101 @@
+"""What every reader returns: a ``Frame``; what every dataset is: a ``FrameSource``.
+
+A frame is one camera image with what the source knows about it, in the camera frame and in
+metres: the depth the dataset gives as ground truth, the sensor's own measured depth, the
+camera, a gravity prior where the source has one (an accelerometer, a fixed mount), and a real
+laser's points with ``T_cam_laser`` where the source has a real laser (KITTI's Velodyne, a
+robot's LaserScan). Nothing here does geometry; the sample makers of ``laserline.prep`` do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from ..geometry.camera import PinholeCamera
+from ..quality import Flag
+
+__all__ = ["Frame", "FrameSource", "clean_depth"]
+
+
+def clean_depth(depth_m: np.ndarray) -> tuple[np.ndarray, int]:
+    """(depth as float32 with NaN, +-inf and negative values set to 0 = missing, how many were).
+
+    Every reader passes its depth through here: stored depth is 0 where missing, never NaN."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    bad = ~np.isfinite(d) | (d < 0)
+    count = int(bad.sum())
+    if count:
+        d = np.where(bad, np.float32(0), d)
+    return d, count
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame of a dataset (see the module doc).
+
+    frame_id: the dataset's own name of the frame (NYU "00001", KITTI "<date>/<drive>/<file>",
+    NYU raw "<scene>/<depth file>"); it also seeds the simulated laser's noise.
+    rgb: (H, W, 3) uint8. depth_m: (H, W) float32 metres, 0 = missing: the ground truth (NYU's
+    filled ``depths``, the registered raw depth, KITTI's projected sweep or benchmark map).
+    raw_depth_m: (H, W) float32 metres, 0 = missing: what the depth sensor measured (NYU
+    ``rawDepths``; the same array as depth_m where the source fills nothing).
+    camera: the pinhole camera of rgb and both depth maps (undistorted).
+    gravity_prior_cam: (3,) unit gravity in the camera frame from outside the image (NYU raw's
+    accelerometer, KITTI's Velodyne mount or OXTS), or None; gravity_prior_rule names it.
+    laser_points: (N, 3) metres in the laser's own frame, and T_cam_laser (4, 4) laser -> camera,
+    where the source has a real laser; else None.
+    extras: per-sample columns the source adds to the records (names in records.schema).
+    flags: quality flags the reader raised (the depth cleaning, synchronisation offsets).
+    """
+
+    frame_id: str
+    scene: str
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    raw_depth_m: np.ndarray
+    camera: PinholeCamera
+    time_s: float = math.nan
+    gravity_prior_cam: np.ndarray | None = None
+    gravity_prior_rule: str = ""
+    laser_points: np.ndarray | None = None
+    T_cam_laser: np.ndarray | None = None
+    extras: Mapping[str, np.ndarray] = field(default_factory=dict)
+    flags: tuple[Flag, ...] = ()
+
+    def __post_init__(self) -> None:
+        shape = (self.camera.height, self.camera.width)
+        if self.rgb.shape != shape + (3,) or self.rgb.dtype != np.uint8:
+            raise ValueError(f"frame {self.frame_id}: rgb must be {shape + (3,)} uint8, got {self.rgb.shape} {self.rgb.dtype}")
+        for name in ("depth_m", "raw_depth_m"):
+            d = getattr(self, name)
+            if d.shape != shape or d.dtype != np.float32:
+                raise ValueError(f"frame {self.frame_id}: {name} must be {shape} float32, got {d.shape} {d.dtype}")
+        if (self.laser_points is None) != (self.T_cam_laser is None):
+            raise ValueError(f"frame {self.frame_id}: laser_points and T_cam_laser come together")
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool: where the depth sensor measured (raw depth > 0)."""
+        return self.raw_depth_m > 0
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A dataset as the prep job sees it: ``len()`` frames, addressed 0..N-1.
+
+    ``frame(i)`` reads frame i; it raises ``errors.FrameError`` for a frame to skip (a bad file
+    of one frame, listed in the manifest) and ``errors.InputFileError`` for a fault that stops
+    the job (the dataset file itself is bad). ``subset(indices)`` is a source of those frames
+    only, cheap to send to a worker process (paths, not pixels)."""
+
+    def __len__(self) -> int: ...
+
+    def frame_id(self, i: int) -> str: ...
+
+    def frame(self, i: int) -> Frame: ...
+
+    def subset(self, indices: Sequence[int]) -> "FrameSource": ...

@@ -1,0 +1,259 @@
+"""The record schema: every column a record set can hold, and what a sample is.
+
+A record set stores samples as columns (one HDF5 dataset each, stacked along axis 0). This
+module is the one place that names them: dtype, per-sample shape, the layer that holds them
+and whether they have resized copies. Layers:
+
+- ``base``: what the frame gives (image, depth, camera, gravity, floor, quality) plus the
+  first laser's columns;
+- ``laser``: a laser's columns (reference, scans, origin, height); the base set holds the first
+  laser, an overlay set ``laser-<h>m/`` each further height, in the base's shard layout;
+- ``sweep``: the height-sweep overlay (``laserline sweep``).
+
+A column with resized copies is stored again per ``Size`` as ``<name>_<W>x<H>`` (e.g.
+``rgb_320x256``), beside the full-resolution one in the same shard. ``Sample`` is what a sample
+maker returns; ``Sample.columns`` turns it into one row of columns per layer, ``pack_columns``
+stacks rows into a shard's arrays, checked against the schema. ``SCHEMA_VERSION`` goes up
+whenever a column changes meaning; a reader refuses other versions with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Mapping
+
+import numpy as np
+
+from .. import __version__
+from ..geometry.camera import PinholeCamera, Size
+from ..geometry.reference import ReferenceMaps, ReferenceSpec
+from ..geometry.scan import LaserScan
+
+__all__ = [
+    "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
+    "pack_columns", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name",
+]
+
+SCHEMA_VERSION = 2  # 2: ReferenceSpec in the manifest, noise seeded by frame id, relative overlay base paths
+
+OVERLAY_DIR_FORMAT = "laser-{:.2f}m"
+
+
+def overlay_dir_name(height_m: float) -> str:
+    """The overlay set of the laser at ``height_m``: "laser-0.40m"."""
+    return OVERLAY_DIR_FORMAT.format(height_m)
+
+
+class Layer(str, Enum):
+    BASE = "base"
+    LASER = "laser"
+    SWEEP = "sweep"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column: numpy dtype ("str" for UTF-8 strings), the per-sample shape (names for sizes
+    that vary: H, W image rows/columns, B beams, K sweep heights), its layer, whether it has
+    resized copies, whether it is stored once per shard (``shared``), and what it holds."""
+
+    name: str
+    dtype: str
+    shape: tuple[int | str, ...]
+    layer: Layer
+    doc: str
+    resized: bool = False
+    shared: bool = False
+
+
+_COLUMNS = [
+    Column("rgb", "uint8", ("H", "W", 3), Layer.BASE, "colour image", resized=True),
+    Column("depth", "float32", ("H", "W"), Layer.BASE, "ground-truth depth, metres, 0 = missing", resized=True),
+    Column("raw_depth", "float32", ("H", "W"), Layer.BASE, "the depth sensor's own depth, metres, 0 = missing", resized=True),
+    Column("intrinsics", "float32", (3, 3), Layer.BASE, "camera matrix K of the images", resized=True),
+    Column("gravity_cam", "float32", (3,), Layer.BASE, "unit gravity (down) in the camera frame"),
+    Column("camera_height_m", "float32", (), Layer.BASE, "camera centre above the floor plane, metres"),
+    Column("frame_id", "str", (), Layer.BASE, "the dataset's own name of the frame"),
+    Column("scene", "str", (), Layer.BASE, "scene (NYU) or drive (KITTI)"),
+    Column("quality", "str", (), Layer.BASE, "JSON: gravity and floor rules, confidence, flags (laserline.quality)"),
+    # NYU raw scenes
+    Column("gravity_accel_cam", "float32", (3,), Layer.BASE, "NYU raw: the accelerometer's gravity in the camera frame"),
+    Column("gravity_accel_angle_deg", "float32", (), Layer.BASE, "NYU raw: angle between accelerometer and stored gravity"),
+    Column("time_s", "float64", (), Layer.BASE, "NYU raw: the depth frame's Unix time, seconds"),
+    Column("rgb_offset_s", "float32", (), Layer.BASE, "NYU raw: colour image time minus depth time, seconds"),
+    Column("accel_offset_s", "float32", (), Layer.BASE, "NYU raw: accelerometer time minus depth time, seconds"),
+    Column("accel_counts", "float32", (4,), Layer.BASE, "NYU raw: accelerometer x, y, z counts and tilt (deg)"),
+    # one laser
+    Column("reference", "float32", ("H", "W"), Layer.LASER, "reference depth, metres (0 where laser_valid is 0)", resized=True),
+    Column("scan_ranges", "float32", ("B",), Layer.LASER, "horizontal ranges from laser_origin_level, NaN = no return"),
+    Column("scan_ranges_filtered", "float32", ("B",), Layer.LASER, "the ranges after median filter + interpolation"),
+    Column("scan_angles", "float32", ("B",), Layer.LASER, "bearing of each beam in the level frame, radians", shared=True),
+    Column("laser_origin_level", "float32", (3,), Layer.LASER, "the laser's position in the level frame, metres"),
+    Column("laser_height_m", "float32", (), Layer.LASER, "the laser plane's height above the floor, metres"),
+    Column("laser_valid", "uint8", (), Layer.LASER, "1 = the scan has a return; 0 = empty scan, reference 0"),
+    # height sweeps
+    Column("height_above_floor_m", "float32", ("H", "W"), Layer.SWEEP, "each pixel's ground-truth point above the floor, NaN = none"),
+    Column("mounted_reference", "float32", ("K", "H", "W"), Layer.SWEEP, "reference with the laser mounted at each sweep height", resized=True),
+    Column("mounted_laser_valid", "uint8", ("K",), Layer.SWEEP, "1 where the mounted laser has a return"),
+]
+COLUMNS: dict[str, Column] = {c.name: c for c in _COLUMNS}
+
+
+def column_name(name: str, size: Size | None = None) -> str:
+    """The stored name of a column at a size: ``rgb`` (full resolution) or ``rgb_320x256``."""
+    col = COLUMNS[name]
+    if size is None:
+        return name
+    if not col.resized:
+        raise KeyError(f"column {name!r} has no resized copies")
+    return name + size.suffix
+
+
+def split_column_name(stored: str) -> tuple[Column, Size | None]:
+    """(column, size or None) of a stored name; KeyError for a name the schema does not know."""
+    if stored in COLUMNS:
+        return COLUMNS[stored], None
+    base, _, size = stored.rpartition("_")
+    if base in COLUMNS and COLUMNS[base].resized:
+        try:
+            return COLUMNS[base], Size.parse(size)
+        except ValueError:
+            pass
+    raise KeyError(f"{stored!r} is not a column of record schema {SCHEMA_VERSION}")
+
+
+@dataclass(frozen=True)
+class LaserPart:
+    """One laser of a sample: its height above the floor, its origin in the level frame, and the
+    reference maps (None where the scan has no return: stored as NaN ranges, reference 0)."""
+
+    height_m: float
+    origin_level: np.ndarray
+    beams: int
+    maps: ReferenceMaps | None
+
+    def columns(self, sizes: tuple[Size, ...], image_shape: tuple[int, int]) -> dict[str, Any]:
+        if self.maps is None:
+            nan = np.full(self.beams, np.nan, np.float32)
+            row = {"reference": np.zeros(image_shape, np.float32), "scan_ranges": nan, "scan_ranges_filtered": nan,
+                   "laser_valid": np.uint8(0)}
+            row.update({column_name("reference", s): np.zeros((s.height, s.width), np.float32) for s in sizes})
+        else:
+            m = self.maps
+            row = {"reference": m.full, "scan_ranges": m.scan.ranges_m, "scan_ranges_filtered": m.scan_filtered.ranges_m,
+                   "laser_valid": np.uint8(1)}
+            row.update({column_name("reference", s): m.resized[s] for s in sizes})
+        row["laser_origin_level"] = self.origin_level
+        row["laser_height_m"] = np.float32(self.height_m)
+        return row
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What a sample maker returns for one frame: the frame's part (image, depth, camera, the
+    gravity and floor decided, quality) and one LaserPart per laser, the first in the base set."""
+
+    frame_id: str
+    scene: str
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    raw_depth_m: np.ndarray
+    camera: PinholeCamera
+    gravity_cam: np.ndarray
+    camera_height_m: float
+    quality: Mapping[str, Any]
+    lasers: tuple[LaserPart, ...]
+    extras: Mapping[str, Any] = field(default_factory=dict)
+
+    def columns(self, layer_index: int, sizes: tuple[Size, ...]) -> dict[str, Any]:
+        """One row of columns: layer 0 is the base set (the frame plus the first laser), layer k
+        the overlay of laser k. Resized copies of images and depth come from camera.resize."""
+        from ..geometry.camera import resize_depth, resize_image
+
+        laser = self.lasers[layer_index].columns(sizes, self.depth_m.shape)
+        if layer_index > 0:
+            return laser
+        row: dict[str, Any] = {
+            "rgb": self.rgb, "depth": self.depth_m, "raw_depth": self.raw_depth_m, "intrinsics": self.camera.K,
+            "gravity_cam": self.gravity_cam, "camera_height_m": self.camera_height_m, "frame_id": self.frame_id,
+            "scene": self.scene, "quality": json.dumps(dict(self.quality), sort_keys=True, allow_nan=False),
+        }
+        for s in sizes:
+            row[column_name("rgb", s)] = resize_image(self.rgb, s)
+            row[column_name("depth", s)] = resize_depth(self.depth_m, s)
+            row[column_name("raw_depth", s)] = resize_depth(self.raw_depth_m, s)
+            row[column_name("intrinsics", s)] = self.camera.resize(s).K
+        row.update(self.extras)
+        row.update(laser)
+        return row
+
+
+def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Stack rows (name -> one sample's value) into a shard's arrays, each cast to its schema
+    dtype and checked against its per-sample shape; ``shared`` columns are stored once. Every
+    row must hold the same columns. ValueError names the column at fault."""
+    arrays: dict[str, Any] = {}
+    names = sorted(rows[0]) if rows else []
+    for row in rows[1:]:
+        if sorted(row) != names:
+            raise ValueError(f"rows disagree on their columns: {sorted(set(row) ^ set(names))}")
+    for name in names:
+        col, _ = split_column_name(name)
+        values = [row[name] for row in rows]
+        if col.dtype == "str":
+            arrays[name] = [str(v) for v in values]
+            continue
+        stacked = np.stack([np.asarray(v, dtype=col.dtype) for v in values])
+        if stacked.ndim - 1 != len(col.shape) or any(
+            isinstance(want, int) and got != want for want, got in zip(col.shape, stacked.shape[1:])
+        ):
+            raise ValueError(f"column {name!r}: per-sample shape {stacked.shape[1:]}, schema says {col.shape}")
+        arrays[name] = stacked
+    for name, value in (shared or {}).items():
+        col, _ = split_column_name(name)
+        if not col.shared:
+            raise ValueError(f"column {name!r} is per sample, not shared")
+        arrays[name] = np.asarray(value, dtype=col.dtype)
+    return arrays
+
+
+def build_manifest(kind: Layer, fields: Mapping[str, Any], job_fingerprint: str, shards: list[dict],
+                   columns: list[str], reference: ReferenceSpec | None = None,
+                   base: Mapping[str, Any] | None = None) -> dict:
+    """The manifest of a base set (kind BASE) or an overlay set (LASER, SWEEP): schema version,
+    laserline version, what made it (``fields``: dataset, split, image_size, sizes, params,
+    source, ...), the job's fingerprint, the columns it holds, the reference recipe, the shards
+    and their sample total. An overlay's ``base`` is {"fingerprint", "path"} with the path
+    relative to the overlay's own directory. Strict JSON: NaN or infinity anywhere is refused."""
+    if kind != Layer.BASE and base is None:
+        raise ValueError("an overlay manifest names its base set")
+    m = {
+        "schema_version": SCHEMA_VERSION,
+        "kind": "base" if kind == Layer.BASE else "overlay",
+        "layer": kind.value,
+        "laserline_version": __version__,
+        **fields,
+        "fingerprint": job_fingerprint,
+        "columns": sorted(columns),
+        "shards": shards,
+        "samples": sum(int(s["samples"]) for s in shards if s is not None),
+    }
+    if reference is not None:
+        m["reference"] = reference.to_dict()
+    if base is not None:
+        m["base"] = dict(base)
+    _refuse_non_finite(m, "manifest")
+    return m
+
+
+def _refuse_non_finite(obj: Any, where: str) -> None:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        raise ValueError(f"{where}: {obj} is not valid JSON (NaN or infinity)")
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            _refuse_non_finite(v, f"{where}.{k}")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            _refuse_non_finite(v, f"{where}[{i}]")
