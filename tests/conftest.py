@@ -33,3 +33,24 @@ def synth_raw(tmp_path_factory) -> Path:
     from laserline.datasets.synthetic_raw import synth_nyu_raw
 
     return synth_nyu_raw(tmp_path_factory.mktemp("raw"), scenes=3, frames_per_scene=5, seed=1, test_scenes=1)
+@pytest.fixture(scope="session")
+def tiny_records(synth_set, tmp_path_factory):
+    """4 synthetic frames with 64x48 copies, the paper's clean simulated laser at 0.8 m."""
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+
+    out = tmp_path_factory.mktemp("tiny") / "r"
+    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3, 4)), progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def noisy_records(synth_set, tmp_path_factory):
+    """2 synthetic frames simulated with the hokuyo-utm30lx preset (range noise and dropout on),
+    lasers at 0.8 m (base) and 0.4 m (overlay), 64x48 copies."""
+    from laserline.geometry.scan import SENSOR_PRESETS
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+
+    out = tmp_path_factory.mktemp("noisy") / "r"
+    opts = NyuPrepOptions(heights_m=(0.8, 0.4), sizes=((64, 48),), frames=(1, 2), sensor=SENSOR_PRESETS["hokuyo-utm30lx"], seed=7)
+    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, opts, progress=False)
+    return out

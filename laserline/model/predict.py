@@ -15,12 +15,14 @@ import torch.nn.functional as F
 from ..errors import InputFileError, LaserlineError
 from ..geometry.camera import PinholeCamera, Size, resize_image
 from ..geometry.gravity import R_level_cam_from_gravity
-from ..geometry.scan import NoReturnsError
+from ..geometry.reference import ReferenceSpec
+from ..geometry.scan import LaserScan, NoReturnsError
 from ..records import RecordSet
 from .data import RecordsDataset, to_tensors
 from .train import check_records_match, checkpoint_reference_spec, load_checkpoint
 
-__all__ = ["median_refine", "predict_depth", "predict_records", "predict_image", "write_depth_png", "parse_intrinsics"]
+__all__ = ["median_refine", "predict_depth", "predict_records", "predict_image", "write_depth_png", "parse_intrinsics",
+           "input_size", "input_reference"]
 
 
 def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
@@ -94,6 +96,20 @@ def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
     return PinholeCamera(fx, fy, cx, cy, width, height)
 
 
+def input_size(meta: dict, image_size: Size) -> Size:
+    """The size the checkpoint's network takes: its training records' resized copies, or the image's own."""
+    size = meta.get("records_expect", {}).get("size")
+    return Size.parse(size) if size else image_size
+
+
+def input_reference(spec: ReferenceSpec, scan: LaserScan, gravity_cam: np.ndarray, camera: PinholeCamera,
+                    size: Size) -> np.ndarray:
+    """(h, w) float32 reference of a raw scan (NaN = no return) for the network's input ``size``,
+    made by ``spec`` for ``camera`` (the full image's) resized: for a record's own scan, gravity
+    and intrinsics it equals the record's reference at that size bit for bit."""
+    return spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (size,)).resized[size]
+
+
 def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_file: str | os.PathLike,
                   intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
                   device: str = "cpu") -> Path:
@@ -115,11 +131,9 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_
         raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
     scan, gravity_cam = read_scan_file(scan_file)
     net, meta = load_checkpoint(checkpoint, device)
-    spec = checkpoint_reference_spec(meta)
-    size = meta.get("records_expect", {}).get("size")
-    in_size = Size.parse(size) if size else Size(w, h)
+    in_size = input_size(meta, Size(w, h))
     try:
-        reference = spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (in_size,)).resized[in_size]
+        reference = input_reference(checkpoint_reference_spec(meta), scan, gravity_cam, camera, in_size)
     except NoReturnsError as exc:
         raise InputFileError(scan_file, f"no reference can be made: {exc}") from exc
     rgb_in = resize_image(rgb, in_size) if in_size != Size(w, h) else rgb

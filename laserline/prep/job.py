@@ -31,7 +31,7 @@ from ..errors import FrameError, LaserlineError, OutputDirectoryError
 from ..geometry.camera import Size
 from ..geometry.reference import ReferenceSpec
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, Manifest, file_sha256, fingerprint
-from ..records.schema import Layer, Sample, build_manifest, pack_columns, split_column_name
+from ..records.schema import Layer, Sample, build_manifest, pack_columns, scan_columns, split_column_name
 from ..records.writer import write_shard
 
 __all__ = ["SampleMaker", "Timings", "ShardTask", "prep_shard", "run_prep", "PrepSummary", "shard_name", "plan_shards",
@@ -66,14 +66,15 @@ class SampleMaker(Protocol):
     """Frame -> Sample for one dataset. Picklable (sent to worker processes with the task).
 
     sizes: the resized copies every sample carries; spec: the reference recipe (written into
-    the manifest); scan_angles(): (B,) bearings of the scans, stored once per shard."""
+    the manifest); beam_grid(): (angle_min_rad, angle_increment_rad, count, full_circle) of the
+    scans, stored once per shard."""
 
     sizes: tuple[Size, ...]
     spec: ReferenceSpec
 
     def __call__(self, frame: Frame, timings: Timings) -> Sample: ...
 
-    def scan_angles(self) -> np.ndarray: ...
+    def beam_grid(self) -> tuple[float, float, int, bool]: ...
 
 
 @dataclass(frozen=True)
@@ -115,18 +116,18 @@ def prep_shard(task: ShardTask) -> dict:
         flagged.extend(str(f) for f in sample.quality.get("flags", ()))
         scenes.add(sample.scene)
         image_size = [sample.camera.width, sample.camera.height]
-    angles = {"scan_angles": task.maker.scan_angles()}
+    angles = scan_columns(*task.maker.beam_grid())
     out = Path(task.out)
     with timings.stage("write"):
-        sha = write_shard(out / shard_name(task.shard), pack_columns(rows[0], angles), shared=("scan_angles",))
+        sha = write_shard(out / shard_name(task.shard), pack_columns(rows[0], angles), shared=tuple(angles))
         overlays = []
         for k, sub in enumerate(task.overlay_dirs, start=1):
             rel = f"{sub}/{shard_name(task.shard)}"
-            osha = write_shard(out / rel, pack_columns(rows[k], angles), shared=("scan_angles",))
+            osha = write_shard(out / rel, pack_columns(rows[k], angles), shared=tuple(angles))
             overlays.append({"file": rel, "sha256": osha, "empty_scans": empty_scans[k - 1]})
     return {"file": shard_name(task.shard), "samples": len(rows[0]), "sha256": sha, "skipped": skipped,
             "flagged": flagged, "overlays": overlays, "image_size": image_size, "scenes": sorted(scenes),
-            "columns": sorted(rows[0][0]) + ["scan_angles"] if rows[0] else [], "timings_s": dict(timings)}
+            "columns": sorted([*rows[0][0], *angles]) if rows[0] else [], "timings_s": dict(timings)}
 
 
 def plan_shards(n: int, shard_size: int, group: Callable[[int], str] | None = None) -> list[list[int]]:

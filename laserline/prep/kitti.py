@@ -134,9 +134,8 @@ class KittiSampleMaker:
     velodyne_height_m: float = 1.73
     sizes: tuple[Size, ...] = ()
 
-    def scan_angles(self) -> np.ndarray:
-        a0, inc, n = full_circle_bearings(self.resolution_deg)
-        return (a0 + inc * np.arange(n)).astype(np.float32)
+    def beam_grid(self) -> tuple[float, float, int, bool]:
+        return (*full_circle_bearings(self.resolution_deg), True)
 
     def __call__(self, frame: Frame, timings: Timings) -> Sample:
         fid = frame.frame_id

@@ -99,9 +99,8 @@ class NyuSampleMaker:
     normal_radius: int = 10
     accel_disagree_deg: float = 5.0
 
-    def scan_angles(self) -> np.ndarray:
-        a0, inc, n = beam_angles(self.spec.sensor)
-        return (a0 + inc * np.arange(n)).astype(np.float32)
+    def beam_grid(self) -> tuple[float, float, int, bool]:
+        return (*beam_angles(self.spec.sensor), self.spec.sensor.full_circle)
 
     def __call__(self, frame: Frame, timings: Timings) -> Sample:
         if np.mean(frame.depth_m > 0) < MIN_DEPTH_COVERAGE:
@@ -115,7 +114,7 @@ class NyuSampleMaker:
         if maps[0] is None:
             raise FrameError(frame.frame_id, SkipReason.NO_SCAN_RETURNS,
                              f"laser at {self.heights_m[0]:.2f} m: its plane meets no surface in range")
-        beams = len(self.scan_angles())
+        beams = self.beam_grid()[2]
         lasers = tuple(LaserPart(h, np.array([0.0, 0.0, h - height], np.float32), beams, m) for h, m in zip(self.heights_m, maps))
         flags = list(geom.flags) + list(frame.flags)
         extras = dict(frame.extras)

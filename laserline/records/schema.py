@@ -34,7 +34,7 @@ from ..geometry.scan import LaserScan
 
 __all__ = [
     "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
-    "pack_columns", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name",
+    "pack_columns", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
 ]
 
 SCHEMA_VERSION = 2  # 2: ReferenceSpec in the manifest, noise seeded by frame id, relative overlay base paths
@@ -90,6 +90,9 @@ _COLUMNS = [
     Column("scan_ranges", "float32", ("B",), Layer.LASER, "horizontal ranges from laser_origin_level, NaN = no return"),
     Column("scan_ranges_filtered", "float32", ("B",), Layer.LASER, "the ranges after median filter + interpolation"),
     Column("scan_angles", "float32", ("B",), Layer.LASER, "bearing of each beam in the level frame, radians", shared=True),
+    Column("scan_angle_min_rad", "float64", (), Layer.LASER, "the first beam's bearing, exactly", shared=True),
+    Column("scan_angle_increment_rad", "float64", (), Layer.LASER, "the bearing step between beams, exactly", shared=True),
+    Column("scan_full_circle", "uint8", (), Layer.LASER, "1 = the beams go all round (the last meets the first)", shared=True),
     Column("laser_origin_level", "float32", (3,), Layer.LASER, "the laser's position in the level frame, metres"),
     Column("laser_height_m", "float32", (), Layer.LASER, "the laser plane's height above the floor, metres"),
     Column("laser_valid", "uint8", (), Layer.LASER, "1 = the scan has a return; 0 = empty scan, reference 0"),
@@ -188,6 +191,23 @@ class Sample:
         row.update(self.extras)
         row.update(laser)
         return row
+
+
+def scan_columns(angle_min_rad: float, angle_increment_rad: float, count: int, full_circle: bool) -> dict[str, Any]:
+    """The shared scan columns of a shard, from its bearing grid."""
+    return {"scan_angles": (angle_min_rad + angle_increment_rad * np.arange(count)).astype(np.float32),
+            "scan_angle_min_rad": np.float64(angle_min_rad), "scan_angle_increment_rad": np.float64(angle_increment_rad),
+            "scan_full_circle": np.uint8(bool(full_circle))}
+
+
+def scan_from_columns(row: Mapping[str, Any], filtered: bool = False) -> LaserScan:
+    """The laser scan of a record row (its raw ``scan_ranges``, or with ``filtered`` the
+    ``scan_ranges_filtered``), exactly as prep made it: the replay of ``ReferenceSpec.make``
+    on it gives the row's reference bit for bit."""
+    ranges = np.asarray(row["scan_ranges_filtered" if filtered else "scan_ranges"], np.float64)
+    return LaserScan(float(row["scan_angle_min_rad"]), float(row["scan_angle_increment_rad"]), ranges,
+                     np.asarray(row["laser_origin_level"], np.float64), float(row["laser_height_m"]),
+                     bool(row["scan_full_circle"]))
 
 
 def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | None = None) -> dict[str, Any]:

@@ -37,7 +37,7 @@ def write_shard(
                 data = np.array([str(v) for v in value], dtype=object)
                 f.create_dataset(name, data=data, dtype=h5py.string_dtype(), track_times=False)
                 continue
-            value = np.ascontiguousarray(value)
+            value = np.ascontiguousarray(value) if np.ndim(value) else np.asarray(value)  # 0-d stays 0-d
             if name in shared:
                 f.create_dataset(name, data=value, track_times=False).attrs["shared"] = True
             elif value.ndim >= 2 and value.shape[0] > 0:

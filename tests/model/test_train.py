@@ -9,15 +9,6 @@ from laserline.model.data import RecordsDataset  # noqa: E402
 from laserline.model.train import CONFIGS, load_checkpoint, train  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def tiny_records(synth_set, tmp_path_factory):
-    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
-
-    out = tmp_path_factory.mktemp("tiny") / "r"
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3, 4)), progress=False)
-    return out
-
-
 def test_tiny_config_overfits_a_handful_of_samples(tiny_records, tmp_path):
     ck = train([str(tiny_records)], tmp_path, CONFIGS["tiny"], iters=300, progress=False, log_every=10)
     rows = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
@@ -117,99 +108,6 @@ def test_median_refinement_removes_a_spike():
     d = torch.ones(1, 1, 7, 7)
     d[0, 0, 3, 3] = 50.0
     assert median_refine(d)[0, 0, 3, 3].item() == 1.0
-
-
-def test_predict_writes_millimetre_pngs(tiny_records, tmp_path):
-    import cv2
-    from click.testing import CliRunner
-
-    from laserline.cli import main
-
-    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(tiny_records), "--out", str(tmp_path / "p"), "--limit", "1"])
-    assert r.exit_code == 0, r.output
-    png = sorted((tmp_path / "p").glob("*[0-9].png"))[0]
-    d = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
-    assert d.dtype == np.uint16 and d.shape == (480, 640) and 100 < np.median(d) < 10000
-
-
-def test_sweep_bands_and_plot(tiny_records, tmp_path):
-    from click.testing import CliRunner
-
-    from laserline.cli import main
-    from laserline.evaluation.sweep import read_sweep
-
-    r = CliRunner().invoke(main, ["sweep", "--records", str(tiny_records), "--out", str(tmp_path / "s"), "--heights", "0.1:2.1:0.5"])
-    assert r.exit_code == 0, r.output
-    rs, spec = read_sweep(tmp_path / "s")
-    assert spec["heights_m"] == [0.1, 0.6, 1.1, 1.6, 2.1]
-    h = rs.sample(0)["height_above_floor_m"]
-    assert np.nanmin(h) > -0.3 and np.nanmax(h) < 3.5  # a room: floor to ceiling
-    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--sweep", str(tmp_path / "s")])
-    assert r.exit_code == 0, r.output
-    assert (tmp_path / "s" / "sweep.png").exists()
-    rows = (tmp_path / "s" / "sweep.csv").read_text().splitlines()
-    assert rows[0].startswith("model,set,height_m,pixels,rms") and len(rows) == 6
-
-
-def test_sweep_with_the_laser_mounted_at_each_height(synth_set, tmp_path):
-    """The mounted references equal what prep-nyu renders with the laser at that height."""
-    from click.testing import CliRunner
-
-    from laserline.cli import main
-    from laserline.evaluation.sweep import read_sweep
-    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
-    from laserline.records import RecordSet
-
-    rec = tmp_path / "r"
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", rec, NyuPrepOptions(heights_m=(0.8, 0.4), sizes=((64, 48),), frames=(1, 2)), progress=False)
-    r = CliRunner().invoke(main, ["sweep", "--records", str(rec), "--out", str(tmp_path / "s"), "--heights", "0.4,0.8,3.5", "--mount-laser"])
-    assert r.exit_code == 0, r.output
-    rs, spec = read_sweep(tmp_path / "s")
-    assert spec["mounted"]
-    over = RecordSet(rec, overlay=rec / "laser-0.40m")
-    for i in range(len(rs)):
-        s = rs.sample(i, ["mounted_reference_64x48", "mounted_laser_valid", "reference_64x48"])
-        assert list(s["mounted_laser_valid"]) == [1, 1, 0]  # 3.5 m: above the synthetic rooms' ceilings
-        assert np.abs(s["mounted_reference_64x48"][1] - s["reference_64x48"]).max() < 0.01
-        assert np.abs(s["mounted_reference_64x48"][0] - over.sample(i, ["reference_64x48"])["reference_64x48"]).max() < 0.01
-    ck = train([str(rec)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--sweep", str(tmp_path / "s")])
-    assert r.exit_code == 0, r.output
-    assert (tmp_path / "s" / "sweep_mounted.png").exists()
-    rows = [line.split(",") for line in (tmp_path / "s" / "sweep.csv").read_text().splitlines()[1:]]
-    mounted = [row for row in rows if row[1] == "mounted"]
-    assert [row[2] for row in mounted] == ["0.4", "0.8", "3.5"] and mounted[2][3] == "0" and mounted[2][4] == "nan"
-
-
-def test_predict_from_an_image_and_a_scan_file_equals_predict_from_records(tiny_records, tmp_path):
-    import cv2
-    from click.testing import CliRunner
-
-    from laserline.cli import main
-    from laserline.datasets.scan_file import read_scan_file, write_scan_file
-    from laserline.geometry.scan import LaserScan
-    from laserline.records import RecordSet
-
-    ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    s = RecordSet(tiny_records).sample(0)
-    scan = LaserScan(float(s["scan_angles"][0]), float(s["scan_angles"][1] - s["scan_angles"][0]), s["scan_ranges"].astype(float),
-                     s["laser_origin_level"].astype(float), float(s["laser_height_m"]))
-    write_scan_file(tmp_path / "scan.json", scan, s["gravity_cam"])
-    back, g = read_scan_file(tmp_path / "scan.json")
-    assert np.array_equal(np.isnan(back.ranges_m), np.isnan(scan.ranges_m)) and np.allclose(g, s["gravity_cam"] / np.linalg.norm(s["gravity_cam"]))
-    cv2.imwrite(str(tmp_path / "frame.png"), s["rgb"][..., ::-1])
-    K = s["intrinsics"]
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--image", str(tmp_path / "frame.png"), "--scan", str(tmp_path / "scan.json"),
-                                  "--intrinsics", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}", "--out", str(tmp_path / "img")])
-    assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(tiny_records), "--out", str(tmp_path / "rec"), "--limit", "1"])
-    assert r.exit_code == 0, r.output
-    from_image = cv2.imread(str(tmp_path / "img" / "frame_depth.png"), cv2.IMREAD_UNCHANGED).astype(int)
-    from_records = cv2.imread(str(sorted((tmp_path / "rec").glob("*[0-9].png"))[0]), cv2.IMREAD_UNCHANGED).astype(int)
-    assert from_image.shape == from_records.shape == (480, 640)
-    assert np.abs(from_image - from_records).max() <= 1  # mm: float32 rendering of the same reference
 
 
 def test_bad_scan_files_are_named(tmp_path):

@@ -1,0 +1,110 @@
+"""laserline.prep.job: the one shard worker and job runner every dataset uses."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from laserline.datasets.frame import Frame
+from laserline.errors import FrameError
+from laserline.geometry.camera import PinholeCamera, Size
+from laserline.geometry.gravity import R_level_cam_from_gravity
+from laserline.geometry.reference import ReferenceSpec
+from laserline.geometry.scan import LaserScan
+from laserline.prep.job import PrepSummary, Timings, plan_shards, run_prep
+from laserline.records import RecordSet
+from laserline.records.schema import LaserPart, Sample, scan_from_columns
+
+from .helpers import shas
+
+CAM = PinholeCamera(40.0, 40.0, 23.5, 15.5, 48, 32)
+
+
+class ListSource:
+    """A FrameSource over frames made in memory: a reader in five lines."""
+
+    def __init__(self, ids):
+        self.ids = list(ids)
+
+    def __len__(self):
+        return len(self.ids)
+
+    def frame_id(self, i):
+        return self.ids[i]
+
+    def frame(self, i):
+        if self.ids[i] == "bad":
+            raise FrameError("bad", "bad_file", "unreadable on purpose")
+        depth = np.full((32, 48), 1.0 + len(self.ids[i]), np.float32)
+        return Frame(self.ids[i], "wall", np.full((32, 48, 3), 7, np.uint8), depth, depth, CAM)
+
+    def subset(self, indices):
+        return ListSource([self.ids[i] for i in indices])
+
+
+@dataclass(frozen=True)
+class WallMaker:
+    """A sample maker: a real laser that sees a wall at the frame's depth, straight ahead."""
+
+    spec: ReferenceSpec = ReferenceSpec(None, 3, 0.1, 10.0)
+    sizes: tuple = (Size(24, 16),)
+
+    def beam_grid(self):
+        return -0.8, 0.02, 81, False
+
+    def __call__(self, frame, timings):
+        a0, inc, n, full = self.beam_grid()
+        bearings = a0 + inc * np.arange(n)
+        scan = LaserScan(a0, inc, float(frame.depth_m[0, 0]) / np.cos(bearings), np.array([0.0, 0.0, -0.3]), 1.0, full)
+        with timings.stage("render"):
+            maps = self.spec.make(scan, frame.camera, R_level_cam_from_gravity([0, 1, 0]), self.sizes)
+        return Sample(frame.frame_id, frame.scene, frame.rgb, frame.depth_m, frame.raw_depth_m, frame.camera,
+                      np.array([0, 1, 0], np.float32), 1.3, {"flags": []},
+                      (LaserPart(1.0, np.array([0, 0, -0.3], np.float32), n, maps),))
+
+
+def fields():
+    return {"dataset": "walls", "split": "all", "image_size": [48, 32], "sizes": ["24x16"], "params": {}, "source": {"n": 5}}
+
+
+def test_a_new_source_is_a_reader_plus_a_sample_maker(tmp_path):
+    source = ListSource(["a", "bb", "bad", "dddd", "eeeee"])
+    manifest, stats = run_prep(tmp_path / "r", source, plan_shards(len(source), 2), WallMaker(), fields(), progress=False)
+    summary = PrepSummary.from_run(tmp_path / "r", len(source), manifest, stats)
+    assert summary.samples_written == 4 and [s["frame_id"] for s in summary.skipped] == ["bad"]
+    rs = RecordSet(tmp_path / "r", verify=True)
+    assert [rs.sample(i, ["frame_id"])["frame_id"] for i in range(len(rs))] == ["a", "bb", "dddd", "eeeee"]
+    s = rs.sample(2)
+    # the stored scan replays to the stored reference: a wall at 5 m straight ahead (the
+    # renderer works per pixel in float32: within 1 mm, as tests/geometry/test_reference.py holds it)
+    assert np.array_equal(WallMaker().spec.make(scan_from_columns(s), CAM, R_level_cam_from_gravity([0, 1, 0])).full, s["reference"])
+    assert np.allclose(s["reference"], 5.0, atol=1e-3) and s["reference_24x16"].shape == (16, 24)
+    assert rs.reference_spec == WallMaker().spec and manifest["columns"] and "render" in summary.timings_s
+
+
+def test_plan_shards_never_mixes_groups():
+    groups = ["d1", "d1", "d1", "d2", "d2", "d3"]
+    assert plan_shards(6, 2, group=groups.__getitem__) == [[0, 1], [2], [3, 4], [5]]
+    assert plan_shards(5, 2) == [[0, 1], [2, 3], [4]]
+    with pytest.raises(ValueError, match="shard_size"):
+        plan_shards(3, 0)
+
+
+def test_timings_add_up():
+    t = Timings()
+    with t.stage("x"):
+        pass
+    t.add({"x": 1.0, "y": 2.0})
+    assert t["x"] >= 1.0 and t["y"] == 2.0
+
+
+def test_dask_executor_equals_local_for_labeled_prep(synth_set, tmp_path):
+    pytest.importorskip("dask.distributed", reason="the [dist] extra: pip install -e '.[dist]'")
+    from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+
+    opts = NyuPrepOptions(frames=(1, 2, 3), heights_m=(0.8, 0.4), shard_size=2)
+    mat = synth_set / "nyu_depth_v2_labeled.mat"
+    prep_nyu(mat, tmp_path / "local", opts, progress=False)
+    prep_nyu(mat, tmp_path / "dask", opts, workers=1, progress=False, executor="dask")
+    assert shas(tmp_path / "local") == shas(tmp_path / "dask")
+    assert (tmp_path / "local" / "manifest.json").read_text() == (tmp_path / "dask" / "manifest.json").read_text()

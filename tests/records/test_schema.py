@@ -1,0 +1,132 @@
+"""laserline.records.schema: columns, sizes, Sample -> columns -> shard, one manifest builder."""
+
+import json
+
+import numpy as np
+import pytest
+
+from laserline.geometry.camera import PinholeCamera, Size
+from laserline.geometry.reference import ReferenceSpec
+from laserline.geometry.scan import SENSOR_PRESETS, LaserScan
+from laserline.records.schema import (
+    COLUMNS, SCHEMA_VERSION, Layer, LaserPart, Sample, build_manifest, column_name, pack_columns, scan_columns,
+    scan_from_columns, split_column_name,
+)
+
+CAM = PinholeCamera(60.0, 60.0, 31.5, 23.5, 64, 48)
+
+
+class TestSize:
+    def test_parse_and_name(self):
+        s = Size.parse(" 320x256 ")
+        assert s == Size(320, 256) and str(s) == "320x256" and s.suffix == "_320x256"
+
+    @pytest.mark.parametrize("text", ["320", "320x", "x256", "3.5x4", "-8x8", "320*256"])
+    def test_bad_text(self, text):
+        with pytest.raises(ValueError, match="WIDTHxHEIGHT"):
+            Size.parse(text)
+
+    def test_too_small(self):
+        with pytest.raises(ValueError, match="too small"):
+            Size(4, 100)
+
+
+class TestColumnNames:
+    def test_resized_names_round_trip(self):
+        assert column_name("rgb", Size(32, 24)) == "rgb_32x24" and column_name("rgb") == "rgb"
+        col, size = split_column_name("reference_32x24")
+        assert col.name == "reference" and size == Size(32, 24)
+        assert split_column_name("mounted_reference_64x48")[0].name == "mounted_reference"
+
+    def test_unknown_and_unresizable_names(self):
+        with pytest.raises(KeyError, match="not a column"):
+            split_column_name("depth_nan")
+        with pytest.raises(KeyError, match="no resized copies"):
+            column_name("gravity_cam", Size(32, 24))
+
+    def test_every_column_has_a_layer_and_a_doc(self):
+        assert all(c.doc and isinstance(c.layer, Layer) for c in COLUMNS.values())
+
+
+def sample(maps_second_laser=True):
+    spec = ReferenceSpec(SENSOR_PRESETS["paper"])
+    scan = LaserScan(-1.0, 0.01, np.full(201, 2.0), np.array([0.0, 0.0, -0.5]), 0.8)
+    R = np.eye(3)[[2, 0, 1]] * np.array([[1], [-1], [-1]])  # level x = cam z, y = -cam x, z = -cam y
+    maps = spec.make(scan, CAM, R, (Size(32, 24),))
+    lasers = (LaserPart(0.8, np.array([0, 0, -0.5], np.float32), 201, maps),
+              LaserPart(0.4, np.array([0, 0, -0.9], np.float32), 201, maps if maps_second_laser else None))
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    depth = np.full((48, 64), 2.0, np.float32)
+    return Sample("00001", "room", rgb, depth, depth, CAM, np.array([0, 1, 0], np.float32), 1.3,
+                  {"flags": ["weak_floor"]}, lasers), spec
+
+
+class TestSampleColumns:
+    def test_base_row_holds_the_frame_the_first_laser_and_every_size(self):
+        s, _ = sample()
+        row = s.columns(0, (Size(32, 24),))
+        assert row["rgb_32x24"].shape == (24, 32, 3) and row["reference_32x24"].shape == (24, 32)
+        assert np.allclose(row["intrinsics_32x24"], CAM.resize(32, 24).K)
+        assert json.loads(row["quality"]) == {"flags": ["weak_floor"]}
+        assert float(row["laser_height_m"]) == pytest.approx(0.8) and row["laser_valid"] == 1
+        assert all(split_column_name(k)[0].layer in (Layer.BASE, Layer.LASER) for k in row)
+
+    def test_overlay_row_holds_only_its_laser_and_an_empty_laser_is_marked(self):
+        s, _ = sample(maps_second_laser=False)
+        row = s.columns(1, (Size(32, 24),))
+        assert all(split_column_name(k)[0].layer == Layer.LASER for k in row)
+        assert row["laser_valid"] == 0 and not row["reference"].any() and np.isnan(row["scan_ranges"]).all()
+
+    def test_quality_must_be_strict_json(self):
+        s, _ = sample()
+        bad = Sample(*[getattr(s, f) for f in ("frame_id", "scene", "rgb", "depth_m", "raw_depth_m", "camera",
+                                              "gravity_cam", "camera_height_m")], {"x": float("nan")}, s.lasers)
+        with pytest.raises(ValueError):
+            bad.columns(0, ())
+
+
+class TestPackColumns:
+    def test_dtypes_and_shapes_follow_the_schema(self):
+        s, _ = sample()
+        arrays = pack_columns([s.columns(0, ()), s.columns(0, ())], scan_columns(-1.0, 0.01, 201, False))
+        assert arrays["depth"].shape == (2, 48, 64) and arrays["intrinsics"].dtype == np.float32
+        assert arrays["frame_id"] == ["00001", "00001"] and arrays["scan_angles"].shape == (201,)
+
+    def test_a_wrong_shape_is_named(self):
+        s, _ = sample()
+        row = s.columns(0, ())
+        row["gravity_cam"] = np.zeros(4)
+        with pytest.raises(ValueError, match="column 'gravity_cam'"):
+            pack_columns([row])
+
+    def test_rows_must_agree(self):
+        s, _ = sample()
+        a, b = s.columns(0, ()), s.columns(0, ())
+        del b["scene"]
+        with pytest.raises(ValueError, match="disagree"):
+            pack_columns([a, b])
+
+
+def test_scan_from_columns_replays_the_reference_exactly():
+    s, spec = sample()
+    row = {**s.columns(0, (Size(32, 24),)), **scan_columns(-1.0, 0.01, 201, False)}
+    scan = scan_from_columns(row)
+    R = np.eye(3)[[2, 0, 1]] * np.array([[1], [-1], [-1]])
+    assert np.array_equal(spec.make(scan, CAM, R, (Size(32, 24),)).resized[Size(32, 24)], row["reference_32x24"])
+
+
+class TestBuildManifest:
+    def test_base_and_overlay(self):
+        shards = [{"file": "shard-00000.h5", "samples": 3, "sha256": "a"}, None]
+        spec = ReferenceSpec(SENSOR_PRESETS["hokuyo-utm30lx"], seed=3)
+        m = build_manifest(Layer.BASE, {"dataset": "nyu-labeled"}, "fp", shards, ["rgb", "depth"], spec)
+        assert m["schema_version"] == SCHEMA_VERSION and m["kind"] == "base" and m["samples"] == 3
+        assert ReferenceSpec.from_dict(m["reference"]) == spec
+        o = build_manifest(Layer.LASER, {}, "fp2", shards[:1], ["reference"], spec, base={"fingerprint": "fp", "path": ".."})
+        assert o["kind"] == "overlay" and o["base"] == {"fingerprint": "fp", "path": ".."}
+        with pytest.raises(ValueError, match="names its base"):
+            build_manifest(Layer.SWEEP, {}, "x", [], [])
+
+    def test_non_finite_values_are_refused(self):
+        with pytest.raises(ValueError, match="params.h"):
+            build_manifest(Layer.BASE, {"params": {"h": float("inf")}}, "fp", [], [])
