@@ -43,16 +43,12 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
     Labeled frames from --mat, or (--raw) synchronised, registered frames of the raw scenes."""
     from laserline.prep.nyu import NyuPrepOptions, prep_nyu
 
-    options = NyuPrepOptions(
-        split=split,
-        frames=_parse_frames(frames),
-        heights_m=tuple(heights),
-        sizes=tuple(sizes),
-        shard_size=shard_size,
-        sensor=sensor_from_option(sensor),
-        camera_height_m=camera_height_m,
-        seed=seed,
-    )
+    try:
+        options = NyuPrepOptions(split=split, frames=_parse_frames(frames), heights_m=tuple(heights), sizes=tuple(sizes),
+                                 shard_size=shard_size, sensor=sensor_from_option(sensor), camera_height_m=camera_height_m,
+                                 seed=seed)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
     if raw_root is None:
         if sample or scenes:
             raise click.UsageError("--sample and --scene go with --raw")

@@ -44,11 +44,11 @@ def write_scan_file(path: str | os.PathLike, scan: LaserScan, gravity_cam: np.nd
         "ranges_m": [float(r) if np.isfinite(r) else None for r in np.asarray(scan.ranges_m, float)],
         "gravity_cam": [float(v) for v in np.asarray(gravity_cam, float)],
         "laser_origin_level_m": [float(v) for v in np.asarray(scan.origin_level, float)],
-        "height_m": float(scan.height_m),
+        "height_m": float(scan.height_m) if np.isfinite(scan.height_m) else None,  # strict JSON: no NaN
         "full_circle": bool(scan.full_circle),
     }
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj) + "\n")
+    tmp.write_text(json.dumps(obj, allow_nan=False) + "\n")
     tmp.replace(path)
     return path
 
@@ -61,6 +61,20 @@ def _vector(obj: dict, key: str, path: Path) -> np.ndarray:
     if v.shape != (3,) or not np.isfinite(v).all():
         raise InputFileError(path, f"{key!r} must be 3 finite numbers, got {obj[key]!r}")
     return v
+
+
+def _number(obj: dict, key: str, path: Path, default: float | None = None) -> float:
+    """A finite number under ``key`` (or ``default`` where the key is absent or null)."""
+    value = obj.get(key)
+    if value is None and default is not None:
+        return default
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputFileError(path, f"{key!r} must be a number, got {value!r}") from None
+    if not math.isfinite(x) and default is None:
+        raise InputFileError(path, f"{key!r} must be a finite number, got {value!r}")
+    return x
 
 
 def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
@@ -94,8 +108,11 @@ def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
     if "laser_origin_level_m" in obj:
         origin = _vector(obj, "laser_origin_level_m", path)
     elif "laser_below_camera_m" in obj:
-        origin = np.array([0.0, 0.0, -float(obj["laser_below_camera_m"])])
+        origin = np.array([0.0, 0.0, -_number(obj, "laser_below_camera_m", path)])
     else:
         raise InputFileError(path, "give laser_origin_level_m or laser_below_camera_m: where the laser is")
-    scan = LaserScan(a0, inc, ranges, origin, float(obj.get("height_m", math.nan)), bool(obj.get("full_circle", False)))
+    full_circle = obj.get("full_circle", False)
+    if not isinstance(full_circle, bool):
+        raise InputFileError(path, f"'full_circle' must be true or false, got {full_circle!r}")
+    scan = LaserScan(a0, inc, ranges, origin, _number(obj, "height_m", path, default=math.nan), full_circle)
     return scan, gravity

@@ -23,6 +23,7 @@ from ..geometry.camera import PinholeCamera, Size
 from ..geometry.gravity import up_along_rays
 from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
+from ..records.lock import output_lock
 from ..records.manifest import Manifest, fingerprint, write_json_atomic
 from ..records.schema import Layer, build_manifest, column_name, pack_columns
 from ..records.writer import write_shard
@@ -82,28 +83,29 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
                              f"these are {m.get('dataset')!r}")
     sizes: list[Size | None] = [Size.parse(x) for x in m.get("sizes") or []] or [None]
     out.mkdir(parents=True, exist_ok=True)
-    columns_by_shard: list[list[dict]] = [[] for _ in rs.shards]
-    for i in tqdm(range(len(rs)), desc="sweep", unit="sample", disable=not progress):
-        # samples in order, so each shard's maps come in its own order
-        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
-        row = {"height_above_floor_m": height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"],
-                                                          float(s["camera_height_m"]))}
-        if mount_laser:
-            maps, valid = mounted_references(s, spec, heights_m, sizes)
-            row.update({column_name("mounted_reference", size): stack for size, stack in maps.items()})
-            row["mounted_laser_valid"] = valid
-        columns_by_shard[rs.locate(i)[0]].append(row)
-    shards = []
-    for entry, rows in zip(rs.shards, columns_by_shard):
-        sha = write_shard(out / entry["file"], pack_columns(rows))
-        shards.append({"file": entry["file"], "samples": entry["samples"], "sha256": sha})
-    sweep = {"heights_m": [float(h) for h in heights_m], "band_half_width_m": float(band_half_width_m), "mounted": bool(mount_laser)}
-    fields = {k: m.get(k) for k in ("dataset", "split", "image_size", "sizes")}
-    base = {"fingerprint": m["fingerprint"], "path": os.path.relpath(Path(records).resolve(), out.resolve())}
-    columns = sorted({c for rows in columns_by_shard for r in rows for c in r})
-    Manifest(build_manifest(Layer.SWEEP, {**fields, "sweep": sweep}, fingerprint({"base": m["fingerprint"], **sweep}),
-                            shards, columns, spec, base)).save(out)
-    write_json_atomic(out / "sweep.json", sweep)
+    with output_lock(out):
+        columns_by_shard: list[list[dict]] = [[] for _ in rs.shards]
+        for i in tqdm(range(len(rs)), desc="sweep", unit="sample", disable=not progress):
+            # samples in order, so each shard's maps come in its own order
+            s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
+            row = {"height_above_floor_m": height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"],
+                                                              float(s["camera_height_m"]))}
+            if mount_laser:
+                maps, valid = mounted_references(s, spec, heights_m, sizes)
+                row.update({column_name("mounted_reference", size): stack for size, stack in maps.items()})
+                row["mounted_laser_valid"] = valid
+            columns_by_shard[rs.locate(i)[0]].append(row)
+        shards = []
+        for entry, rows in zip(rs.shards, columns_by_shard):
+            sha = write_shard(out / entry["file"], pack_columns(rows))
+            shards.append({"file": entry["file"], "samples": entry["samples"], "sha256": sha})
+        sweep = {"heights_m": [float(h) for h in heights_m], "band_half_width_m": float(band_half_width_m), "mounted": bool(mount_laser)}
+        fields = {k: m.get(k) for k in ("dataset", "split", "image_size", "sizes")}
+        base = {"fingerprint": m["fingerprint"], "path": os.path.relpath(Path(records).resolve(), out.resolve())}
+        columns = sorted({c for rows in columns_by_shard for r in rows for c in r})
+        Manifest(build_manifest(Layer.SWEEP, {**fields, "sweep": sweep}, fingerprint({"base": m["fingerprint"], **sweep}),
+                                shards, columns, spec, base)).save(out)
+        write_json_atomic(out / "sweep.json", sweep)
     return out
 
 

@@ -30,6 +30,7 @@ from ..datasets.frame import Frame, FrameSource
 from ..errors import FrameError, LaserlineError, OutputDirectoryError
 from ..geometry.camera import Size
 from ..geometry.reference import ReferenceSpec
+from ..records.lock import output_lock
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, Manifest, file_sha256, fingerprint
 from ..records.schema import Layer, Sample, build_manifest, pack_columns, scan_columns, split_column_name
 from ..records.writer import write_shard
@@ -39,7 +40,9 @@ __all__ = ["SampleMaker", "Timings", "ShardTask", "prep_shard", "run_prep", "Pre
 
 EXECUTORS = ("process", "dask")
 _ALLOWED_LEFTOVERS = re.compile(
-    r"^(shard-\d{5}\.h5(\.\d+\.tmp)?|manifest(\.partial)?\.json(\.\d+)?(\.tmp)?|laser-[0-9.]+m|previews)$")
+    r"^(shard-\d{5}\.h5(\.\d+\.tmp)?|manifest(\.partial)?\.json(\.\d+\.tmp)?|laser-[0-9.]+m|previews"
+    r"|\.laserline\.lock(\.holder)?)$")
+_TEMPORARY = re.compile(r"^(shard-\d{5}\.h5|manifest(\.partial)?\.json)\.\d+\.tmp$")
 
 
 def shard_name(k: int) -> str:
@@ -238,10 +241,27 @@ def run_prep(out: str | os.PathLike, source: FrameSource, shards: Sequence[Seque
     out = Path(out)
     overlays = overlays or {}
     job_fp = fingerprint({"params": fields["params"], "source": fields["source"], "reference": maker.spec.to_dict()})
-    done = check_output_directory(out, job_fp)
+    check_output_directory(out, job_fp)  # refuse a foreign directory before creating anything
     out.mkdir(parents=True, exist_ok=True)
-    for sub in overlays:
-        (out / sub).mkdir(exist_ok=True)
+    with output_lock(out):
+        done = check_output_directory(out, job_fp)  # again, now that no other job can change it
+        _remove_stale_temporaries(out, overlays)
+        for sub in overlays:
+            (out / sub).mkdir(exist_ok=True)
+        manifest, stats = _run_shards(out, source, shards, maker, fields, overlays, done, job_fp, workers, progress,
+                                      executor, scheduler)
+    return manifest, stats
+
+
+def _remove_stale_temporaries(out: Path, overlays: dict[str, dict]) -> None:
+    """Temporary files a killed run left (``<name>.<pid>.tmp``); only called under the lock."""
+    for d in [out, *(out / sub for sub in overlays)]:
+        for p in d.glob("*.tmp") if d.is_dir() else ():
+            if _TEMPORARY.search(p.name):
+                p.unlink()
+
+
+def _run_shards(out, source, shards, maker, fields, overlays, done, job_fp, workers, progress, executor, scheduler):
     tasks = [ShardTask(source.subset(idx), maker, str(out), k, tuple(overlays)) for k, idx in enumerate(shards)]
     entries: list[dict | None] = [done.get(k) for k in range(len(tasks))]
     todo = [k for k in range(len(tasks)) if entries[k] is None]

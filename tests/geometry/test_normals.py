@@ -40,6 +40,56 @@ class TestGuptaNormals:
         N = gupta_normals(np.zeros((120, 160)), None, CAM, radius=2)
         assert np.isnan(N).all()
 
+    def test_empty_window_gives_nan_not_round_off(self):
+        # MATLAB's filter2 sums an empty window to exactly 0 (normal 0/0 = NaN); running sums over
+        # large, varied depths around a hole leave round-off there, i.e. random normals that vote.
+        depth = np.random.default_rng(0).uniform(5.0, 50.0, (120, 160))
+        missing = np.zeros(depth.shape, bool)
+        missing[30:90, 40:120] = True
+        r = 10
+        N = gupta_normals(depth, missing, CAM, radius=r)
+        empty = np.zeros(depth.shape, bool)
+        empty[30 + r : 90 - r, 40 + r : 120 - r] = True  # windows inside the hole
+        assert np.isnan(N[empty]).all()
+        seen = np.zeros(depth.shape, bool)
+        seen[30 + r - 1 : 90 - r + 1, 40 + r - 1 : 120 - r + 1] = True
+        ring = seen & ~empty  # windows that see one row or one column of valid pixels: collinear
+        for corner in ((30 + r - 1, 40 + r - 1), (30 + r - 1, 120 - r), (90 - r, 40 + r - 1), (90 - r, 120 - r)):
+            ring[corner] = False  # these see an L of valid pixels: a plane
+        assert np.isnan(N[ring]).all()
+        assert np.isfinite(N[~(empty | ring)]).all()  # everything else sees a plane's worth of pixels
+        assert np.allclose(np.linalg.norm(N[~(empty | ring)], axis=-1), 1.0, atol=1e-12)
+
+    def test_collinear_valid_pixels_give_nan_and_one_more_pixel_a_plane(self):
+        n = np.array([0.2, -0.5, 1.0])
+        n /= np.linalg.norm(n)
+        depth = plane_depth(n, 2.0)
+        v, u = np.mgrid[0 : CAM.height, 0 : CAM.width]
+        r = 4
+        for line in (v == 60, u == 80, u - v == 20, 2 * u + 3 * v == 340):
+            missing = ~line
+            N = gupta_normals(depth, missing, CAM, radius=r)
+            assert np.isnan(N).all(), "a line's points fit a pencil of planes: no normal"
+            missing[62, 81] = False  # one pixel off the line (within r of (60, 80) for every line)
+            N = gupta_normals(depth, missing, CAM, radius=r)
+            assert np.allclose(N[60, 80], n, atol=1e-9)
+
+    def test_nan_exactly_where_the_valid_pixels_span_no_plane(self):
+        # sparse random masks: many windows hold 0, 1, 2 or collinear pixels; compare with the
+        # rank of each window's pixel coordinates (u, v, 1), found by brute force
+        rng = np.random.default_rng(1)
+        cam = PinholeCamera(50.0, 50.0, 15.5, 11.5, 32, 24)
+        depth = rng.uniform(0.5, 20.0, (24, 32))
+        r = 2
+        for density in (0.03, 0.08, 0.15):
+            missing = rng.random(depth.shape) > density
+            N = gupta_normals(depth, missing, cam, radius=r)
+            for y in range(24):
+                for x in range(32):
+                    vs, us = np.nonzero(~missing[max(0, y - r) : y + r + 1, max(0, x - r) : x + r + 1])
+                    rank = np.linalg.matrix_rank(np.c_[us, vs, np.ones_like(us)]) if len(us) else 0
+                    assert np.isnan(N[y, x]).all() == (rank < 3), (density, y, x, rank)
+
     def test_bad_shapes_raise(self):
         with pytest.raises(ValueError, match="depth_m must be"):
             gupta_normals(np.ones((10, 10)), None, CAM)

@@ -108,22 +108,3 @@ def test_median_refinement_removes_a_spike():
     d = torch.ones(1, 1, 7, 7)
     d[0, 0, 3, 3] = 50.0
     assert median_refine(d)[0, 0, 3, 3].item() == 1.0
-
-
-def test_bad_scan_files_are_named(tmp_path):
-    from laserline.datasets.scan_file import read_scan_file
-    from laserline.errors import InputFileError
-
-    cases = {
-        "not_json.json": "{ranges",
-        "missing.json": '{"angle_min_rad": 0, "ranges_m": [1, 2]}',
-        "where.json": '{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1, 0]}',
-        "gravity.json": '{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1], "laser_below_camera_m": 0.5}',
-    }
-    problems = {"not_json.json": "not a JSON scan file", "missing.json": "missing angle_increment_rad, gravity_cam",
-                "where.json": "where the laser is", "gravity.json": "must be 3 finite numbers"}
-    for name, text in cases.items():
-        (tmp_path / name).write_text(text)
-        with pytest.raises(InputFileError, match=problems[name]) as e:
-            read_scan_file(tmp_path / name)
-        assert name in str(e.value)

@@ -108,3 +108,40 @@ def test_dask_executor_equals_local_for_labeled_prep(synth_set, tmp_path):
     prep_nyu(mat, tmp_path / "dask", opts, workers=1, progress=False, executor="dask")
     assert shas(tmp_path / "local") == shas(tmp_path / "dask")
     assert (tmp_path / "local" / "manifest.json").read_text() == (tmp_path / "dask" / "manifest.json").read_text()
+
+
+def test_a_second_job_on_a_locked_output_is_refused_naming_the_holder(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from laserline.errors import OutputDirectoryError
+
+    out = tmp_path / "r"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from laserline.records.lock import output_lock\n"
+                               f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        source = ListSource(["a", "bb"])
+        with pytest.raises(OutputDirectoryError, match=f"another laserline job is writing here: pid {holder.pid} on"):
+            run_prep(out, source, plan_shards(2, 1), WallMaker(), fields(), progress=False)
+        assert not list(out.glob("shard-*"))  # the refused job wrote nothing
+    finally:
+        holder.kill()
+        holder.wait()
+    time.sleep(0.1)
+    run_prep(out, ListSource(["a", "bb"]), plan_shards(2, 1), WallMaker(), fields(), progress=False)  # free again
+    assert len(RecordSet(out, verify=True)) == 2
+
+
+def test_a_killed_runs_temporaries_are_removed_on_resume(tmp_path):
+    source = ListSource(["a", "bb"])
+    run_prep(tmp_path / "r", source, plan_shards(2, 1), WallMaker(), fields(), progress=False)
+    stale = [tmp_path / "r" / "shard-00001.h5.4242.tmp", tmp_path / "r" / "manifest.partial.json.4242.tmp"]
+    for p in stale:
+        p.write_bytes(b"half")
+    (tmp_path / "r" / "shard-00001.h5").unlink()
+    _, stats = run_prep(tmp_path / "r", source, plan_shards(2, 1), WallMaker(), fields(), progress=False)
+    assert stats["reused_shards"] == 1 and not any(p.exists() for p in stale)
