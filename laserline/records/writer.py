@@ -30,7 +30,10 @@ def write_shard(
     """
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
-    with h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
+    # fs_strategy "none": every allocation at the end of the file, in the order written. With
+    # HDF5's default free-space managers the same calls gave two layouts (one dataset placed
+    # before rgb instead of after it: 1 shard in 12 written by Dask workers under load).
+    with h5py.File(tmp, "w", libver=("earliest", "v110"), fs_strategy="none") as f:
         for name in sorted(arrays):
             value = arrays[name]
             if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "OU"):
