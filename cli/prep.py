@@ -49,6 +49,8 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
                                  seed=seed)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
+    if scheduler and executor != "dask":
+        raise click.UsageError("--scheduler goes with --executor dask")
     if raw_root is None:
         if sample or scenes:
             raise click.UsageError("--sample and --scene go with --raw")
@@ -98,6 +100,8 @@ def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_
                                    str(benchmark_dir) if benchmark_dir else None, gravity, shard_size=shard_size)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
+    if scheduler and executor != "dask":
+        raise click.UsageError("--scheduler goes with --executor dask")
     chosen = kitti_frames(base, split_file, date, drive, _parse_frames(frames))
     if split_file and (right := right_camera_lines(split_file)):
         click.echo(f"{right} split lines name the right camera ('r', image_03): left out, only image_02 is prepared")

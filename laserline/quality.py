@@ -25,7 +25,7 @@ class Flag(str, Enum):
     POINTS_BELOW_FLOOR = "points_below_floor"  # many points lie under the chosen floor plane
     NO_FLOOR_PLANE = "no_floor_plane"  # no well-supported horizontal plane below the camera
     NO_FLOOR_IN_VIEW = "no_floor_in_view"  # fell back to Gupta's 1.30 m
-    NO_FLOOR_DEPTH = "no_valid_depth"  # no valid point to look for the floor in
+    NO_FLOOR_DEPTH = "no_floor_depth"  # no valid point to look for the floor in
     # input (datasets/)
     DEPTH_NOT_FINITE = "depth_not_finite"  # NaN, inf or negative depth read as missing (0)
     RGB_OFFSET = "rgb_offset"  # NYU raw: colour image further off in time than --max-offset-s
@@ -59,6 +59,7 @@ class GravityRule(str, Enum):
     GUPTA_UNCHECKED = "gupta_unchecked"
     VELODYNE = "velodyne"  # KITTI: the Velodyne's -z (fixed mount)
     OXTS = "oxts"  # KITTI: the Velodyne's -z corrected by the frame's OXTS roll and pitch
+    ACCELEROMETER = "accelerometer"  # NYU raw: the Kinect's accelerometer (a prior, stored beside Gupta's)
 
     def __str__(self) -> str:
         return self.value

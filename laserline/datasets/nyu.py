@@ -105,11 +105,6 @@ class NyuLabeled:
     def __len__(self) -> int:
         return len(self.indices)
 
-    @property
-    def labeled_count(self) -> int:
-        """Frames in the whole .mat file (a subset serves fewer)."""
-        return self._n
-
     def subset(self, indices: Sequence[int]) -> "NyuLabeled":
         """A source of frames ``indices`` of this one (no file is opened)."""
         sub = object.__new__(NyuLabeled)

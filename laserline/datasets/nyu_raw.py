@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import FrameError, InputFileError
-from ..quality import Flag, SkipReason
+from ..quality import Flag, GravityRule, SkipReason
 from ..geometry.registration import disparity_to_depth, register_depth, undistort_image
 from . import nyu_raw_params as P
 from .frame import Frame, clean_depth
@@ -259,7 +259,7 @@ def register_raw_frame(sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np
               "accel_offset_s": np.float32(sf.accel_offset_s), "accel_counts": np.asarray(accel_counts, np.float32)}
     flags = sf.flags + ((Flag.DEPTH_NOT_FINITE,) if bad else ())
     return Frame(sf.frame_id, sf.scene, undistort_image(rgb_distorted, cam, P.RGB_DISTORTION), depth, depth, cam,
-                 time_s=sf.time_s, gravity_prior_cam=accel_gravity_cam(accel_counts), gravity_prior_rule="accelerometer",
+                 time_s=sf.time_s, gravity_prior_cam=accel_gravity_cam(accel_counts), gravity_prior_rule=GravityRule.ACCELEROMETER,
                  extras=extras, flags=flags)
 
 

@@ -3,7 +3,7 @@ in a thin band at each height above the floor.
 
 The sweep set is an overlay of a test record set: per sample ``height_above_floor_m`` (H, W)
 float32 (NaN where there is no ground truth), from the depth, the intrinsics, ``gravity_cam``
-and ``camera_height_m``; ``sweep.json`` lists the heights and the band's half-width.
+and ``camera_height_m``; its manifest's ``sweep`` lists the heights and the band's half-width.
 
 As an option (``mount_laser``) the overlay also holds new reference maps with the laser mounted
 at each height; a model is then scored on the whole image at each mounting height (the "mounted"
@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, LaserlineError
+from ..errors import InputFileError, LaserlineError, OutputDirectoryError
 from ..geometry.camera import PinholeCamera, Size
 from ..geometry.gravity import up_along_rays
 from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
 from ..records.lock import output_lock
-from ..records.manifest import Manifest, fingerprint, write_json_atomic
+from ..records.manifest import Manifest, fingerprint
 from ..records.schema import Layer, build_manifest, column_name, pack_columns
 from ..records.writer import write_shard
 from .metrics import METRIC_NAMES, EvalProtocol, image_metrics, mean_metrics
@@ -52,7 +52,7 @@ def mounted_references(sample: dict, spec: ReferenceSpec, heights_m: list[float]
     cam = PinholeCamera.from_matrix(sample["intrinsics"], w, h)
     resized = tuple(s for s in sizes if s is not None)
     lasers = spec.simulate_lasers(depth, cam, sample["gravity_cam"], float(sample["camera_height_m"]),
-                                  str(sample["frame_id"]), tuple(heights_m), resized)
+                                  str(sample["frame_id"]), tuple(heights_m), resized, full=None in sizes)
     maps = {s: np.zeros((len(heights_m),) + ((h, w) if s is None else (s.height, s.width)), np.float32) for s in sizes}
     valid = np.zeros(len(heights_m), np.uint8)
     for k, laser in enumerate(lasers):
@@ -66,7 +66,7 @@ def mounted_references(sample: dict, spec: ReferenceSpec, heights_m: list[float]
 
 def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: list[float], band_half_width_m: float = 0.05,
                mount_laser: bool = False, progress: bool = True) -> Path:
-    """Write the sweep overlay of a record set (one shard per base shard) and sweep.json.
+    """Write the sweep overlay of a record set (one shard per base shard, its manifest last).
 
     With ``mount_laser`` the overlay also holds, per sample, new reference maps with the laser at
     each height (``mounted_reference[_<size>]``, (n_heights, H, W), at every size the records
@@ -77,6 +77,13 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
     rs = RecordSet(records, verify=True)
     m = rs.manifest
     out = Path(out)
+    if m.get("kind") != "base":
+        raise LaserlineError(f"{records}: an overlay set ({m.get('layer')}); give the base record set it belongs to")
+    if out.exists() and any(out.iterdir()):
+        if out.resolve() == Path(records).resolve():
+            raise OutputDirectoryError(f"{out}: is the record set itself; give the sweep its own --out")
+        if not (out / "manifest.json").exists() or Manifest.load(out).get("layer") != Layer.SWEEP.value:
+            raise OutputDirectoryError(f"{out}: not empty and not a sweep set; choose another --out")
     spec = rs.reference_spec
     if mount_laser and (spec is None or spec.sensor is None):
         raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
@@ -105,7 +112,6 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
         columns = sorted({c for rows in columns_by_shard for r in rows for c in r})
         Manifest(build_manifest(Layer.SWEEP, {**fields, "sweep": sweep}, fingerprint({"base": m["fingerprint"], **sweep}),
                                 shards, columns, spec, base)).save(out)
-        write_json_atomic(out / "sweep.json", sweep)
     return out
 
 

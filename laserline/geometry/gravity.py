@@ -215,11 +215,11 @@ def back_project_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: 
     """depth (H, W) metres (0 = missing) -> points (H, W, 3) metres in the level frame.
 
     Missing pixels come out at the origin (depth 0); callers mask them with ``depth_m > 0``."""
+    rays_level = (camera.pixel_rays().reshape(-1, 3) @ np.asarray(R_level_cam, np.float64).T).reshape(camera.height, camera.width, 3)
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
-    rays = camera.pixel_rays().reshape(-1, 3)
-    return (rays @ np.asarray(R_level_cam, np.float64).T).reshape(depth.shape + (3,)) * depth[..., None]
+    return rays_level * depth[..., None]
 
 
 def up_along_rays(camera: PinholeCamera, gravity_cam: np.ndarray) -> np.ndarray:

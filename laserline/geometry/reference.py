@@ -31,11 +31,12 @@ def as_float32_exact(scan: LaserScan) -> LaserScan:
 @dataclass(frozen=True)
 class ReferenceMaps:
     """One laser's part of a sample: the raw scan (NaN = no return), the filtered scan, and the
-    reference depth (H, W) float32 metres at full resolution and at each requested size."""
+    reference depth (H, W) float32 metres at full resolution (None where not asked for) and at
+    each requested size."""
 
     scan: LaserScan
     scan_filtered: LaserScan
-    full: np.ndarray
+    full: np.ndarray | None
     resized: dict[Size, np.ndarray] = field(default_factory=dict)
 
 
@@ -81,18 +82,20 @@ class ReferenceSpec:
         return as_float32_exact(scan)
 
     def make(self, scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray,
-             sizes: tuple[Size, ...] = ()) -> ReferenceMaps:
+             sizes: tuple[Size, ...] = (), full: bool = True) -> ReferenceMaps:
         """Filter ``scan`` (median + interpolation) and render the reference at the camera's own
-        size and at each of ``sizes``. Raises scan.NoReturnsError when the scan has no return."""
+        size (unless ``full`` is False: ``ReferenceMaps.full`` is then None) and at each of
+        ``sizes``. Raises scan.NoReturnsError when the scan has no return."""
         stored = as_float32_exact(scan)
         filtered = filter_scan(stored, self.median_window)
-        full = self.render(filtered, camera, R_level_cam)
+        full = self.render(filtered, camera, R_level_cam) if full else None
         resized = {size: self.render(filtered, camera.resize(size), R_level_cam) for size in sizes}
         return ReferenceMaps(stored, filtered, full, resized)
 
     def simulate_lasers(self, depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray,
                         camera_height_m: float, frame_id: str, heights_m: tuple[float, ...],
-                        sizes: tuple[Size, ...] = (), timings_s: dict | None = None) -> list[ReferenceMaps | None]:
+                        sizes: tuple[Size, ...] = (), timings_s: dict | None = None,
+                        full: bool = True) -> list[ReferenceMaps | None]:
         """The simulated laser at each height above the floor, filtered and rendered: one
         ReferenceMaps per height, None where its plane meets nothing.
 
@@ -117,7 +120,7 @@ class ReferenceSpec:
             scan = self.simulate(points, depth > 0, height, float(h), frame_id)
             t1 = time.perf_counter()
             try:
-                out.append(self.make(scan, cam, R, sizes))
+                out.append(self.make(scan, cam, R, sizes, full))
             except NoReturnsError:
                 out.append(None)
             spent["scan"] += t1 - t0

@@ -86,6 +86,8 @@ def full_circle_bearings(resolution_deg: float) -> tuple[float, float, int]:
     if not resolution_deg > 0:
         raise ValueError(f"resolution_deg must be positive, got {resolution_deg}")
     count = int(round(360.0 / resolution_deg))
+    if count < 3:
+        raise ValueError(f"resolution_deg {resolution_deg} leaves fewer than 3 bearings in a circle")
     return -np.pi, 2 * np.pi / count, count
 
 

@@ -107,7 +107,7 @@ def input_reference(spec: ReferenceSpec, scan: LaserScan, gravity_cam: np.ndarra
     """(h, w) float32 reference of a raw scan (NaN = no return) for the network's input ``size``,
     made by ``spec`` for ``camera`` (the full image's) resized: for a record's own scan, gravity
     and intrinsics it equals the record's reference at that size bit for bit."""
-    return spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (size,)).resized[size]
+    return spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (size,), full=False).resized[size]
 
 
 def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_file: str | os.PathLike,

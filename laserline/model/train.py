@@ -87,6 +87,10 @@ def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool 
         problems.append(f"no {size} copies (has {m.get('sizes') or 'none'}); prepare them with --size {size}")
     if not allow_other_laser and expect.get("laser_height_m") is not None and m.get("laser_height_m") != expect["laser_height_m"]:
         problems.append(f"laser at {m.get('laser_height_m')} m, the checkpoint's at {expect['laser_height_m']} m")
+    trained, here = meta.get("reference_spec"), m.get("reference")
+    if trained is not None and here is not None and trained != here:
+        differ = sorted(k for k in set(trained) | set(here) if trained.get(k) != here.get(k))
+        problems.append(f"references made differently ({', '.join(differ)} differ from the training records')")
     if problems:
         raise LaserlineError(f"{records.directory}: does not match the checkpoint: " + "; ".join(problems))
 
@@ -95,16 +99,21 @@ def _reference_spec(directories) -> dict | None:
     """How the training records made their reference maps (their ReferenceSpec), so predict and
     sweeps can make the same; the records must agree on it."""
     specs = [RecordSet(d).manifest.get("reference") for d in directories]
-    if any(sp != specs[0] for sp in specs[1:]):
-        raise LaserlineError(f"{directories[0]} and the other training records made their references differently")
+    for d, sp in zip(directories[1:], specs[1:]):
+        if sp != specs[0]:
+            differ = sorted(k for k in set(sp or {}) | set(specs[0] or {}) if (sp or {}).get(k) != (specs[0] or {}).get(k))
+            raise LaserlineError(f"{d}: made its references differently from {directories[0]} ({', '.join(differ)} differ); "
+                                 f"train on records prepared with the same sensor, filter, depth limits and seed")
     return specs[0]
 
 
 def checkpoint_reference_spec(meta: dict) -> ReferenceSpec:
     """The ReferenceSpec a checkpoint's training records used; LaserlineError for a checkpoint without one."""
     d = meta.get("reference_spec")
+    if d is None and "reference_params" in meta:  # checkpoints of laserline before record schema 2
+        return ReferenceSpec(None, **meta["reference_params"])
     if d is None:
-        raise LaserlineError("the checkpoint does not say how its references were made (trained before schema 2): train it again")
+        raise LaserlineError("the checkpoint does not say how its references were made: train it again")
     return ReferenceSpec.from_dict(d)
 
 

@@ -202,7 +202,7 @@ def _run_on_dask(tasks: list[ShardTask], todo: list[int], scheduler: str | None,
         raise LaserlineError("--executor dask needs dask.distributed: pip install -e '.[dist]'") from exc
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=":0")
         client = Client(cluster)
     else:
         try:

@@ -115,7 +115,8 @@ class NyuSampleMaker:
             raise FrameError(frame.frame_id, SkipReason.NO_SCAN_RETURNS,
                              f"laser at {self.heights_m[0]:.2f} m: its plane meets no surface in range")
         beams = self.beam_grid()[2]
-        lasers = tuple(LaserPart(h, np.array([0.0, 0.0, h - height], np.float32), beams, m) for h, m in zip(self.heights_m, maps))
+        lasers = tuple(LaserPart(h, np.array([0.0, 0.0, h - height], np.float32) if m is None else m.scan.origin_level.astype(np.float32),
+                                 beams, m) for h, m in zip(self.heights_m, maps))
         flags = list(geom.flags) + list(frame.flags)
         extras = dict(frame.extras)
         if frame.gravity_prior_cam is not None:
