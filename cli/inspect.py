@@ -56,8 +56,7 @@ def manifest_lines(manifest: dict) -> list[str]:
 @click.option("--verify/--no-verify", default=False, help="Check every shard's sha256 first.")
 def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | None, verify: bool) -> None:
     """Print the manifest of RECORDS readably and write one PNG preview per chosen sample."""
-    import cv2
-
+    from laserline.outputs import make_output_dir, write_image
     from laserline.records import RecordSet
     from laserline.viz.previews import sample_preview
 
@@ -70,10 +69,10 @@ def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | No
         click.echo("no samples to preview")
         return
     out = out or records / "previews"
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_dir(out)
     max_depth = float(rs.manifest.get("params", {}).get("max_depth_m", 10.0))
     for i in _parse_samples(samples, len(rs)):
         panel = sample_preview(rs.sample(i), max_depth)
         path = out / f"sample-{i:05d}{'-' + overlay if overlay else ''}.png"
-        cv2.imwrite(str(path), panel[..., ::-1])
+        write_image(path, panel[..., ::-1])
         click.echo(f"wrote {path}")

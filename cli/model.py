@@ -24,6 +24,7 @@ from .options import parse_heights
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
 @click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
               help="A checkpoint.pt to continue to --iters (same records; same --iters gives the uninterrupted run's schedule).")
+@click.option("--overwrite", is_flag=True, help="Replace the training run already in --out (else it is refused).")
 @click.option("--input", "input_kind", type=click.Choice(["rgb+ref", "rgb"]), default="rgb+ref", show_default=True)
 @click.option("--global-skip/--no-global-skip", default=True, show_default=True)
 @click.option("--loss", "loss_kind", type=click.Choice(["c+r", "c"]), default="c+r", show_default=True)
@@ -35,7 +36,7 @@ from .options import parse_heights
 @click.option("--save-every", type=click.IntRange(0), default=500, show_default=True, help="Checkpoint every N iterations (0: only at the end).")
 @click.option("--workers", type=click.IntRange(0), default=0, show_default=True, help="DataLoader worker processes.")
 @click.option("--seed", type=int, default=0, show_default=True)
-def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, input_kind, global_skip, loss_kind,
+def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, overwrite, input_kind, global_skip, loss_kind,
               lr, lr_schedule, batch, augment, val_every, save_every, workers, seed) -> None:
     """Train the residual-of-residual network on record sets (ablation switches as in Table I).
 
@@ -49,10 +50,14 @@ def train_cmd(records, val_records, config_name, iters, epochs, out, device, res
     cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     if iters is not None and epochs is not None:
         raise click.UsageError("give --iters or --epochs, not both")
+    if overwrite and resume:
+        raise click.UsageError("--overwrite starts a new run; --resume continues one: give one of them")
+    if lr is not None and not (0 < lr < 1):
+        raise click.BadParameter(f"{lr} is not a learning rate in (0, 1)", param_hint="--lr")
     if epochs is not None:
         iters = iterations_for_epochs(list(records), cfg, epochs)
     path = train(list(records), out, cfg, iters or 300, device, resume, seed=seed, val_records=list(val_records),
-                 val_every=val_every, save_every=save_every, loader_workers=workers)
+                 val_every=val_every, save_every=save_every, loader_workers=workers, overwrite=overwrite)
     click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}" + (f"; best {out / 'best.pt'}" if val_records else ""))
 
 
@@ -131,6 +136,8 @@ def sweep_cmd(records, out, heights, band_m, mount_laser) -> None:
     from laserline.evaluation.sweep import make_sweep
 
     hs = parse_heights(heights)
+    if not 0 < band_m <= 1:
+        raise click.BadParameter(f"{band_m} is not a half-width in (0, 1] m", param_hint="--band-m")
     make_sweep(records, out, hs, band_m, mount_laser)
     click.echo(f"sweep set {out}: {len(hs)} heights {hs[0]}..{hs[-1]} m, band +-{band_m} m"
                + ("; laser mounted at each height" if mount_laser else ""))

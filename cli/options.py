@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import click
 
 from laserline.geometry.camera import Size
@@ -28,17 +30,28 @@ def sensor_from_option(value: str) -> SensorModel:
         return SENSOR_PRESETS[value]
     fields = dict(SENSOR_PRESETS["paper"].__dict__)
     fields["name"] = "custom"
+    given: set[str] = set()
     for part in value.split(","):
         if "=" not in part:
-            raise click.BadParameter(f"{value!r}: a preset ({', '.join(SENSOR_PRESETS)}) or key=value,... pairs")
-        k, v = part.split("=", 1)
+            raise click.BadParameter(f"{value!r}: a preset ({', '.join(SENSOR_PRESETS)}) or key=value,... pairs",
+                                     param_hint="--sensor")
+        k, v = (x.strip() for x in part.split("=", 1))
         if k not in fields or k == "name":
-            raise click.BadParameter(f"unknown sensor field {k!r}; fields: {', '.join(f for f in fields if f != 'name')}")
-        fields[k] = float(v)
+            raise click.BadParameter(f"unknown sensor field {k!r}; fields: {', '.join(f for f in fields if f != 'name')}",
+                                     param_hint="--sensor")
+        if k in given:
+            raise click.BadParameter(f"{k} is given twice", param_hint="--sensor")
+        given.add(k)
+        try:
+            fields[k] = float(v)
+        except ValueError:
+            raise click.BadParameter(f"{k}={v!r} is not a number", param_hint="--sensor") from None
+        if not math.isfinite(fields[k]):
+            raise click.BadParameter(f"{k}={v} is not a finite number", param_hint="--sensor")
     try:
         return SensorModel(**fields)
     except ValueError as exc:
-        raise click.BadParameter(str(exc)) from exc
+        raise click.BadParameter(str(exc), param_hint="--sensor") from exc
 
 
 def parse_number_list(text: str, param_hint: str) -> list[int]:
@@ -51,6 +64,10 @@ def parse_number_list(text: str, param_hint: str) -> list[int]:
         try:
             if "-" in part:
                 a, b = (int(x) for x in part.split("-"))
+                if b < a:
+                    raise click.BadParameter(f"{part!r}: the range is reversed (write {b}-{a})", param_hint=param_hint)
+                if b - a > 10_000_000:
+                    raise click.BadParameter(f"{part!r}: a range of over ten million", param_hint=param_hint)
                 out.extend(range(a, b + 1))
             else:
                 out.append(int(part))
@@ -66,15 +83,17 @@ def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
     try:
         if ":" in text:
             a, b, c = (float(x) for x in text.split(":"))
-            if c <= 0 or b < a:
+            if not c > 0 or not b >= a or (b - a) / c > 1000:
                 raise ValueError
             hs = [round(float(h), 6) for h in np.arange(a, b + c / 2, c)]
         else:
             hs = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
         raise click.BadParameter(f"{text!r} is not start:stop:step or a list h1,h2,... (metres)", param_hint=param_hint) from None
-    if not hs or any(h <= 0 for h in hs):
-        raise click.BadParameter(f"{text!r}: heights must be positive", param_hint=param_hint)
+    if not hs or not all(0 < h <= 10 for h in hs):
+        raise click.BadParameter(f"{text!r}: heights must be in (0, 10] m", param_hint=param_hint)
+    if len(hs) > 200:
+        raise click.BadParameter(f"{text!r}: {len(hs)} heights; at most 200", param_hint=param_hint)
     return hs
 
 

@@ -58,8 +58,11 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
     else:
         from laserline.prep.nyu_raw import NyuRawOptions, prep_nyu_raw
 
-        raw = NyuRawOptions(sample=sample, max_offset_s=max_offset_s, accel_disagree_deg=accel_disagree_deg,
-                            scenes=tuple(scenes) or None)
+        try:
+            raw = NyuRawOptions(sample=sample, max_offset_s=max_offset_s, accel_disagree_deg=accel_disagree_deg,
+                                scenes=tuple(scenes) or None)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc)) from exc
         summary = prep_nyu_raw(raw_root, mat, out, options, raw, splits, workers, executor=executor, scheduler=scheduler)
     for line in summary.lines():
         click.echo(line)

@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from .datasets.synthetic import GroundTruth, synth_nyu
 from .geometry.gravity import angle_between_deg
+from .outputs import write_image
 from .prep.nyu import NyuPrepOptions, prep_nyu
 from .records import RecordSet
 from .viz.previews import sample_preview
@@ -52,7 +52,7 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
         flagged.append(bool(json.loads(s["quality"])["flags"]))
         if i < 4:
             p = records / "previews" / f"sample-{i:05d}.png"
-            cv2.imwrite(str(p), sample_preview(s)[..., ::-1])
+            write_image(p, sample_preview(s)[..., ::-1])
             paths.append(p)
     report = [
         "done.",
@@ -89,7 +89,7 @@ def _train_evaluate_sweep(out: Path, records: Path, iters: int, echo) -> list[st
     from .model.train import CONFIGS, train
 
     echo(f"[4/4] training the tiny model for {iters} iterations, evaluating, height sweep")
-    ck = train([str(out / "records-train")], out / "model-tiny", CONFIGS["tiny"], iters)
+    ck = train([str(out / "records-train")], out / "model-tiny", CONFIGS["tiny"], iters, overwrite=True)  # a demo re-runs
     result = evaluate_checkpoint(ck, records)
     sweep = make_sweep(records, out / "sweep", [round(0.1 + 0.2 * k, 2) for k in range(11)], mount_laser=True)
     paths = write_sweep_report(sweep, evaluate_sweep([ck], sweep), " (the demo's tiny model)")

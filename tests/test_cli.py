@@ -39,7 +39,12 @@ def test_bad_size_and_sensor_options(synth_set, tmp_path):
     r = CliRunner().invoke(main, base + ["--size", "320by256"])
     assert r.exit_code != 0 and "WIDTHxHEIGHT" in r.output
     r = CliRunner().invoke(main, base + ["--sensor", "fov_deg=720"])
-    assert r.exit_code != 0 and "bad sensor" in r.output
+    assert r.exit_code == 2 and "Invalid value for --sensor" in r.output and "fov_deg 720.0 is not in (0, 360]" in r.output
+    r = CliRunner().invoke(main, base + ["--sensor", "fov_deg=180,fov_deg=90"])
+    assert r.exit_code == 2 and "fov_deg is given twice" in r.output
+    r = CliRunner().invoke(main, base + ["--sensor", "dropout=abc"])
+    assert r.exit_code == 2 and "dropout='abc' is not a number" in r.output
+    assert not (tmp_path / "o").exists()
 
 
 def test_prep_then_inspect(synth_set, tmp_path):

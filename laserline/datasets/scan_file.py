@@ -101,6 +101,10 @@ def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
         raise InputFileError(path, f"angles and ranges must be numbers ({exc})") from exc
     if len(ranges) < 2 or not (math.isfinite(a0) and math.isfinite(inc) and inc > 0):
         raise InputFileError(path, f"need >= 2 beams and a positive angle increment (got {len(ranges)} beams, {inc})")
+    span = inc * (len(ranges) - 1)
+    if span > 2 * math.pi + 1e-6:
+        raise InputFileError(path, f"{len(ranges)} beams at {inc:g} rad span {span / (2 * math.pi):.2f} turns: the angles "
+                                   f"do not fit the ranges (at most one turn)")
     ranges[~(ranges > 0)] = np.nan  # 0 and negative ranges: no return, as ROS drivers write them
     gravity = _vector(obj, "gravity_cam", path)
     if np.linalg.norm(gravity) < 1e-9:

@@ -23,6 +23,7 @@ from ..geometry.camera import PinholeCamera, Size
 from ..geometry.gravity import up_along_rays
 from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
+from ..outputs import make_output_dir, removed_if_failed
 from ..records.lock import output_lock
 from ..records.manifest import Manifest, fingerprint
 from ..records.schema import Layer, build_manifest, column_name, pack_columns
@@ -89,8 +90,8 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: li
         raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
                              f"these are {m.get('dataset')!r}")
     sizes: list[Size | None] = [Size.parse(x) for x in m.get("sizes") or []] or [None]
-    out.mkdir(parents=True, exist_ok=True)
-    with output_lock(out):
+    created = make_output_dir(out)
+    with removed_if_failed(out, created), output_lock(out):
         columns_by_shard: list[list[dict]] = [[] for _ in rs.shards]
         for i in tqdm(range(len(rs)), desc="sweep", unit="sample", disable=not progress):
             # samples in order, so each shard's maps come in its own order

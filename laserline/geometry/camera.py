@@ -24,12 +24,15 @@ class Size:
     height: int
 
     MIN_SIDE = 8
+    MAX_SIDE = 16384
 
     def __post_init__(self) -> None:
         if int(self.width) != self.width or int(self.height) != self.height:
             raise ValueError(f"size {self.width}x{self.height}: width and height must be whole pixels")
         if self.width < self.MIN_SIDE or self.height < self.MIN_SIDE:
             raise ValueError(f"size {self.width}x{self.height} is too small (each side >= {self.MIN_SIDE})")
+        if self.width > self.MAX_SIDE or self.height > self.MAX_SIDE:
+            raise ValueError(f"size {self.width}x{self.height} is too large (each side <= {self.MAX_SIDE})")
 
     def __str__(self) -> str:
         return f"{self.width}x{self.height}"

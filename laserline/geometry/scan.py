@@ -46,13 +46,20 @@ class SensorModel:
     range_noise_m: float = 0.0  # Gaussian sigma
     dropout: float = 0.0  # probability that a return is lost
 
+    MIN_RESOLUTION_DEG = 0.01  # 36,000 beams a turn at most
+
     def __post_init__(self) -> None:
-        if not (0 < self.fov_deg <= 360) or self.resolution_deg <= 0:
-            raise ValueError(f"bad sensor {self.name}: fov_deg {self.fov_deg}, resolution_deg {self.resolution_deg}")
-        if not (0 <= self.min_range_m < self.max_range_m):
-            raise ValueError(f"bad sensor {self.name}: range {self.min_range_m}..{self.max_range_m} m")
-        if self.range_noise_m < 0 or not (0 <= self.dropout < 1):
-            raise ValueError(f"bad sensor {self.name}: noise {self.range_noise_m}, dropout {self.dropout}")
+        if not (0 < self.fov_deg <= 360):
+            raise ValueError(f"sensor {self.name}: fov_deg {self.fov_deg} is not in (0, 360]")
+        if not (self.MIN_RESOLUTION_DEG <= self.resolution_deg <= min(90.0, self.fov_deg)):
+            raise ValueError(f"sensor {self.name}: resolution_deg {self.resolution_deg} is not in "
+                             f"[{self.MIN_RESOLUTION_DEG}, {min(90.0, self.fov_deg):g}]")
+        if not (0 <= self.min_range_m < self.max_range_m <= 1000):
+            raise ValueError(f"sensor {self.name}: range {self.min_range_m}..{self.max_range_m} m is not 0 <= min < max <= 1000")
+        if not (0 <= self.range_noise_m <= 1):
+            raise ValueError(f"sensor {self.name}: range_noise_m {self.range_noise_m} is not in [0, 1]")
+        if not (0 <= self.dropout < 1):
+            raise ValueError(f"sensor {self.name}: dropout {self.dropout} is not in [0, 1)")
 
     @property
     def full_circle(self) -> bool:
@@ -83,8 +90,8 @@ def beam_angles(sensor: SensorModel) -> tuple[float, float, int]:
 def full_circle_bearings(resolution_deg: float) -> tuple[float, float, int]:
     """(angle_min_rad = -pi, angle_increment_rad, count) of a full-circle bearing grid whose
     increment is the nearest to ``resolution_deg`` that divides the circle evenly."""
-    if not resolution_deg > 0:
-        raise ValueError(f"resolution_deg must be positive, got {resolution_deg}")
+    if not (SensorModel.MIN_RESOLUTION_DEG <= resolution_deg <= 90):
+        raise ValueError(f"resolution_deg {resolution_deg} is not in [{SensorModel.MIN_RESOLUTION_DEG}, 90]")
     count = int(round(360.0 / resolution_deg))
     if count < 3:
         raise ValueError(f"resolution_deg {resolution_deg} leaves fewer than 3 bearings in a circle")

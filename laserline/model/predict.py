@@ -17,6 +17,7 @@ from ..geometry.camera import PinholeCamera, Size, resize_image
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import LaserScan, NoReturnsError
+from ..outputs import make_output_dir, removed_if_failed, write_image
 from ..records import RecordSet
 from .data import RecordsDataset, to_tensors
 from .train import check_records_match, checkpoint_reference_spec, load_checkpoint
@@ -54,14 +55,14 @@ def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path
     """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
     colour visualisation; returns the PNG paths."""
     net, meta = load_checkpoint(checkpoint, device)
-    rs = RecordSet(records)
+    rs = RecordSet(records, verify=True)
     check_records_match(meta, rs, allow_other_laser=True)
     size = meta.get("records_expect", {}).get("size")
     data = RecordsDataset([records], size, None, verify=False)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    created = make_output_dir(out)
     paths = []
-    with torch.no_grad():
+    with removed_if_failed(out, created), torch.no_grad():
         for i in range(len(data) if limit is None else min(limit, len(data))):
             s = rs.sample(i, ["frame_id", "depth"])
             d = predict_depth(net, data[i], s["depth"].shape, refine, device)
@@ -70,14 +71,13 @@ def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path
 
 
 def write_depth_png(path: str | os.PathLike, depth_m: np.ndarray) -> Path:
-    """Depth as a 16-bit PNG in millimetres, and ``<stem>_colour.png`` beside it."""
-    import cv2
-
+    """Depth as a 16-bit PNG in millimetres, and ``<stem>_colour.png`` beside it; LaserlineError
+    naming the path where either cannot be written."""
     from ..viz.previews import colorize_depth
 
     path = Path(path)
-    cv2.imwrite(str(path), np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16))
-    cv2.imwrite(str(path.with_name(path.stem + "_colour.png")), colorize_depth(depth_m, float(np.percentile(depth_m, 99)))[..., ::-1])
+    write_image(path, np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16))
+    write_image(path.with_name(path.stem + "_colour.png"), colorize_depth(depth_m, float(np.percentile(depth_m, 99)))[..., ::-1])
     return path
 
 
@@ -86,13 +86,26 @@ def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
     from ..geometry.camera import NYU_COLOR_CAMERA
 
     if text.strip().lower() == "nyu":
-        return NYU_COLOR_CAMERA.resize(width, height)
-    try:
-        fx, fy, cx, cy = (float(v) for v in text.split(","))
-    except ValueError:
-        raise LaserlineError(f"intrinsics {text!r}: give fx,fy,cx,cy in pixels, or nyu") from None
-    if fx <= 0 or fy <= 0:
-        raise LaserlineError(f"intrinsics {text!r}: focal lengths must be positive")
+        nyu = NYU_COLOR_CAMERA
+        if abs(width * nyu.height - height * nyu.width) > max(width, height) * 0.01 * nyu.height:
+            raise LaserlineError(f"--intrinsics nyu: the NYU camera is {nyu.width}x{nyu.height} (4:3); a {width}x{height} "
+                                 f"image is not a resized NYU frame (give fx,fy,cx,cy)")
+        return nyu.resize(width, height)
+    parts = text.split(",")
+    if len(parts) != 4:
+        raise LaserlineError(f"--intrinsics {text!r}: give fx,fy,cx,cy in pixels (4 numbers), or nyu")
+    values = []
+    for name, part in zip(("fx", "fy", "cx", "cy"), parts):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise LaserlineError(f"--intrinsics {text!r}: {name} {part.strip()!r} is not a number") from None
+    fx, fy, cx, cy = values
+    if not all(np.isfinite(values)) or fx <= 0 or fy <= 0:
+        raise LaserlineError(f"--intrinsics {text!r}: focal lengths must be positive and every value finite")
+    if not (0 <= cx < width and 0 <= cy < height):
+        raise LaserlineError(f"--intrinsics {text!r}: the principal point ({cx:g}, {cy:g}) lies outside the "
+                             f"{width}x{height} image")
     return PinholeCamera(fx, fy, cx, cy, width, height)
 
 
@@ -141,6 +154,8 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_
         depth = predict_depth(net, to_tensors(rgb_in, reference), (h, w), refine, device)
     out = Path(out)
     if out.suffix.lower() != ".png":
-        out.mkdir(parents=True, exist_ok=True)
+        make_output_dir(out)
         out = out / f"{Path(image).stem}_depth.png"
+    elif not out.parent.is_dir():
+        raise LaserlineError(f"--out {out}: its folder {out.parent} does not exist")
     return write_depth_png(out, depth)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -14,6 +16,7 @@ from torch.utils.data import DataLoader, Subset
 
 from ..errors import LaserlineError
 from ..geometry.reference import ReferenceSpec
+from ..outputs import make_output_dir, removed_if_failed
 from ..records import RecordSet
 from .data import IMAGENET_MEAN, IMAGENET_STD, Augmentation, RecordsDataset
 from .losses import laserline_loss
@@ -161,9 +164,21 @@ def _records_meta(records: list[str], size: str | None) -> dict:
             "records_expect": _expectations(records, size), "reference_spec": _reference_spec(records)}
 
 
+def weights_sha256(state_dict: dict) -> str:
+    """sha256 of a state dict's names, dtypes, shapes and values (in name order)."""
+    h = hashlib.sha256()
+    for name in sorted(state_dict):
+        t = state_dict[name].detach().cpu().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
 def _checkpoint(net, opt, it, iters, net_config, config, records_meta, val_records) -> dict:
+    state = net.state_dict()
     return {
-        "model": net.state_dict(), "optimizer": opt.state_dict(), "iteration": it, "iterations_planned": iters,
+        "model": state, "model_sha256": weights_sha256(state), "optimizer": opt.state_dict(), "iteration": it,
+        "iterations_planned": iters,
         "net_config": asdict(net_config), "train_config": {**asdict(config), "net": asdict(config.net)},
         "normalisation": {"mean": IMAGENET_MEAN.tolist(), "std": IMAGENET_STD.tolist()},
         "val_records": [str(r) for r in val_records], **records_meta,
@@ -171,34 +186,98 @@ def _checkpoint(net, opt, it, iters, net_config, config, records_meta, val_recor
 
 
 def _save_atomic(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(obj, tmp)
+    except (OSError, RuntimeError) as exc:  # torch reports a full disk as RuntimeError
+        tmp.unlink(missing_ok=True)
+        raise LaserlineError(f"{path}: cannot write the checkpoint: {exc}") from None
     tmp.replace(path)
+
+
+def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
+    """A checkpoint's contents, its weights checked against the hash it carries; LaserlineError
+    naming the file for a truncated, foreign or corrupted one."""
+    try:
+        ck = torch.load(path, map_location=device, weights_only=False)
+        ck["net_config"], ck["model"]
+    except Exception as exc:  # a truncated or foreign file
+        raise LaserlineError(f"{path}: not a laserline checkpoint ({type(exc).__name__}: {exc})") from None
+    want = ck.get("model_sha256")
+    if want is not None and weights_sha256(ck["model"]) != want:
+        raise LaserlineError(f"{path}: corrupt checkpoint: its weights do not match the hash stored with them")
+    return ck
+
+
+def _options_differ(saved: dict, now: dict) -> list[str]:
+    """Names of the training options that differ (the bin range is the records', not an option)."""
+    plain = lambda d: json.loads(json.dumps(d))  # noqa: E731  (tuples as lists on both sides)
+    saved, now = plain(saved), plain(now)
+    out = [k for k in sorted(set(saved) | set(now)) if k != "net" and saved.get(k) != now.get(k)]
+    net_s, net_n = saved.get("net", {}), now.get("net", {})
+    return out + [f"net.{k}" for k in sorted(set(net_s) | set(net_n))
+                  if k not in ("bin_min", "bin_max") and net_s.get(k) != net_n.get(k)]
+
+
+_RUN_FILES = ("checkpoint.pt", "best.pt", "log.jsonl")
+
+
+def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> None:
+    """Refuse to write over another run unless resuming it or told to overwrite; on resume keep
+    only the log rows up to the resumed iteration."""
+    present = [n for n in _RUN_FILES if (out / n).exists()]
+    if present and resume is None and not overwrite:
+        raise LaserlineError(f"--out {out}: holds a training run ({', '.join(present)}); continue it with --resume "
+                             f"{out / 'checkpoint.pt'}, or replace it with --overwrite")
+    if overwrite and resume is None:
+        for n in present:
+            (out / n).unlink()
+    log = out / "log.jsonl"
+    if resume is not None and log.exists():
+        kept = [line for line in log.read_text().splitlines() if line.strip() and json.loads(line).get("iteration", 0) <= start]
+        tmp = log.with_name(f"log.jsonl.{os.getpid()}.tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        tmp.replace(log)
 
 
 def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, device: str = "cpu",
           resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0,
           val_records: list[str] | None = None, val_every: int = 0, save_every: int = 0,
-          loader_workers: int = 0) -> Path:
+          loader_workers: int = 0, overwrite: bool = False) -> Path:
     """Train for ``iters`` iterations in all (a resumed run continues to ``iters``).
 
     Writes ``out/checkpoint.pt`` (atomically, every ``save_every`` iterations and at the end),
     ``out/log.jsonl`` (a row every ``log_every`` iterations; validation rows every ``val_every``
-    with ``val_records``) and, with validation, ``out/best.pt`` (lowest validation rms)."""
+    with ``val_records``) and, with validation, ``out/best.pt`` (lowest validation rms). An
+    ``out`` holding another run is refused unless ``resume`` continues it or ``overwrite``."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    created = make_output_dir(out)
+    with removed_if_failed(out, created):
+        return _train(records, out, config, iters, device, resume, progress, log_every, seed, val_records, val_every,
+                      save_every, loader_workers, overwrite)
+
+
+def _train(records, out, config, iters, device, resume, progress, log_every, seed, val_records, val_every, save_every,
+           loader_workers, overwrite) -> Path:
     val_records = list(val_records or [])
     torch.manual_seed(seed)
-    data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed)
+    try:
+        data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed)
+    except ValueError as exc:  # records without the config's size copies, say
+        raise LaserlineError(str(exc)) from None
     if len(data) == 0:
         raise LaserlineError(f"no samples in {', '.join(map(str, records))}")
     records_meta = _records_meta(records, config.size)
     start = 0
     if resume is not None:
-        ck = torch.load(resume, map_location="cpu", weights_only=False)
+        ck = read_checkpoint(resume)
         if ck.get("records_manifest_hash") != records_meta["records_manifest_hash"]:
             raise LaserlineError(f"{resume}: was trained on other records ({', '.join(ck.get('records', []))}); "
                                  "resume with the same --records")
+        differ = _options_differ(ck.get("train_config", {}), {**asdict(config), "net": asdict(config.net)})
+        if differ:
+            raise LaserlineError(f"{resume}: was trained with other options ({', '.join(differ)} differ); "
+                                 "resume with the same --config and options")
         net_config = NetConfig(**{**ck["net_config"], "decoder_channels": tuple(ck["net_config"]["decoder_channels"])})
         start = ck["iteration"]
         if start >= iters:
@@ -211,7 +290,11 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
     if resume is not None:
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-    val_data = RecordsDataset(val_records, config.size, None, seed) if val_records else None
+    _prepare_run_directory(out, resume, overwrite, start)
+    try:
+        val_data = RecordsDataset(val_records, config.size, None, seed) if val_records else None
+    except ValueError as exc:
+        raise LaserlineError(str(exc)) from None
     batch = min(config.batch, len(data))
     per_epoch = len(data) // batch
     bar = None
@@ -268,12 +351,9 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[LaserlineNet, dict]:
-    """The network (eval mode) and the checkpoint's metadata."""
-    try:
-        ck = torch.load(path, map_location=device, weights_only=False)
-        cfg = dict(ck["net_config"])
-    except Exception as exc:  # a truncated or foreign file
-        raise LaserlineError(f"{path}: not a laserline checkpoint ({type(exc).__name__}: {exc})") from exc
+    """The network (eval mode) and the checkpoint's metadata (weights checked against their hash)."""
+    ck = read_checkpoint(path, device)
+    cfg = dict(ck["net_config"])
     cfg["decoder_channels"] = tuple(cfg["decoder_channels"])
     net = LaserlineNet(NetConfig(**cfg)).to(device)
     net.load_state_dict(ck["model"])

@@ -15,6 +15,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import re
+import threading
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -30,6 +31,7 @@ from ..datasets.frame import Frame, FrameSource
 from ..errors import FrameError, LaserlineError, OutputDirectoryError
 from ..geometry.camera import Size
 from ..geometry.reference import ReferenceSpec
+from ..outputs import make_output_dir, removed_if_failed
 from ..records.lock import output_lock
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, Manifest, file_sha256, fingerprint
 from ..records.schema import Layer, Sample, build_manifest, pack_columns, scan_columns, split_column_name
@@ -133,6 +135,22 @@ def prep_shard(task: ShardTask) -> dict:
             "columns": sorted([*rows[0][0], *angles]) if rows[0] else [], "timings_s": dict(timings)}
 
 
+def check_shard_memory(image_size: tuple[int, int], sizes: Sequence[Size], lasers: int, shard_size: int,
+                       option: str = "--size") -> None:
+    """Refuse a job whose shard would not fit in half this machine's memory: a shard's samples
+    are held until it is written (rgb 3 + depth 4 + raw depth 4 bytes a pixel, + 4 per laser's
+    reference, at full resolution and at each size; twice, while stacking)."""
+    pixels = image_size[0] * image_size[1] + sum(s.width * s.height for s in sizes)
+    need = 2 * shard_size * pixels * (11 + 4 * lasers)
+    try:
+        have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > have / 2:
+        raise ValueError(f"{option}: a shard of {shard_size} samples at these sizes needs about {need / 2**30:.1f} GiB, "
+                         f"over half this machine's {have / 2**30:.1f} GiB; use smaller sizes or --shard-size")
+
+
 def plan_shards(n: int, shard_size: int, group: Callable[[int], str] | None = None) -> list[list[int]]:
     """Indices 0..n-1 cut into shards of at most ``shard_size``; with ``group``, a shard never
     mixes two groups (KITTI: drives, whose image sizes differ)."""
@@ -192,6 +210,20 @@ def _one_thread_per_worker() -> None:
     threadpool_limits(1)
 
 
+def _start_worker() -> None:
+    """A local worker process: one thread each, and it ends when its parent does (killed, say),
+    instead of writing the job's remaining shards on its own."""
+    _one_thread_per_worker()
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="laserline-parent-watch", daemon=True).start()
+
+
 def _run_on_dask(tasks: list[ShardTask], todo: list[int], scheduler: str | None, workers: int, job_fp: str,
                  record: Callable[[int, dict], None]) -> None:
     """The shard tasks on a Dask cluster, recorded as they finish (resume works the same)."""
@@ -242,8 +274,8 @@ def run_prep(out: str | os.PathLike, source: FrameSource, shards: Sequence[Seque
     overlays = overlays or {}
     job_fp = fingerprint({"params": fields["params"], "source": fields["source"], "reference": maker.spec.to_dict()})
     check_output_directory(out, job_fp)  # refuse a foreign directory before creating anything
-    out.mkdir(parents=True, exist_ok=True)
-    with output_lock(out):
+    created = make_output_dir(out)
+    with removed_if_failed(out, created), output_lock(out):
         done = check_output_directory(out, job_fp)  # again, now that no other job can change it
         _remove_stale_temporaries(out, overlays)
         for sub in overlays:
@@ -291,7 +323,7 @@ def _run_shards(out, source, shards, maker, fields, overlays, done, job_fp, work
                 # spawn, not fork: a forked child inherits locks held by the parent's threads
                 # (open3d's, OpenBLAS's) and can hang; spawned workers start clean.
                 context = multiprocessing.get_context("spawn")
-                with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
+                with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker) as pool:
                     futures = {pool.submit(prep_shard, tasks[k]): k for k in todo}
                     for fut in as_completed(futures):
                         record(futures[fut], fut.result())

@@ -29,7 +29,7 @@ from ..geometry.scan import NoReturnsError, full_circle_bearings
 from ..geometry.velodyne import COLLAPSE_RULES, band_mask, recover_rings, ring_nearest_polar, scan_from_points, scan_from_ring
 from ..quality import FloorRule, SkipReason
 from ..records.schema import LaserPart, Sample
-from .job import PrepSummary, Timings, plan_shards, run_prep
+from .job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
 
 __all__ = ["KittiPrepOptions", "KittiSampleMaker", "prep_kitti", "kitti_frames", "kitti_sample", "right_camera_lines",
            "KITTI_MAX_DEPTH_M"]
@@ -62,10 +62,19 @@ class KittiPrepOptions:
             raise ValueError("gt=benchmark needs benchmark_dir (the data_depth_annotated train or val folder)")
         if self.gravity not in ("velodyne", "oxts"):
             raise ValueError(f"gravity must be velodyne or oxts, got {self.gravity!r}")
-        if not 0 < self.polar_halfwidth_deg < 45 or not self.resolution_deg > 0:
-            raise ValueError("polar_halfwidth_deg must be in (0, 45) and resolution_deg positive")
+        if not 0 < self.polar_deg < 180:
+            raise ValueError(f"--polar-deg must be in (0, 180) (from the Velodyne's up axis), got {self.polar_deg}")
+        if not 0 < self.polar_halfwidth_deg < 45:
+            raise ValueError(f"--polar-halfwidth-deg must be in (0, 45), got {self.polar_halfwidth_deg}")
+        try:
+            full_circle_bearings(self.resolution_deg)
+        except ValueError as exc:
+            raise ValueError(f"--resolution-deg: {exc}") from None
+        if not 0 < self.velodyne_height_m <= 10:
+            raise ValueError(f"velodyne_height_m must be in (0, 10] m, got {self.velodyne_height_m}")
         object.__setattr__(self, "sizes", tuple(s if isinstance(s, Size) else Size(*s) for s in self.sizes))
         self.spec  # checks the reference options
+        check_shard_memory((1242, 375), self.sizes, 1, self.shard_size)
 
     @property
     def spec(self) -> ReferenceSpec:

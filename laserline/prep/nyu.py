@@ -26,7 +26,7 @@ from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import SENSOR_PRESETS, SensorModel
 from ..records.manifest import file_sha256
 from ..records.schema import overlay_dir_name
-from .job import PrepSummary, plan_shards, run_prep
+from .job import PrepSummary, check_shard_memory, plan_shards, run_prep
 from .nyu_sample import NyuSampleMaker
 
 __all__ = ["NyuPrepOptions", "PrepSummary", "prep_nyu", "select_frames", "overlay_dir_name", "nyu_manifest_fields"]
@@ -52,14 +52,17 @@ class NyuPrepOptions:
     def __post_init__(self) -> None:
         if self.split not in ("train", "test", "all"):
             raise ValueError(f"split must be train, test or all, got {self.split!r}")
-        if not self.heights_m or any(h <= 0 for h in self.heights_m):
-            raise ValueError(f"heights_m must be positive, got {self.heights_m}")
+        if not self.heights_m or not all(0 < h <= self.max_depth_m for h in self.heights_m):
+            raise ValueError(f"--height-m must be in (0, {self.max_depth_m:g}] m, got {', '.join(map(str, self.heights_m))}")
+        if self.camera_height_m is not None and not 0 < self.camera_height_m <= self.max_depth_m:
+            raise ValueError(f"--camera-height-m must be in (0, {self.max_depth_m:g}] m, got {self.camera_height_m}")
         if len(set(self.heights_m)) != len(self.heights_m):
             raise ValueError(f"heights_m repeats a height: {self.heights_m}")
         if self.shard_size < 1:
             raise ValueError(f"shard_size must be >= 1, got {self.shard_size}")
         object.__setattr__(self, "sizes", tuple(s if isinstance(s, Size) else Size(*s) for s in self.sizes))
         ReferenceSpec(self.sensor, self.median_window, self.min_depth_m, self.max_depth_m, self.seed)  # checks them
+        check_shard_memory((640, 480), self.sizes, len(self.heights_m), self.shard_size)
 
     @property
     def spec(self) -> ReferenceSpec:

@@ -41,6 +41,14 @@ class NyuRawOptions:
     accel_disagree_deg: float = 5.0  # accelerometer vs Gupta angle over which a frame is flagged
     scenes: tuple[str, ...] | None = None  # only these scenes (names), within the split
 
+    def __post_init__(self) -> None:
+        if self.sample is not None and not 1 <= self.sample <= 10_000_000:
+            raise ValueError(f"--sample must be in 1..10000000, got {self.sample}")
+        if not 0 < self.max_offset_s <= 10:
+            raise ValueError(f"--max-offset-s must be in (0, 10] s, got {self.max_offset_s}")
+        if not 0 < self.accel_disagree_deg <= 180:
+            raise ValueError(f"--accel-disagree-deg must be in (0, 180], got {self.accel_disagree_deg}")
+
 
 def scenes_of_split(labeled_mat: str | os.PathLike, splits_path: str | os.PathLike | None, split: str) -> set[str]:
     """Names of the scenes whose labeled frames are in ``split`` (all scenes for "all")."""

@@ -58,15 +58,45 @@ class RecordSet:
         return state
 
     def verify(self) -> None:
-        """Raise InputFileError for the first shard missing or whose sha256 differs."""
+        """Check the manifest against itself and the files: shards named once each, in order
+        (shard-00000.h5, shard-00001.h5, ...), none on disk left out of the list, every listed
+        file present with its sha256, each holding as many samples as listed, and the total the
+        sum. InputFileError naming the file and the problem."""
+        mpath = self.directory / "manifest.json"
+        names = [s.get("file") for s in self.shards]
+        expected = [f"shard-{k:05d}.h5" for k in range(len(names))]
+        if names != expected:
+            raise InputFileError(mpath, f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
+                                        f"shard-00000.h5, shard-00001.h5, ... each once, in order")
+        unlisted = sorted(p.name for p in self.directory.glob("shard-*.h5") if p.name not in set(names))
+        if unlisted:
+            raise InputFileError(mpath, f"does not list {', '.join(unlisted[:5])}, which lie beside it: a shortened manifest")
+        total = sum(int(s["samples"]) for s in self.shards)
+        if self.manifest.get("samples") != total:
+            raise InputFileError(mpath, f"says {self.manifest.get('samples')} samples, its shards list {total}")
         for s in self.shards:
             p = self.directory / s["file"]
             if not p.exists():
                 raise InputFileError(p, "shard listed in the manifest is missing")
             if file_sha256(p) != s["sha256"]:
                 raise InputFileError(p, "sha256 does not match the manifest: the shard is corrupt or was changed")
+            rows = self._rows(p)
+            if rows != int(s["samples"]):
+                raise InputFileError(p, f"holds {rows} samples, the manifest says {s['samples']}")
         if self.overlay is not None:
             self.overlay.verify()
+
+    @staticmethod
+    def _rows(path: Path) -> int:
+        """Samples in a shard: the length of its per-sample datasets (0 for an empty shard)."""
+        try:
+            with h5py.File(path, "r") as f:
+                lengths = {f[k].shape[0] for k in f if not f[k].attrs.get("shared", False) and f[k].ndim > 0}
+        except OSError as exc:
+            raise InputFileError(path, f"not a readable HDF5 shard: {exc}") from None
+        if len(lengths) > 1:
+            raise InputFileError(path, f"its datasets disagree on the sample count ({sorted(lengths)})")
+        return lengths.pop() if lengths else 0
 
     def _shard(self, k: int) -> h5py.File:
         if self._pid != os.getpid():

@@ -61,7 +61,7 @@ class TestWriteReadRoundTrip:
         rng = np.random.default_rng(seed)
         r = rng.uniform(0.05, 30.0, n)
         r[rng.random(n) < 0.2] = np.nan  # no return
-        scan = LaserScan(float(rng.uniform(-np.pi, 0)), float(rng.uniform(1e-4, 0.05)), r,
+        scan = LaserScan(float(rng.uniform(-np.pi, 0)), float(rng.uniform(1e-4, min(0.05, 2 * np.pi / (n - 1)))), r,
                          rng.uniform(-1, 1, 3), height, full)
         gravity = rng.normal(size=3)
         p = write_scan_file(tmp_path_factory.mktemp("rt") / "s.json", scan, gravity)
@@ -185,6 +185,15 @@ class TestBadFiles:
         p = write_json(tmp_path, with_(laser_origin_level_m=..., **changes))
         with pytest.raises(InputFileError):
             read_scan_file(p)
+
+
+def test_angles_that_do_not_fit_the_ranges_are_refused(tmp_path):
+    """721 beams at 0.1 rad would span 72 rad, 11.46 turns: not one laser's scan."""
+    p = tmp_path / "turns.json"
+    p.write_text(json.dumps({"angle_min_rad": -3.0, "angle_increment_rad": 0.1, "ranges_m": [2.0] * 721,
+                             "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.4}))
+    with pytest.raises(InputFileError, match="721 beams at 0.1 rad span 11.46 turns"):
+        read_scan_file(p)
 
 
 class TestStrictJson:

@@ -87,9 +87,15 @@ class TestSensorNoise:
         assert np.nanstd(out) == pytest.approx(0.02, rel=0.05)
         assert np.isnan(apply_sensor_noise(np.array([6.0]), s, rng)).all()
 
-    def test_bad_sensor_raises(self):
-        with pytest.raises(ValueError, match="bad sensor"):
-            SensorModel(fov_deg=400)
+    @pytest.mark.parametrize("fields,problem", [
+        ({"fov_deg": 400}, "fov_deg 400 is not in"), ({"fov_deg": float("nan")}, "fov_deg nan"),
+        ({"resolution_deg": 1e-9}, "resolution_deg 1e-09 is not in"), ({"resolution_deg": float("nan")}, "resolution_deg nan"),
+        ({"max_range_m": float("inf")}, "range 0.05..inf"), ({"range_noise_m": -1.0}, "range_noise_m -1.0"),
+        ({"dropout": 1.0}, "dropout 1.0"),
+    ])
+    def test_bad_sensor_raises_naming_the_field(self, fields, problem):
+        with pytest.raises(ValueError, match=problem):
+            SensorModel(**fields)
 
 
 class TestFilterScan:
