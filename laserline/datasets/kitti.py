@@ -76,6 +76,12 @@ def _get(calib: dict, key: str, count: int, path: Path) -> np.ndarray:
     if key not in calib:
         raise InputFileError(path, f"key {key} missing")
     v = calib[key]
+    if isinstance(v, str):
+        for token in v.split():
+            try:
+                float(token)
+            except ValueError:
+                raise InputFileError(path, f"{key}: {token!r} is not a number") from None
     if not isinstance(v, np.ndarray) or v.size != count:
         raise InputFileError(path, f"{key} has {getattr(v, 'size', 0)} numbers, expected {count}")
     return v
@@ -138,6 +144,8 @@ def read_velodyne_bin(path: str | os.PathLike) -> np.ndarray:
     if not p.exists():
         raise InputFileError(p, "Velodyne scan not found")
     size = p.stat().st_size
+    if size == 0:
+        raise InputFileError(p, "empty file (0 bytes): not a Velodyne sweep")
     if size % 16:
         raise InputFileError(p, f"size {size} bytes is not a multiple of 16 (4 float32 per point): truncated?")
     return np.fromfile(p, dtype=np.float32).reshape(-1, 4)

@@ -106,13 +106,18 @@ def kitti_frames(
     base = Path(base)
     if split_file is not None:
         entries = read_split_file(split_file)
-        out = []
+        out, missing = [], []
         for e in entries:
             if e.side != "l":
                 continue
             if not (base / e.date / f"{e.date}_drive_{e.drive}_sync").is_dir():
-                raise InputFileError(split_file, f"names drive {e.date}_drive_{e.drive}_sync, which is not under {base}")
+                missing.append(f"{e.date}_drive_{e.drive}_sync")
+                continue
             out.append((e.date, e.drive, e.frame))
+        if missing:
+            names = sorted(set(missing))
+            raise InputFileError(split_file, f"names {len(names)} drive(s) not under {base}: {', '.join(names[:20])}"
+                                             + (f" and {len(names) - 20} more" if len(names) > 20 else ""))
         return sorted(set(out))
     if date is None or drive is None:
         raise LaserlineError("give a split file, or a date and a drive")

@@ -113,7 +113,8 @@ def plan_raw_frames(raw_root: str | os.PathLike, scene_names: set[str], options:
             skipped.append({"scene": p.name, "problem": exc.problem})
     if not synced:
         raise LaserlineError(f"{root}: no usable raw scene in the split ({len(chosen)} chosen, {len(skipped)} skipped"
-                             + (f": {skipped[0]['scene']}: {skipped[0]['problem']}" if skipped else "") + ")")
+                             + (": " + "; ".join(f"{s['scene']}: {s['problem']}" for s in skipped[:10]) if skipped else "")
+                             + (f"; and {len(skipped) - 10} more" if len(skipped) > 10 else "") + ")")
     frames = sample_evenly_in_time(synced, options.sample, seed) if options.sample else [f for s in synced for f in s]
     return frames, skipped, not_in_split
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from .manifest import file_sha256
 
 __all__ = ["write_shard"]
 
@@ -27,13 +28,36 @@ def write_shard(
     chunk of a raw-prep shard. Deflate level 1 is deterministic, reads as fast and is 15 %
     smaller; writing costs ~25 ms more per 640x480 frame.) The file appears under its name only
     when complete, under a temporary name unique to the writing process until then.
+
+    The HDF5 file is built in memory and written with plain, checked file writes: a full disk
+    or a file-size limit is an OSError naming the file, and no temporary file is left (HDF5
+    writing to a full disk itself crashed the process, after leaving a partial file).
     """
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
+    image = _hdf5_image(arrays, shared, attrs)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(image)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return hashlib.sha256(image).hexdigest()  # the bytes that were written, as renamed
+
+
+def _hdf5_image(arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: dict | None) -> bytes:
+    """The bytes of the shard's HDF5 file (see write_shard)."""
+    buffer = io.BytesIO()
     # fs_strategy "none": every allocation at the end of the file, in the order written. With
     # HDF5's default free-space managers the same calls gave two layouts (one dataset placed
     # before rgb instead of after it: 1 shard in 12 written by Dask workers under load).
-    with h5py.File(tmp, "w", libver=("earliest", "v110"), fs_strategy="none") as f:
+    with h5py.File(buffer, "w", libver=("earliest", "v110"), fs_strategy="none") as f:
         for name in sorted(arrays):
             value = arrays[name]
             if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "OU"):
@@ -52,6 +76,4 @@ def write_shard(
                 f.create_dataset(name, data=value, track_times=False)
         for key, val in sorted((attrs or {}).items()):
             f.attrs[key] = val
-    digest = file_sha256(tmp)
-    os.replace(tmp, path)
-    return digest
+    return buffer.getvalue()

@@ -1,0 +1,339 @@
+"""Faults a hostile but realistic user meets, run through the real CLI in subprocesses.
+
+Each test names the defect of the fail-safe issue it guards; each failed before the fix."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from laserline.records import RecordSet, file_sha256
+
+CLI = [sys.executable, "-c", "from laserline.cli import main; main()"]
+
+
+def cli(*args, check_rc: int | None = None, preexec_fn=None, timeout: float = 300) -> subprocess.CompletedProcess:
+    r = subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True, timeout=timeout, preexec_fn=preexec_fn)
+    if check_rc is not None:
+        assert r.returncode == check_rc, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    return r
+
+
+def one_error_line(r: subprocess.CompletedProcess) -> str:
+    """The run failed with exit 2 and one line of error, no traceback."""
+    assert r.returncode == 2, (r.returncode, r.stdout[-1500:], r.stderr[-1500:])
+    assert "Traceback" not in r.stderr and "Traceback" not in r.stdout, r.stderr[-2000:]
+    lines = [line for line in r.stderr.splitlines() if line.startswith("error:") or line.startswith("Error:")]
+    assert len(lines) == 1, r.stderr[-2000:]
+    return lines[0]
+
+
+def shas(directory: Path) -> dict[str, str]:
+    return {p.relative_to(directory).as_posix(): file_sha256(p) for p in sorted(directory.rglob("*.h5"))}
+
+
+@pytest.fixture(scope="module")
+def mat(synth_set):
+    return synth_set / "nyu_depth_v2_labeled.mat"
+
+
+@pytest.fixture(scope="module")
+def small_records(mat, tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults") / "r"
+    cli("prep-nyu", "--mat", mat, "--frames", "1-4", "--shard-size", "2", "--size", "64x48", "--out", out, check_rc=0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def checkpoint(small_records, tmp_path_factory):
+    pytest.importorskip("torch", reason="torch is the [train] extra: pip install -e '.[train]'")
+    out = tmp_path_factory.mktemp("faults") / "m"
+    cli("train", "--records", small_records, "--config", "tiny", "--iters", "2", "--out", out, check_rc=0)
+    return out / "checkpoint.pt"
+
+
+# -- 1. two runs on one output ------------------------------------------------------------------
+
+def test_a_second_prep_on_the_same_output_is_refused_naming_the_first(mat, tmp_path):
+    out = tmp_path / "r"
+    args = ["prep-nyu", "--mat", mat, "--shard-size", "1", "--out", out]
+    first = subprocess.Popen(CLI + [str(a) for a in args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while not (out / ".laserline.lock.holder").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        first.send_signal(signal.SIGSTOP)  # the first job holds the lock, paused
+        line = one_error_line(cli(*args))
+        assert f"another laserline job is writing here: pid {first.pid} on" in line
+    finally:
+        first.send_signal(signal.SIGCONT)
+    assert first.wait(timeout=300) == 0
+    cli("inspect", out, "--verify", check_rc=0)
+    rs = RecordSet(out, verify=True)
+    assert all(float(rs.sample(i, ["camera_height_m"])["camera_height_m"]) > 0.5 for i in range(len(rs)))
+
+
+# -- 2. a killed parent ---------------------------------------------------------------------------
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from Linux's /proc")
+def test_killing_the_parent_ends_its_workers(mat, tmp_path):
+    out = tmp_path / "r"
+    parent = subprocess.Popen(CLI + ["prep-nyu", "--mat", str(mat), "--shard-size", "1", "--workers", "2", "--out", str(out)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (out / "shard-00000.h5").exists() and time.time() < deadline:
+        time.sleep(0.02)
+    workers = [c for c in _children(parent.pid) if _alive(c)]
+    assert workers, "no worker processes seen"
+    parent.kill()
+    parent.wait()
+    deadline = time.time() + 10
+    while any(_alive(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers)
+    assert not (out / "manifest.json").exists()
+    cli("prep-nyu", "--mat", mat, "--shard-size", "1", "--workers", "2", "--out", out, check_rc=0)  # resumes
+    assert not list(out.glob("*.tmp"))
+
+
+# -- 3. outputs that lie --------------------------------------------------------------------------
+
+def test_predict_says_so_when_it_cannot_write(checkpoint, small_records, tmp_path):
+    out = tmp_path / "p"
+    frame = RecordSet(small_records).sample(0, ["frame_id"])["frame_id"]
+    (out / f"{frame}.png").mkdir(parents=True)  # a folder where the depth PNG must go
+    r = cli("predict", "--checkpoint", checkpoint, "--records", small_records, "--out", out, "--limit", "1")
+    line = one_error_line(r)
+    assert f"{frame}.png" in line and "could not be written" in line and "wrote" not in r.stdout
+
+
+def test_a_full_disk_is_one_line_and_the_next_run_gives_the_same_bytes(mat, tmp_path):
+    ref = tmp_path / "ref"
+    cli("prep-nyu", "--mat", mat, "--shard-size", "2", "--out", ref, check_rc=0)
+
+    def small_disk():  # a file-size limit for the child: writes past 1.5 MB fail with EFBIG
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1_500_000, 1_500_000))
+
+    out = tmp_path / "r"
+    r = cli("prep-nyu", "--mat", mat, "--shard-size", "2", "--out", out, preexec_fn=small_disk)
+    line = one_error_line(r)
+    assert "shard-00000.h5" in line and "File too large" in line and "records:" not in r.stdout
+    assert not out.exists()  # nothing was written, so nothing is left
+    cli("prep-nyu", "--mat", mat, "--shard-size", "2", "--out", out, check_rc=0)
+    assert shas(out) == shas(ref)
+
+
+# -- 4. NaN in the input --------------------------------------------------------------------------
+
+def test_nan_inf_and_negative_depth_are_stored_as_missing_and_train(synth_set, tmp_path):
+    pytest.importorskip("torch", reason="torch is the [train] extra")
+    from laserline.datasets.nyu import LabeledMatWriter, NyuLabeled
+
+    src = NyuLabeled(synth_set / "nyu_depth_v2_labeled.mat")
+    path = tmp_path / "nan.mat"
+    w = LabeledMatWriter(path, 4)
+    for i in range(4):
+        f = src.frame(i)
+        depth, raw = f.depth_m.copy(), f.raw_depth_m.copy()
+        depth[100:110, 200:300] = np.nan
+        depth[300, :50] = np.inf
+        raw[50:60, :] = -1.0
+        w.write(i, f.rgb, depth, raw, np.zeros(4), f.scene, "office")
+    w.close()
+    cli("prep-nyu", "--mat", path, "--size", "64x48", "--out", tmp_path / "r", check_rc=0)
+    rs = RecordSet(tmp_path / "r", verify=True)
+    for i in range(len(rs)):
+        s = rs.sample(i, ["depth", "raw_depth", "depth_64x48", "quality"])
+        assert all(np.isfinite(s[k]).all() and (s[k] >= 0).all() for k in ("depth", "raw_depth", "depth_64x48"))
+        assert (s["depth"][100:110, 200:300] == 0).all() and "depth_not_finite" in json.loads(s["quality"])["flags"]
+    cli("train", "--records", tmp_path / "r", "--iters", "2", "--out", tmp_path / "m", check_rc=0)
+
+
+# -- 5. manifests that disagree with their shards ---------------------------------------------------
+
+@pytest.mark.parametrize("change,problem", [
+    (lambda m: m["shards"].append(dict(m["shards"][0])), "each once, in order"),
+    (lambda m: (m["shards"].pop(), m.update(samples=m["shards"][0]["samples"])), "does not list shard-00001.h5"),
+    (lambda m: m["shards"][0].update(samples=m["shards"][0]["samples"] + 1), "says"),
+    (lambda m: m.update(samples=m["samples"] + 3), "samples, its shards list"),
+], ids=["shard listed twice", "shortened list", "wrong shard count", "wrong total"])
+def test_inconsistent_manifests_fail_verification(small_records, tmp_path, change, problem):
+    import shutil
+
+    copy = tmp_path / "r"
+    shutil.copytree(small_records, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    change(m)
+    (copy / "manifest.json").write_text(json.dumps(m))
+    line = one_error_line(cli("inspect", copy, "--verify"))
+    assert "manifest.json" in line or "shard-" in line
+    assert problem in line or "holds" in line
+
+
+def test_a_corrupt_shard_is_named(small_records, tmp_path):
+    import shutil
+
+    copy = tmp_path / "r"
+    shutil.copytree(small_records, copy)
+    (copy / "shard-00001.h5").write_bytes(b"not hdf5 at all")
+    assert "shard-00001.h5: sha256 does not match" in one_error_line(cli("inspect", copy, "--verify"))
+    first_in_shard_1 = RecordSet(small_records).shards[0]["samples"]
+    assert "shard-00001.h5" in one_error_line(cli("inspect", copy, "--samples", first_in_shard_1))
+
+
+# -- 6. corrupt checkpoints, unverified records -------------------------------------------------------
+
+def test_a_flipped_bit_in_a_checkpoint_is_refused(checkpoint, small_records, tmp_path):
+    import torch
+
+    ck = torch.load(checkpoint, weights_only=False)
+    w = ck["model"]["encoder.conv1.weight"]
+    bits = w.view(torch.int32)
+    bits.view(-1)[0] ^= 1 << 30  # an exponent bit: a weight of ~1e36
+    bad = tmp_path / "bad.pt"
+    torch.save(ck, bad)
+    line = one_error_line(cli("evaluate", "--checkpoint", bad, "--records", small_records))
+    assert "bad.pt: corrupt checkpoint" in line
+
+
+def test_predict_verifies_the_records(checkpoint, small_records, tmp_path):
+    import shutil
+
+    copy = tmp_path / "r"
+    shutil.copytree(small_records, copy)
+    data = bytearray((copy / "shard-00000.h5").read_bytes())
+    data[-100] ^= 0xFF
+    (copy / "shard-00000.h5").write_bytes(bytes(data))
+    line = one_error_line(cli("predict", "--checkpoint", checkpoint, "--records", copy, "--out", tmp_path / "p"))
+    assert "shard-00000.h5: sha256 does not match" in line and not (tmp_path / "p").exists()
+
+
+# -- 7. training over an existing run --------------------------------------------------------------
+
+def test_train_refuses_another_runs_output_and_a_resume_drops_the_rows_after_it(small_records, tmp_path):
+    pytest.importorskip("torch", reason="torch is the [train] extra")
+    out = tmp_path / "m"
+    cli("train", "--records", small_records, "--iters", "10", "--out", out, check_rc=0)
+    line = one_error_line(cli("train", "--records", small_records, "--iters", "10", "--out", out))
+    assert "holds a training run" in line and "--resume" in line and "--overwrite" in line
+    log = out / "log.jsonl"
+    rows = [json.loads(x) for x in log.read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [10]
+    # as if the run had gone on past its last checkpoint and been killed at iteration 15
+    log.write_text(log.read_text() + json.dumps({**rows[0], "iteration": 15}) + "\n")
+    cli("train", "--records", small_records, "--iters", "20", "--out", out, "--resume", out / "checkpoint.pt", check_rc=0)
+    assert [json.loads(x)["iteration"] for x in log.read_text().splitlines()] == [10, 20]
+    line = one_error_line(cli("train", "--records", small_records, "--iters", "30", "--out", out, "--resume",
+                              out / "checkpoint.pt", "--batch", "2"))
+    assert "trained with other options (batch differ)" in line
+    cli("train", "--records", small_records, "--iters", "2", "--out", out, "--overwrite", check_rc=0)
+    assert [json.loads(x)["iteration"] for x in log.read_text().splitlines()] == [2]
+
+
+def test_train_on_records_without_the_configs_size_leaves_nothing(mat, tmp_path):
+    pytest.importorskip("torch", reason="torch is the [train] extra")
+    cli("prep-nyu", "--mat", mat, "--frames", "1-2", "--out", tmp_path / "r", check_rc=0)  # no 64x48 copies
+    line = one_error_line(cli("train", "--records", tmp_path / "r", "--config", "tiny", "--out", tmp_path / "m"))
+    assert "64x48" in line and not (tmp_path / "m").exists()
+
+
+# -- 8. inputs that cannot be right -----------------------------------------------------------------
+
+def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, small_records, tmp_path):
+    import cv2
+
+    s = RecordSet(small_records).sample(0)
+    image = tmp_path / "f.png"
+    assert cv2.imwrite(str(image), s["rgb"][..., ::-1])
+    turns = tmp_path / "turns.json"
+    turns.write_text(json.dumps({"angle_min_rad": -3.0, "angle_increment_rad": 0.1, "ranges_m": [2.0] * 721,
+                                 "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": [2.0] * 301,
+                                "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+    base = ["predict", "--checkpoint", checkpoint, "--image", image, "--out", tmp_path / "p"]
+    assert "turns.json: 721 beams" in one_error_line(cli(*base, "--scan", turns, "--intrinsics", "nyu"))
+    assert "principal point (900, 200) lies outside" in one_error_line(cli(*base, "--scan", good, "--intrinsics", "500,500,900,200"))
+    wide = tmp_path / "wide.png"
+    assert cv2.imwrite(str(wide), np.zeros((375, 1242, 3), np.uint8))
+    base[base.index(image)] = wide
+    assert "--intrinsics nyu" in one_error_line(cli(*base, "--scan", good, "--intrinsics", "nyu"))
+    assert not (tmp_path / "p").exists()
+
+
+# -- classes: option values, paths, messages ---------------------------------------------------------
+
+@pytest.mark.parametrize("args,option", [
+    (["--height-m", "100"], "--height-m"), (["--height-m", "nan"], "--height-m"), (["--height-m", "-1"], "--height-m"),
+    (["--height-m", "0"], "--height-m"), (["--camera-height-m", "inf"], "--camera-height-m"),
+    (["--size", "100000x100000"], "too large"), (["--size", "8000x8000", "--shard-size", "64"], "--size"),
+    (["--sensor", "resolution_deg=1e-9"], "--sensor"), (["--sensor", "fov_deg=90,fov_deg=180"], "--sensor"),
+    (["--frames", "5-3"], "--frames"),
+], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+def test_prep_nyu_option_values_out_of_range(mat, tmp_path, args, option):
+    out = tmp_path / "r"
+    r = cli("prep-nyu", "--mat", mat, "--out", out, *args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and option in r.stderr, r.stderr[-1500:]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args,option", [
+    (["--polar-deg", "200"], "--polar-deg"), (["--resolution-deg", "1e-7"], "--resolution-deg"),
+    (["--resolution-deg", "1000"], "--resolution-deg"), (["--polar-halfwidth-deg", "nan"], "--polar-halfwidth-deg"),
+])
+def test_prep_kitti_option_values_out_of_range(tmp_path, args, option):
+    out = tmp_path / "r"
+    r = cli("prep-kitti", "--base", tmp_path, "--date", "2011_09_26", "--drive", "1", "--out", out, *args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and option in r.stderr, r.stderr[-1500:]
+    assert not out.exists()
+
+
+def test_out_below_a_file_is_one_line(mat, tmp_path):
+    (tmp_path / "afile").write_text("x")
+    line = one_error_line(cli("prep-nyu", "--mat", mat, "--frames", "1", "--out", tmp_path / "afile" / "r"))
+    assert "afile" in line and "is a file" in line
+
+
+def test_kitti_messages_name_the_problem(tmp_path):
+    from laserline.datasets.kitti import load_calib, read_velodyne_bin
+    from laserline.errors import InputFileError
+
+    (tmp_path / "empty.bin").write_bytes(b"")
+    with pytest.raises(InputFileError, match="empty.bin: empty file"):
+        read_velodyne_bin(tmp_path / "empty.bin")
+    d = tmp_path / "2011_09_26"
+    d.mkdir()
+    (d / "calib_cam_to_cam.txt").write_text("P_rect_02: " + " ".join(["1"] * 12) + "\nR_rect_00: " + " ".join(["1"] * 9)
+                                            + "\nS_rect_02: 1242 375\n")
+    (d / "calib_velo_to_cam.txt").write_text("R: 1 2 abc 4 5 6 7 8 9\nT: 0 0 0\n")
+    with pytest.raises(InputFileError, match="R: 'abc' is not a number"):
+        load_calib(d)
+    split = tmp_path / "split.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_28/2011_09_28_drive_0002_sync 7 l\n")
+    line = one_error_line(cli("prep-kitti", "--base", tmp_path, "--split-file", split, "--out", tmp_path / "r"))
+    assert "2011_09_26_drive_0001_sync" in line and "2011_09_28_drive_0002_sync" in line
