@@ -42,7 +42,7 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
     rs = RecordSet(records, verify=True)
     gt = GroundTruth(data / "ground_truth.h5")
     (records / "previews").mkdir(exist_ok=True)
-    grav, height, flagged = [], [], []
+    grav, height, flagged, hard = [], [], [], []
     paths = []
     for i in range(len(rs)):
         s = rs.sample(i)
@@ -50,6 +50,7 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
         grav.append(angle_between_deg(s["gravity_cam"], gt.data["gravity_cam"][k]))
         height.append(abs(float(s["camera_height_m"]) - gt.data["camera_height_m"][k]))
         flagged.append(bool(json.loads(s["quality"])["flags"]))
+        hard.append(bool(gt.data["hard_pose"][k]))
         if i < 4:
             p = records / "previews" / f"sample-{i:05d}.png"
             write_image(p, sample_preview(s)[..., ::-1])
@@ -61,19 +62,13 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
         f"  overlay (0.4 m):     {records / 'laser-0.40m'}",
         f"  previews:            {', '.join(str(p) for p in paths)}",
     ]
-    clean = [i for i, f in enumerate(flagged) if not f]
-    if clean:
-        report.append(
-            f"  against ground truth: {len(clean)} samples without flags: gravity error median "
-            f"{np.median([grav[i] for i in clean]):.2f} deg, camera height error median "
-            f"{100 * np.median([height[i] for i in clean]):.1f} cm"
-        )
-    if len(clean) < len(flagged):
-        report.append(
-            f"  {len(flagged) - len(clean)} flagged samples (e.g. no floor in view; see 'quality'): gravity error median "
-            f"{np.median([g for g, f in zip(grav, flagged) if f]):.2f} deg, camera height error median "
-            f"{100 * np.median([h for h, f in zip(height, flagged) if f]):.1f} cm"
-        )
+    for label, chosen in (("NYU-like poses", [i for i, h in enumerate(hard) if not h]),
+                          ("hard poses (pitched up or at a close wall)", [i for i, h in enumerate(hard) if h])):
+        if chosen:
+            report.append(
+                f"  against ground truth, {label}: {len(chosen)} samples ({sum(flagged[i] for i in chosen)} flagged): "
+                f"gravity error median {np.median([grav[i] for i in chosen]):.2f} deg, camera height error median "
+                f"{100 * np.median([height[i] for i in chosen]):.1f} cm")
     report.append(f"  look inside:         laserline inspect {records} --samples 0-{min(3, len(rs) - 1)}")
     report += _train_evaluate_sweep(out, records, train_iters, echo)
     return report

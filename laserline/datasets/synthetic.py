@@ -56,6 +56,10 @@ def _accel_from_view(view: RoomView) -> np.ndarray:
     return np.array([roll, yaw, pitch, pitch], dtype=np.float64)
 
 
+NYU_PITCH_DEG = (-25.0, -5.0)  # NYU's hand-held Kinect looks slightly down into the room
+HARD_PITCH_DEG = (-35.0, 10.0)  # the hard tail: steeply down, or up beside a close wall
+
+
 def synth_nyu(
     out_dir: str | os.PathLike,
     frames: int = 20,
@@ -66,8 +70,14 @@ def synth_nyu(
     test_fraction: float = 0.4,
     progress: bool = False,
     scale_range: tuple[float, float] = (1.0, 1.0),
+    hard_pose_fraction: float = 0.15,
 ) -> Path:
     """Write a synthetic labeled set (see the module doc) and return out_dir.
+
+    Camera poses are NYU's: hand-held at 0.9-1.7 m, looking slightly down (pitch -25..-5 deg,
+    roll up to 10 deg) at a room at least 1.5 m away. A ``hard_pose_fraction`` of the frames
+    (recorded as ``hard_pose`` in ground_truth.h5) is drawn from the hard tail instead: pitch
+    -35..+10 deg, walls from 0.5 m, where little or no floor is in view.
 
     ``scale_range``: each room (and its camera poses) scaled by a factor drawn log-uniformly
     from the range, textures with it: the same image then comes with different depths, so only
@@ -77,6 +87,8 @@ def synth_nyu(
         raise ValueError(f"scale_range must be 0 < low <= high, got {scale_range}")
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
+    if not 0 <= hard_pose_fraction <= 1:
+        raise ValueError(f"hard_pose_fraction must be in [0, 1], got {hard_pose_fraction}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -90,6 +102,7 @@ def synth_nyu(
         "position_world": np.zeros((frames, 3)),
         "laser_ranges_m": np.zeros((frames, len(laser_heights_m), beams)),
         "room_index": np.zeros(frames, np.int64),
+        "hard_pose": np.zeros(frames, bool),
     }
     rooms_json: list[str] = []
     room_of_frame: list[int] = []
@@ -111,7 +124,11 @@ def synth_nyu(
             scene_type = SCENE_TYPES[int(rng.integers(len(SCENE_TYPES)))]
         k = len(rooms_json) - 1
         sc = room.get("scale", 1.0)
-        view = place_camera(room, rng, height_range_m=(0.9 * sc, 1.7 * sc), scene=scene, min_view_depth_m=1.5 * sc)
+        hard = bool(rng.random() < hard_pose_fraction)
+        pitch, min_view = (HARD_PITCH_DEG, 0.5) if hard else (NYU_PITCH_DEG, 1.5)
+        view = place_camera(room, rng, height_range_m=(0.9 * sc, 1.7 * sc), pitch_range_deg=pitch, scene=scene,
+                            min_view_depth_m=min_view * sc)
+        gt["hard_pose"][i] = hard
         depth, rgb = render_view(room, view, cam, scene)
         depth = np.clip(depth, 0.0, NYU_MAX_DEPTH_M)
         raw = kinect_raw_depth(depth, rng)

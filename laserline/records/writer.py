@@ -22,7 +22,7 @@ def write_shard(
     Arrays named in ``shared`` hold one value for every sample (e.g. ``scan_angles``) and are
     marked so (attribute ``shared``); the rest have a per-sample first axis. Those are chunked
     one sample per chunk, byte-shuffled and deflate-compressed at level 1; lists of str become
-    variable-length UTF-8 strings. No timestamps are stored, so the same arrays give the same
+    fixed-length UTF-8 strings (as long as the longest). No timestamps are stored, so the same arrays give the same
     bytes. (Not lzf: h5py's lzf leaves its hash table uninitialised, so the same chunk can
     compress to different bytes in different processes - seen as 3 bytes' difference in one
     chunk of a raw-prep shard. Deflate level 1 is deterministic, reads as fast and is 15 %
@@ -59,21 +59,30 @@ def _hdf5_image(arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: d
     # before rgb instead of after it: 1 shard in 12 written by Dask workers under load).
     with h5py.File(buffer, "w", libver=("earliest", "v110"), fs_strategy="none") as f:
         for name in sorted(arrays):
-            value = arrays[name]
-            if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "OU"):
-                data = np.array([str(v) for v in value], dtype=object)
-                f.create_dataset(name, data=data, dtype=h5py.string_dtype(), track_times=False)
-                continue
-            value = np.ascontiguousarray(value) if np.ndim(value) else np.asarray(value)  # 0-d stays 0-d
-            if name in shared:
-                f.create_dataset(name, data=value, track_times=False).attrs["shared"] = True
-            elif value.ndim >= 2 and value.shape[0] > 0:
-                f.create_dataset(
-                    name, data=value, chunks=(1,) + value.shape[1:], compression="gzip", compression_opts=1, shuffle=True,
-                    track_times=False,
-                )
-            else:
-                f.create_dataset(name, data=value, track_times=False)
+            ds = _create(f, name, arrays[name], name in shared)
+            # Written and closed now, not when Python's cycle collector gets to the object: the
+            # chunks cached with an open dataset take their place in the file when it closes,
+            # and that moment differed between processes (1 shard in 3 laid out differently).
+            f.flush()
+            ds.id.close()
         for key, val in sorted((attrs or {}).items()):
             f.attrs[key] = val
     return buffer.getvalue()
+
+
+def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
+    if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "OU"):
+        # fixed-length UTF-8 (as long as the longest): variable-length strings live in HDF5's
+        # global heap, written whenever the heap is flushed
+        encoded = [str(v).encode("utf-8") for v in value]
+        data = np.array(encoded, dtype=h5py.string_dtype("utf-8", max([1, *map(len, encoded)])))
+        return f.create_dataset(name, data=data, track_times=False)
+    value = np.ascontiguousarray(value) if np.ndim(value) else np.asarray(value)  # 0-d stays 0-d
+    if shared:
+        ds = f.create_dataset(name, data=value, track_times=False)
+        ds.attrs["shared"] = True
+        return ds
+    if value.ndim >= 2 and value.shape[0] > 0:
+        return f.create_dataset(name, data=value, chunks=(1,) + value.shape[1:], compression="gzip", compression_opts=1,
+                                shuffle=True, track_times=False)
+    return f.create_dataset(name, data=value, track_times=False)

@@ -68,10 +68,11 @@ class TestDriveFiles:
         with pytest.raises(InputFileError, match="0000000005.bin: size .* not a multiple of 16"):
             read_velodyne_bin(p)
 
-    def test_empty_scan_reads_as_no_points(self, drive_copy):
+    def test_an_empty_scan_is_a_bad_file(self, drive_copy):
         p = drive_copy / "2011_09_26" / "2011_09_26_drive_0001_sync" / "velodyne_points" / "data" / "0000000005.bin"
         p.write_bytes(b"")
-        assert read_velodyne_bin(p).shape == (0, 4)
+        with pytest.raises(InputFileError, match="0000000005.bin: empty file"):
+            read_velodyne_bin(p)
 
     def test_missing_image_and_drive(self, drive_copy):
         d = KittiDrive(drive_copy, "2011_09_26", "0001")

@@ -10,12 +10,12 @@ from laserline.model.train import CONFIGS, load_checkpoint, train  # noqa: E402
 
 
 def test_tiny_config_overfits_a_handful_of_samples(tiny_records, tmp_path):
-    ck = train([str(tiny_records)], tmp_path, CONFIGS["tiny"], iters=300, progress=False, log_every=10)
+    ck = train([str(tiny_records)], tmp_path, CONFIGS["tiny"], iters=400, progress=False, log_every=10)
     rows = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     first, last = rows[0]["loss"], min(r["loss"] for r in rows[-5:])
     assert first / last >= 10, (first, last)
     net, meta = load_checkpoint(ck)
-    assert meta["iteration"] == 300 and meta["records_manifest_hash"]
+    assert meta["iteration"] == 400 and meta["records_manifest_hash"]
 
 
 def test_checkpoint_round_trip_gives_the_same_predictions(tiny_records, tmp_path):

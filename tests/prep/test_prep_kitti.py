@@ -39,7 +39,7 @@ def test_real_frame_and_bad_frames_are_listed(kitti_base, tmp_path):
     reasons = {s["frame_id"].split("/")[-1]: (s["reason"], s["problem"]) for s in summary.skipped}
     assert reasons["0000000006"][0] == "bad_file" and "image_02 frame not found" in reasons["0000000006"][1]
     assert reasons["0000000007"][0] == "bad_file" and "not a multiple of 16" in reasons["0000000007"][1]
-    assert reasons["0000000008"][0] == "no_scan_returns"
+    assert reasons["0000000008"][0] == "bad_file" and "empty file" in reasons["0000000008"][1]
     rs = RecordSet(tmp_path / "rec", verify=True)
     s = rs.sample(0)
     assert s["rgb"].shape == (375, 1242, 3) and s["rgb_320x96"].shape == (96, 320, 3)
@@ -54,7 +54,7 @@ def test_real_frame_and_bad_frames_are_listed(kitti_base, tmp_path):
 def test_split_line_naming_a_missing_drive(kitti_base, tmp_path):
     split = tmp_path / "split.txt"
     split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0009_sync 3 l\n")
-    with pytest.raises(InputFileError, match="split.txt: names drive 2011_09_26_drive_0009_sync"):
+    with pytest.raises(InputFileError, match="split.txt: names 1 drive\\(s\\) not under .*: 2011_09_26_drive_0009_sync"):
         kitti_frames(kitti_base, split_file=split)
 
 

@@ -8,7 +8,8 @@ from laserline.errors import LaserlineError, OutputDirectoryError
 from laserline.geometry.camera import NYU_COLOR_CAMERA
 from laserline.geometry.gravity import R_level_cam_from_gravity
 from laserline.geometry.reference import render_reference_depth
-from laserline.geometry.scan import LaserScan
+from laserline.geometry.camera import PinholeCamera, Size
+from laserline.records.schema import scan_from_columns
 from laserline.prep.nyu import NyuPrepOptions, prep_nyu
 from laserline.records import RecordSet
 
@@ -45,11 +46,15 @@ class TestPrepNyu:
     def test_resized_reference_is_rendered_for_the_scaled_camera(self, prepared):
         out, _, _ = prepared
         s = RecordSet(out).sample(0)
-        cam = NYU_COLOR_CAMERA.resize(320, 256)
-        assert s["intrinsics_320x256"] == pytest.approx(cam.K.astype(np.float32))
-        a = s["scan_angles"].astype(float)
-        scan = LaserScan(a[0], a[1] - a[0], s["scan_ranges_filtered"].astype(float), s["laser_origin_level"].astype(float), 0.8)
-        again = render_reference_depth(scan, cam, R_level_cam_from_gravity(s["gravity_cam"].astype(float)))
+        assert s["intrinsics_320x256"] == pytest.approx(NYU_COLOR_CAMERA.resize(320, 256).K.astype(np.float32))
+        # the stored camera, raw scan and gravity replay the stored reference exactly through the
+        # records' spec; the stored filtered scan (float32) renders it to within 0.1 mm
+        cam = PinholeCamera.from_matrix(s["intrinsics"], 640, 480)
+        R = R_level_cam_from_gravity(s["gravity_cam"])
+        size = Size(320, 256)
+        replay = RecordSet(out).reference_spec.make(scan_from_columns(s), cam, R, (size,))
+        assert np.array_equal(replay.resized[size], s["reference_320x256"]) and np.array_equal(replay.full, s["reference"])
+        again = render_reference_depth(scan_from_columns(s, filtered=True), cam.resize(size), R)
         assert np.max(np.abs(again - s["reference_320x256"])) < 1e-4
 
     def test_overlay_holds_the_other_height_in_the_same_order(self, prepared):
