@@ -11,7 +11,8 @@ from typing import Any
 from ..errors import InputFileError
 from .schema import SCHEMA_VERSION
 
-__all__ = ["Manifest", "MANIFEST_NAME", "PARTIAL_NAME", "SCHEMA_VERSION", "file_sha256", "fingerprint", "write_json_atomic"]
+__all__ = ["Manifest", "MANIFEST_NAME", "PARTIAL_NAME", "SCHEMA_VERSION", "file_sha256", "fingerprint", "write_json_atomic",
+           "write_bytes_atomic"]
 
 MANIFEST_NAME = "manifest.json"
 PARTIAL_NAME = "manifest.partial.json"  # progress of an unfinished run: the shards already done
@@ -30,19 +31,29 @@ def fingerprint(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary name unique to this process, synced and
+    renamed when complete; nothing is left behind on failure, and an OSError (a full disk, say)
+    names ``path``."""
     path = Path(path)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    text = json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
     try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+    """Strict JSON (no NaN or infinity), written atomically (write_bytes_atomic)."""
+    write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n").encode())
 
 
 class Manifest(dict):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-from pathlib import Path
 
 import h5py
 import numpy as np
 
+from .manifest import write_bytes_atomic
 
 __all__ = ["write_shard"]
 
@@ -33,21 +33,8 @@ def write_shard(
     or a file-size limit is an OSError naming the file, and no temporary file is left (HDF5
     writing to a full disk itself crashed the process, after leaving a partial file).
     """
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
     image = _hdf5_image(arrays, shared, attrs)
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(image)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(path, image)
     return hashlib.sha256(image).hexdigest()  # the bytes that were written, as renamed
 
 

@@ -123,7 +123,8 @@ def brute_force_depth(scan: LaserScan, rays_level: np.ndarray) -> np.ndarray:
     """(N,) nearest positive hit, float64, of each level-frame ray (N, 3), camera z = 1 (so the
     ray parameter is the depth), with the extruded scan: every chord P_k -> P_k+1, and for a
     partial scan the two edge arcs (circles of the edge ranges around the laser, at bearings
-    beyond the span). Clipped like the renderer; no hit: MAX_D."""
+    beyond the span). Clipped like the renderer; no hit: MAX_D. (The chord intersection repeats
+    reference_check.chord_cast_depth on purpose: this oracle is written apart from the code it checks.)"""
     r, th, O, A, B = _polyline(scan)
     E = B - A
     dx, dy = rays_level[:, 0:1], rays_level[:, 1:2]
