@@ -17,7 +17,7 @@ def synth() -> None:
 
 @synth.command("nyu")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output directory.")
-@click.option("--frames", type=click.IntRange(1), default=20, show_default=True)
+@click.option("--frames", type=click.IntRange(1, 100_000), default=20, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--frames-per-room", type=click.IntRange(1), default=4, show_default=True)
 @click.option("--laser-height-m", "heights", type=float, multiple=True, default=(0.8,), show_default=True,
@@ -35,8 +35,10 @@ def synth_nyu_cmd(out: Path, frames: int, seed: int, frames_per_room: int, heigh
         lo, hi = (float(v) for v in scale_range.split(":"))
     except ValueError:
         raise click.BadParameter(f"{scale_range!r} is not LOW:HIGH", param_hint="--scale-range") from None
-    if not 0 < lo <= hi:
-        raise click.BadParameter(f"{scale_range!r}: need 0 < LOW <= HIGH", param_hint="--scale-range")
+    if not 0.1 <= lo <= hi <= 10:
+        raise click.BadParameter(f"{scale_range!r}: need 0.1 <= LOW <= HIGH <= 10", param_hint="--scale-range")
+    if not heights or not all(0 < h <= 10 for h in heights):
+        raise click.BadParameter(f"{', '.join(map(str, heights))}: heights must be in (0, 10] m", param_hint="--laser-height-m")
     synth_nyu(out, frames, seed, frames_per_room, tuple(heights), sensor_from_option(sensor), progress=True,
               scale_range=(lo, hi))
     click.echo(f"wrote {out / 'nyu_depth_v2_labeled.mat'}, {out / 'splits.mat'}, {out / 'ground_truth.h5'}")
@@ -44,7 +46,7 @@ def synth_nyu_cmd(out: Path, frames: int, seed: int, frames_per_room: int, heigh
 
 @synth.command("kitti")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output KITTI raw root.")
-@click.option("--frames", type=click.IntRange(1), default=10, show_default=True)
+@click.option("--frames", type=click.IntRange(1, 10_000), default=10, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def synth_kitti_cmd(out: Path, frames: int, seed: int) -> None:
     """A street (road, kerbs, facades, parked cars, poles, trees) seen by an HDL-64E model and
@@ -57,8 +59,8 @@ def synth_kitti_cmd(out: Path, frames: int, seed: int) -> None:
 
 @synth.command("nyu-raw")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output folder of scene folders.")
-@click.option("--scenes", type=click.IntRange(1), default=3, show_default=True)
-@click.option("--frames-per-scene", type=click.IntRange(2), default=10, show_default=True, help="Depth frames per scene.")
+@click.option("--scenes", type=click.IntRange(1, 10_000), default=3, show_default=True)
+@click.option("--frames-per-scene", type=click.IntRange(2, 100_000), default=10, show_default=True, help="Depth frames per scene.")
 @click.option("--fps", type=float, default=10.0, show_default=True, help="Depth frame rate (colour and accelerometer drift against it).")
 @click.option("--test-scenes", type=click.IntRange(0), default=1, show_default=True, help="Scenes put in the test split.")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -68,5 +70,9 @@ def synth_nyu_raw_cmd(out: Path, scenes: int, frames_per_scene: int, fps: float,
     times), with a labeled .mat and splits.mat naming the scenes, and ground_truth_raw.h5."""
     from laserline.datasets.synthetic_raw import synth_nyu_raw
 
+    if not 0.5 <= fps <= 120:
+        raise click.BadParameter(f"{fps} is not a frame rate in [0.5, 120]", param_hint="--fps")
+    if test_scenes > scenes:
+        raise click.BadParameter(f"{test_scenes} test scenes of {scenes}", param_hint="--test-scenes")
     synth_nyu_raw(out, scenes, frames_per_scene, seed, fps, test_scenes, progress=True)
     click.echo(f"wrote {scenes} raw scenes, nyu_depth_v2_labeled.mat, splits.mat and ground_truth_raw.h5 under {out}")
