@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
 import click
 
 from . import main
-from .options import parse_heights
+from .options import check_device, parse_heights
 
 
 @main.command("train")
@@ -19,7 +20,7 @@ from .options import parse_heights
               help="Validation record set(s): loss and rms logged every --val-every iterations; best.pt kept.")
 @click.option("--config", "config_name", type=click.Choice(["paper", "small", "tiny"]), default="tiny", show_default=True)
 @click.option("--iters", type=click.IntRange(1), default=None, help="Iterations in all [default: 300].")
-@click.option("--epochs", type=click.FloatRange(0, min_open=True), default=None, help="Passes over the records (instead of --iters).")
+@click.option("--epochs", type=click.FloatRange(0, 1e6, min_open=True), default=None, help="Passes over the records (instead of --iters).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
 @click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
@@ -34,8 +35,8 @@ from .options import parse_heights
 @click.option("--augment/--no-augment", default=None, help="[default: the config's]")
 @click.option("--val-every", type=click.IntRange(0), default=100, show_default=True)
 @click.option("--save-every", type=click.IntRange(0), default=500, show_default=True, help="Checkpoint every N iterations (0: only at the end).")
-@click.option("--workers", type=click.IntRange(0), default=0, show_default=True, help="DataLoader worker processes.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--workers", type=click.IntRange(0, 64), default=0, show_default=True, help="DataLoader worker processes.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
 def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, overwrite, input_kind, global_skip, loss_kind,
               lr, lr_schedule, batch, augment, val_every, save_every, workers, seed) -> None:
     """Train the residual-of-residual network on record sets (ablation switches as in Table I).
@@ -50,6 +51,9 @@ def train_cmd(records, val_records, config_name, iters, epochs, out, device, res
     cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     if iters is not None and epochs is not None:
         raise click.UsageError("give --iters or --epochs, not both")
+    if epochs is not None and not math.isfinite(epochs):
+        raise click.BadParameter(f"{epochs} is not a number of passes", param_hint="--epochs")
+    check_device(device)
     if overwrite and resume:
         raise click.UsageError("--overwrite starts a new run; --resume continues one: give one of them")
     if lr is not None and not (0 < lr < 1):
@@ -74,6 +78,7 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> N
     """Score checkpoints on test records: rms, rel, log10, delta1-3, per image then averaged."""
     from laserline.model.evaluate import evaluate_checkpoint, evaluate_sweep, format_table
 
+    check_device(device)
     if sweep_dir is not None:
         from laserline.evaluation.sweep import write_sweep_report
 
@@ -110,6 +115,11 @@ def predict_cmd(checkpoint, records, image, scan_file, intrinsics, out, refine, 
     """Predicted depth: 16-bit PNG in millimetres, and a colour image beside it."""
     from laserline.model.predict import predict_image, predict_records
 
+    check_device(device)
+    if image is not None and Path(out).resolve() == Path(image).resolve():
+        raise click.BadParameter(f"{out} is the input image; write the depth elsewhere", param_hint="--out")
+    if records is not None and (Path(out) / "manifest.json").exists():
+        raise click.BadParameter(f"{out} holds a record set; write the depth maps to their own folder", param_hint="--out")
     if (records is None) == (image is None):
         raise click.UsageError("give --records, or --image with --scan and --intrinsics")
     if image is not None:

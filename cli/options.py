@@ -56,6 +56,8 @@ def sensor_from_option(value: str) -> SensorModel:
 
 def parse_number_list(text: str, param_hint: str) -> list[int]:
     """"1,5-9, 12" -> [1, 5, 6, 7, 8, 9, 12]; a bad part is a click error naming the option."""
+    if not text.strip():
+        raise click.BadParameter("is empty: give numbers or ranges, e.g. 1,5-9", param_hint=param_hint)
     out: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -110,3 +112,20 @@ def executor_options(command):
     for option in reversed(EXECUTOR_OPTIONS):
         command = option(command)
     return command
+
+
+def check_device(device: str) -> None:
+    """A torch device this machine has: cpu, or cuda[:N] where CUDA and that GPU are present."""
+    import torch
+
+    try:
+        d = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise click.BadParameter(f"{device!r} is not a device (cpu, cuda, cuda:1, ...)", param_hint="--device") from None
+    if d.type == "cuda":
+        if not torch.cuda.is_available():
+            raise click.BadParameter(f"{device}: this torch has no CUDA device (use cpu)", param_hint="--device")
+        if d.index is not None and d.index >= torch.cuda.device_count():
+            raise click.BadParameter(f"{device}: there are {torch.cuda.device_count()} CUDA device(s)", param_hint="--device")
+    elif d.type != "cpu":
+        raise click.BadParameter(f"{device}: laserline runs on cpu or cuda", param_hint="--device")

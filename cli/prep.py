@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from laserline.errors import LaserlineError
+
 from . import main
 from .options import SizeType, executor_options, parse_number_list, sensor_from_option
 
@@ -19,12 +21,12 @@ from .options import SizeType, executor_options, parse_number_list, sensor_from_
 @click.option("--height-m", "heights", type=float, multiple=True, default=(0.8,), show_default=True,
               help="Laser height above the floor (repeatable; the first goes in the base set, others in overlays).")
 @click.option("--size", "sizes", type=SizeType(), multiple=True, help="Also store copies resized to WxH (repeatable).")
-@click.option("--shard-size", type=click.IntRange(1), default=64, show_default=True)
+@click.option("--shard-size", type=click.IntRange(1, 100_000), default=64, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
 @click.option("--sensor", default="paper", show_default=True,
               help="Sensor preset (paper, hokuyo-utm30lx, sick-lms111, rplidar-a2) or key=value,... pairs.")
 @click.option("--camera-height-m", type=float, default=None, help="Known camera height (skips the floor estimate).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise and of --sample.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the sensor noise and of --sample.")
 @click.option("--raw", "raw_root", type=click.Path(path_type=Path), default=None,
               help="Raw scenes instead: the folder of scene folders (r-*.ppm, d-*.pgm, a-*.dump). --mat then only "
                    "tells each scene's split.")
@@ -64,12 +66,20 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
         except ValueError as exc:
             raise click.BadParameter(str(exc)) from exc
         summary = prep_nyu_raw(raw_root, mat, out, options, raw, splits, workers, executor=executor, scheduler=scheduler)
-    for line in summary.lines():
-        click.echo(line)
+    _report(summary)
 
 
 def _parse_frames(text: str | None) -> tuple[int, ...] | None:
-    return tuple(parse_number_list(text, "--frames")) if text else None
+    return None if text is None else tuple(parse_number_list(text, "--frames"))
+
+
+def _report(summary) -> None:
+    """The summary's lines; an error when no sample at all was written (every frame skipped)."""
+    for line in summary.lines():
+        click.echo(line)
+    if summary.samples_written == 0:
+        raise LaserlineError(f"no sample was written: all {summary.frames_requested} frame(s) were skipped "
+                                   f"(reasons above and in {summary.out / 'manifest.json'})")
 
 
 @main.command("prep-kitti")
@@ -89,7 +99,7 @@ def _parse_frames(text: str | None) -> tuple[int, ...] | None:
 @click.option("--benchmark-dir", type=click.Path(path_type=Path), default=None,
               help="With --gt benchmark: the folder holding <date>_drive_<NNNN>_sync/proj_depth/groundtruth/.")
 @click.option("--gravity", type=click.Choice(["velodyne", "oxts"]), default="velodyne", show_default=True)
-@click.option("--shard-size", type=click.IntRange(1), default=32, show_default=True)
+@click.option("--shard-size", type=click.IntRange(1, 100_000), default=32, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
 @executor_options
 def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_halfwidth_deg, collapse, resolution_deg,
@@ -110,5 +120,4 @@ def prep_kitti_cmd(base, split_file, date, drive, frames, out, polar_deg, polar_
         click.echo(f"{right} split lines name the right camera ('r', image_03): left out, only image_02 is prepared")
     name = split_file.parent.name + "/" + split_file.stem if split_file else f"{date}_drive_{drive}"
     summary = prep_kitti(base, out, chosen, options, workers, split_name=name, executor=executor, scheduler=scheduler)
-    for line in summary.lines():
-        click.echo(line)
+    _report(summary)

@@ -118,5 +118,8 @@ def read_scan_file(path: str | os.PathLike) -> tuple[LaserScan, np.ndarray]:
     full_circle = obj.get("full_circle", False)
     if not isinstance(full_circle, bool):
         raise InputFileError(path, f"'full_circle' must be true or false, got {full_circle!r}")
-    scan = LaserScan(a0, inc, ranges, origin, _number(obj, "height_m", path, default=math.nan), full_circle)
+    height = _number(obj, "height_m", path, default=math.nan)
+    if not (math.isnan(height) or 0 < height <= 10):
+        raise InputFileError(path, f"'height_m' {height} is not a laser height in (0, 10] m above the floor")
+    scan = LaserScan(a0, inc, ranges, origin, height, full_circle)
     return scan, gravity

@@ -61,6 +61,8 @@ class ReferenceSpec:
     def __post_init__(self) -> None:
         if int(self.median_window) != self.median_window or self.median_window < 1 or self.median_window % 2 == 0:
             raise ValueError(f"median_window must be an odd whole number >= 1, got {self.median_window}")
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"--seed must be a whole number >= 0, got {self.seed}")
         if not (np.isfinite(self.min_depth_m) and np.isfinite(self.max_depth_m) and 0 < self.min_depth_m < self.max_depth_m):
             raise ValueError(f"depth limits must satisfy 0 < min < max, got {self.min_depth_m}..{self.max_depth_m} m")
 

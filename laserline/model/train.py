@@ -226,6 +226,9 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
     """Refuse to write over another run unless resuming it or told to overwrite; on resume keep
     only the log rows up to the resumed iteration."""
     present = [n for n in _RUN_FILES if (out / n).exists()]
+    if present == ["log.jsonl"] and resume is None:  # a run that failed before its first checkpoint
+        (out / "log.jsonl").unlink()
+        present = []
     if present and resume is None and not overwrite:
         raise LaserlineError(f"--out {out}: holds a training run ({', '.join(present)}); continue it with --resume "
                              f"{out / 'checkpoint.pt'}, or replace it with --overwrite")

@@ -147,8 +147,9 @@ def check_shard_memory(image_size: tuple[int, int], sizes: Sequence[Size], laser
     except (ValueError, OSError, AttributeError):
         return
     if need > have / 2:
-        raise ValueError(f"{option}: a shard of {shard_size} samples at these sizes needs about {need / 2**30:.1f} GiB, "
-                         f"over half this machine's {have / 2**30:.1f} GiB; use smaller sizes or --shard-size")
+        raise ValueError(f"{option} and --shard-size: a shard of {shard_size} samples at these sizes needs about "
+                         f"{need / 2**30:.1f} GiB, over half this machine's {have / 2**30:.1f} GiB; use smaller sizes "
+                         f"or a smaller --shard-size")
 
 
 def plan_shards(n: int, shard_size: int, group: Callable[[int], str] | None = None) -> list[list[int]]:

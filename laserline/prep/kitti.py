@@ -73,6 +73,8 @@ class KittiPrepOptions:
         if not 0 < self.velodyne_height_m <= 10:
             raise ValueError(f"velodyne_height_m must be in (0, 10] m, got {self.velodyne_height_m}")
         object.__setattr__(self, "sizes", tuple(s if isinstance(s, Size) else Size(*s) for s in self.sizes))
+        if len(set(self.sizes)) != len(self.sizes):
+            raise ValueError(f"--size repeats a size: {', '.join(map(str, self.sizes))}")
         self.spec  # checks the reference options
         check_shard_memory((1242, 375), self.sizes, 1, self.shard_size)
 

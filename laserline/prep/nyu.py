@@ -61,6 +61,8 @@ class NyuPrepOptions:
         if self.shard_size < 1:
             raise ValueError(f"shard_size must be >= 1, got {self.shard_size}")
         object.__setattr__(self, "sizes", tuple(s if isinstance(s, Size) else Size(*s) for s in self.sizes))
+        if len(set(self.sizes)) != len(self.sizes):
+            raise ValueError(f"--size repeats a size: {', '.join(map(str, self.sizes))}")
         ReferenceSpec(self.sensor, self.median_window, self.min_depth_m, self.max_depth_m, self.seed)  # checks them
         check_shard_memory((640, 480), self.sizes, len(self.heights_m), self.shard_size)
 

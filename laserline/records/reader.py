@@ -25,7 +25,8 @@ class RecordSet:
     def __init__(self, directory: str | os.PathLike, verify: bool = False, overlay: str | os.PathLike | None = None):
         self.directory = Path(directory)
         self.manifest = Manifest.load(self.directory)
-        self.shards = self.manifest["shards"]
+        self.shards = self.manifest.get("shards")
+        self._check_listing()
         counts = [s["samples"] for s in self.shards]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._handles: dict[int, h5py.File] = {}
@@ -63,17 +64,10 @@ class RecordSet:
         file present with its sha256, each holding as many samples as listed, and the total the
         sum. InputFileError naming the file and the problem."""
         mpath = self.directory / "manifest.json"
-        names = [s.get("file") for s in self.shards]
-        expected = [f"shard-{k:05d}.h5" for k in range(len(names))]
-        if names != expected:
-            raise InputFileError(mpath, f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
-                                        f"shard-00000.h5, shard-00001.h5, ... each once, in order")
-        unlisted = sorted(p.name for p in self.directory.glob("shard-*.h5") if p.name not in set(names))
+        names = {s["file"] for s in self.shards}
+        unlisted = sorted(p.name for p in self.directory.glob("shard-*.h5") if p.name not in names)
         if unlisted:
             raise InputFileError(mpath, f"does not list {', '.join(unlisted[:5])}, which lie beside it: a shortened manifest")
-        total = sum(int(s["samples"]) for s in self.shards)
-        if self.manifest.get("samples") != total:
-            raise InputFileError(mpath, f"says {self.manifest.get('samples')} samples, its shards list {total}")
         for s in self.shards:
             p = self.directory / s["file"]
             if not p.exists():
@@ -85,6 +79,25 @@ class RecordSet:
                 raise InputFileError(p, f"holds {rows} samples, the manifest says {s['samples']}")
         if self.overlay is not None:
             self.overlay.verify()
+
+    def _check_listing(self) -> None:
+        """What a manifest must say of its shards before any is read (cheap: no file opened)."""
+        mpath = self.directory / "manifest.json"
+        if not isinstance(self.shards, list) or not all(isinstance(s, dict) for s in self.shards):
+            raise InputFileError(mpath, "'shards' is not a list of shard entries")
+        names = [s.get("file") for s in self.shards]
+        expected = [f"shard-{k:05d}.h5" for k in range(len(names))]
+        if names != expected:
+            raise InputFileError(mpath, f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
+                                        f"shard-00000.h5, shard-00001.h5, ... each once, in order")
+        for s in self.shards:
+            if not isinstance(s.get("samples"), int) or isinstance(s["samples"], bool) or s["samples"] < 0:
+                raise InputFileError(mpath, f"{s['file']}: 'samples' is {s.get('samples')!r}, not a count")
+            if not (self.directory / s["file"]).is_file():
+                raise InputFileError(self.directory / s["file"], "shard listed in the manifest is missing")
+        total = sum(s["samples"] for s in self.shards)
+        if self.manifest.get("samples") != total:
+            raise InputFileError(mpath, f"says {self.manifest.get('samples')} samples, its shards list {total}")
 
     @staticmethod
     def _rows(path: Path) -> int:
@@ -137,6 +150,9 @@ class RecordSet:
             if ds.attrs.get("shared", False):
                 out[name] = ds[()]
             else:
+                if j >= ds.shape[0]:
+                    raise InputFileError(Path(src.filename), f"holds {ds.shape[0]} samples, the manifest says more "
+                                                             f"(sample {i} would be its row {j}): run inspect --verify")
                 v = ds[j]
                 out[name] = v.decode() if isinstance(v, bytes) else v
         return out

@@ -293,7 +293,8 @@ def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, s
     (["--height-m", "0"], "--height-m"), (["--camera-height-m", "inf"], "--camera-height-m"),
     (["--size", "100000x100000"], "too large"), (["--size", "8000x8000", "--shard-size", "64"], "--size"),
     (["--sensor", "resolution_deg=1e-9"], "--sensor"), (["--sensor", "fov_deg=90,fov_deg=180"], "--sensor"),
-    (["--frames", "5-3"], "--frames"),
+    (["--frames", "5-3"], "--frames"), (["--frames", ""], "--frames"), (["--size", "64x48", "--size", "64x48"], "--size"),
+    (["--seed", "-1"], "--seed"), (["--shard-size", "1000000000"], "--shard-size"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_prep_nyu_option_values_out_of_range(mat, tmp_path, args, option):
     out = tmp_path / "r"
@@ -311,6 +312,62 @@ def test_prep_kitti_option_values_out_of_range(tmp_path, args, option):
     r = cli("prep-kitti", "--base", tmp_path, "--date", "2011_09_26", "--drive", "1", "--out", out, *args)
     assert r.returncode == 2 and "Traceback" not in r.stderr and option in r.stderr, r.stderr[-1500:]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("args,option", [
+    (["--device", "bogus"], "--device"), (["--epochs", "nan"], "--epochs"), (["--workers", "1000000000"], "--workers"),
+    (["--lr", "-1"], "--lr"),
+])
+def test_train_option_values_out_of_range(small_records, tmp_path, args, option):
+    pytest.importorskip("torch", reason="torch is the [train] extra")
+    r = cli("train", "--records", small_records, "--out", tmp_path / "m", *args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and option in r.stderr, r.stderr[-1500:]
+    assert not (tmp_path / "m").exists()
+
+
+def test_predict_never_writes_over_its_inputs(checkpoint, small_records, tmp_path):
+    import cv2
+
+    image = tmp_path / "f.png"
+    assert cv2.imwrite(str(image), RecordSet(small_records).sample(0)["rgb"][..., ::-1])
+    before = image.read_bytes()
+    scan = tmp_path / "s.json"
+    scan.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": [2.0] * 301,
+                                "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+    r = cli("predict", "--checkpoint", checkpoint, "--image", image, "--scan", scan, "--intrinsics", "nyu", "--out", image)
+    assert r.returncode == 2 and "is the input image" in r.stderr and image.read_bytes() == before
+    r = cli("predict", "--checkpoint", checkpoint, "--records", small_records, "--out", small_records)
+    assert r.returncode == 2 and "holds a record set" in r.stderr and not list(small_records.glob("*.png"))
+
+
+def test_a_prep_that_writes_no_sample_says_so(mat, tmp_path):
+    from laserline.datasets.nyu import LabeledMatWriter
+
+    path = tmp_path / "blank.mat"
+    w = LabeledMatWriter(path, 2)
+    for i in range(2):
+        w.write(i, np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32), np.zeros((480, 640), np.float32),
+                np.zeros(4), "blank_0001", "office")
+    w.close()
+    r = cli("prep-nyu", "--mat", path, "--out", tmp_path / "r")
+    assert "no sample was written: all 2 frame(s) were skipped" in one_error_line(r)
+
+
+def test_an_edited_manifest_is_caught_without_verify(small_records, tmp_path):
+    import shutil
+
+    copy = tmp_path / "r"
+    shutil.copytree(small_records, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    m["shards"][0]["samples"] = float("nan")
+    (copy / "manifest.json").write_text(json.dumps(m))
+    assert "'samples' is nan, not a count" in one_error_line(cli("inspect", copy))
+    m = json.loads((small_records / "manifest.json").read_text())
+    m["shards"][0]["samples"] += 3
+    m["samples"] += 3
+    (copy / "manifest.json").write_text(json.dumps(m))
+    last = m["shards"][0]["samples"] - 1
+    assert "the manifest says more" in one_error_line(cli("inspect", copy, "--samples", last))
 
 
 def test_out_below_a_file_is_one_line(mat, tmp_path):
