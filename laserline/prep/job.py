@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Protocol, Sequence
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..datasets.frame import Frame, FrameSource

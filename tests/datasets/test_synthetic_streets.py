@@ -4,7 +4,6 @@ import h5py
 import numpy as np
 import pytest
 
-from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import hdl64_elevations_deg, synth_kitti
 from laserline.geometry.reference_check import chord_cast_depth
 from laserline.geometry.velodyne import polar_angles_deg, recover_rings

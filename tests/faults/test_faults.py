@@ -5,7 +5,6 @@ Each test names the defect of the fail-safe issue it guards; each failed before 
 from __future__ import annotations
 
 import json
-import os
 import resource
 import signal
 import subprocess

@@ -1,6 +1,5 @@
 import json
 
-import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch is the [train] extra: pip install -e '.[train]'")
