@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from laserline.datasets.kitti import GRAVITY_PRIORS, GROUND_TRUTHS
 from laserline.errors import LaserlineError
 
 from . import main
@@ -95,10 +96,10 @@ def _report(summary) -> None:
               help="ring: the recovered ring nearest the centre; nearest/median: the whole band per bearing bin.")
 @click.option("--resolution-deg", type=float, default=0.2, show_default=True, help="Bearing bins of the scan.")
 @click.option("--size", "sizes", type=SizeType(), multiple=True, help="Resized copies, e.g. 320x96 (the paper's input).")
-@click.option("--gt", type=click.Choice(["velodyne", "benchmark"]), default="velodyne", show_default=True)
+@click.option("--gt", type=click.Choice(GROUND_TRUTHS), default="velodyne", show_default=True)
 @click.option("--benchmark-dir", type=click.Path(path_type=Path), default=None,
               help="With --gt benchmark: the folder holding <date>_drive_<NNNN>_sync/proj_depth/groundtruth/.")
-@click.option("--gravity", type=click.Choice(["velodyne", "oxts"]), default="velodyne", show_default=True)
+@click.option("--gravity", type=click.Choice(GRAVITY_PRIORS), default="velodyne", show_default=True)
 @click.option("--shard-size", type=click.IntRange(1, 100_000), default=32, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
 @executor_options

@@ -44,6 +44,9 @@ __all__ = [
     "read_split_file",
     "read_velodyne_bin",
     "KittiFrameSource",
+    "check_kitti_sources",
+    "GROUND_TRUTHS",
+    "GRAVITY_PRIORS",
     "benchmark_depth_path",
 ]
 
@@ -236,6 +239,20 @@ def benchmark_depth_path(benchmark_dir: str | os.PathLike, date: str, drive: str
             / f"{frame:010d}.png")
 
 
+GROUND_TRUTHS = ("velodyne", "benchmark")  # the projected sweep, or the official depth benchmark's maps
+GRAVITY_PRIORS = (GravityRule.VELODYNE.value, GravityRule.OXTS.value)
+
+
+def check_kitti_sources(gt: str, benchmark_dir: str | os.PathLike | None, gravity: str) -> None:
+    """ValueError naming the option for a ground truth or gravity prior KittiFrameSource cannot give."""
+    if gt not in GROUND_TRUTHS:
+        raise ValueError(f"--gt must be one of {', '.join(GROUND_TRUTHS)}, got {gt!r}")
+    if gt == "benchmark" and not benchmark_dir:
+        raise ValueError("--gt benchmark needs --benchmark-dir (the data_depth_annotated train or val folder)")
+    if gravity not in GRAVITY_PRIORS:
+        raise ValueError(f"--gravity must be one of {', '.join(GRAVITY_PRIORS)}, got {gravity!r}")
+
+
 class KittiFrameSource:
     """KITTI raw frames (date, drive, file number) of image_02 as a FrameSource.
 
@@ -249,12 +266,7 @@ class KittiFrameSource:
 
     def __init__(self, base: str | os.PathLike, frames: Sequence[tuple[str, str, int]], gt: str = "velodyne",
                  benchmark_dir: str | os.PathLike | None = None, gravity: str = "velodyne") -> None:
-        if gt not in ("velodyne", "benchmark"):
-            raise ValueError(f"gt must be velodyne or benchmark, got {gt!r}")
-        if gt == "benchmark" and not benchmark_dir:
-            raise ValueError("gt=benchmark needs benchmark_dir (the data_depth_annotated train or val folder)")
-        if gravity not in (GravityRule.VELODYNE, GravityRule.OXTS):
-            raise ValueError(f"gravity must be velodyne or oxts, got {gravity!r}")
+        check_kitti_sources(gt, benchmark_dir, gravity)
         self.base = str(base)
         self.frames = [(str(d), f"{int(v):04d}", int(f)) for d, v, f in frames]
         self.gt, self.benchmark_dir, self.gravity = gt, None if benchmark_dir is None else str(benchmark_dir), gravity

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.frame import Frame
-from ..datasets.kitti import KittiDrive, KittiFrameSource, read_split_file
+from ..datasets.kitti import KittiDrive, KittiFrameSource, check_kitti_sources, read_split_file
 from ..errors import FrameError, InputFileError, LaserlineError
 from ..geometry.camera import Size
 from ..geometry.gravity import R_level_cam_from_gravity, T_level_sensor
@@ -56,12 +56,7 @@ class KittiPrepOptions:
     def __post_init__(self) -> None:
         if self.collapse not in COLLAPSE_RULES:
             raise ValueError(f"collapse must be one of {COLLAPSE_RULES}, got {self.collapse!r}")
-        if self.gt not in ("velodyne", "benchmark"):
-            raise ValueError(f"gt must be velodyne or benchmark, got {self.gt!r}")
-        if self.gt == "benchmark" and not self.benchmark_dir:
-            raise ValueError("gt=benchmark needs benchmark_dir (the data_depth_annotated train or val folder)")
-        if self.gravity not in ("velodyne", "oxts"):
-            raise ValueError(f"gravity must be velodyne or oxts, got {self.gravity!r}")
+        check_kitti_sources(self.gt, self.benchmark_dir, self.gravity)
         if not 0 < self.polar_deg < 180:
             raise ValueError(f"--polar-deg must be in (0, 180) (from the Velodyne's up axis), got {self.polar_deg}")
         if not 0 < self.polar_halfwidth_deg < 45:
