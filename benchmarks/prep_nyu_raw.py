@@ -10,8 +10,9 @@ with --dask, on a local Dask cluster of as many workers). The baseline, measured
 on the same frames, is reading the raw files alone; ratios are printed against it.
 
 The projection for 50,000 frames (the paper's training scale) divides the per-frame time of one
-core by the cores: this machine's --workers, and 8 Dask workers of one core each with the
-scenes on a shared filesystem (their reads and writes assumed not to contend).
+core by the cores: this machine's --workers, and --cluster-workers (default 16) Dask workers of
+one core each with the scenes and the output on a shared filesystem (their reads and writes
+assumed not to contend: about 16 x 2 MB written and 16 x 1.5 MB read per second per 16 workers).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ def main() -> None:
     ap.add_argument("--shard-size", type=int, default=8)
     ap.add_argument("--dask", action="store_true", help="also time a local Dask cluster of --workers workers")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cluster-workers", type=int, default=16, help="Dask workers of one core each, for the 50k projection")
     args = ap.parse_args()
     logging.getLogger("distributed").setLevel(logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,7 +86,8 @@ def main() -> None:
         print(f"local Dask cluster, {args.workers} workers: {n / dask.wall_s:.2f} frames/s (start-up included)")
     h = 50000 * total_ms / 1000 / 3600
     print(f"50,000 frames: {50000 / fps_many / 3600:.1f} h on this machine ({args.workers} workers, measured rate); "
-          f"{h:.1f} core-hours; {h / 8:.2f} h on 8 Dask workers of one core each")
+          f"{h:.1f} core-hours; {h / args.cluster_workers:.2f} h on {args.cluster_workers} Dask workers of one core each "
+          f"(storage shared and not contended)")
 
 
 if __name__ == "__main__":

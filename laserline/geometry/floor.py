@@ -32,10 +32,14 @@ class FloorEstimate:
 
 
 def _fit_plane_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
-    """Least-squares plane through points (N, 3): (distance of the origin to it, unit normal)."""
+    """Least-squares plane through points (N, 3): (distance of the origin to it, unit normal).
+
+    The normal is the eigenvector of the smallest eigenvalue of the centred 3 x 3 scatter (the
+    last right singular vector of the centred points, without a thin SVD of an N x 3 matrix)."""
     c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    n = vt[-1]
+    d = points - c
+    _, vecs = np.linalg.eigh(d.T @ d)
+    n = vecs[:, 0]
     return float(abs(n @ c)), n
 
 
@@ -77,15 +81,17 @@ def estimate_floor(
     nz = np.asarray(normals_up, dtype=np.float64).reshape(-1)
     if len(P) != len(nz):
         raise ValueError(f"points_level ({len(P)}) and normals_up ({len(nz)}) must have the same length")
-    finite = np.isfinite(P).all(axis=1)
-    P, nz = P[finite], nz[finite]
-    h = P[:, 2]
+    if not np.isfinite(P).all():  # (the rows' test and the copy only where some are not)
+        finite = np.isfinite(P).all(axis=1)
+        P, nz = np.compress(finite, P, axis=0), nz[finite]
+    h = np.ascontiguousarray(P[:, 2])
     if len(h) == 0:
         return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, FloorRule.GUPTA_DEFAULT, 0.0, 0, (Flag.NO_FLOOR_DEPTH,))
 
-    horizontal = np.abs(np.nan_to_num(nz)) > np.cos(np.radians(horizontal_deg))
+    with np.errstate(invalid="ignore"):
+        horizontal = np.abs(nz) > np.cos(np.radians(horizontal_deg))  # NaN (no normal): False
     in_range = horizontal & (h < -min_drop_m) & (h > -max_drop_m)
-    cand, cand_pts = h[in_range], P[in_range]
+    cand, cand_pts = h[in_range], np.compress(in_range, P, axis=0)  # = P[in_range], faster
     edges = np.arange(-max_drop_m, -min_drop_m + bin_m / 2, bin_m)
     counts, _ = np.histogram(cand, bins=edges)
     smooth = uniform_filter1d(counts.astype(float) * 3, size=3, mode="constant")  # 3-bin sums
@@ -156,7 +162,7 @@ def refine_up_with_floor(
     sel = flat & (np.abs(P[:, 2] + camera_height_m) < band_m)
     if sel.sum() < min_points:
         return None
-    dist, normal = _fit_plane_distance(P[sel])
+    dist, normal = _fit_plane_distance(np.compress(sel, P, axis=0))
     if normal[2] < 0:
         normal = -normal
     if np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))) > max_change_deg:

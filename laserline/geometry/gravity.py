@@ -34,23 +34,39 @@ GUPTA_ITERATIONS = (5, 5)
 def _valid_normals(normals: np.ndarray) -> np.ndarray:
     """(3, N) contiguous float32 rows x, y, z of the finite normals (fast dot products per axis;
     float32 sums over 3e5 unit vectors are good to ~1e-6, far below a hundredth of a degree)."""
-    nn = np.asarray(normals).reshape(-1, 3)
-    keep = np.isfinite(nn[:, 0])
-    return np.ascontiguousarray(nn[keep].T, dtype=np.float32)
+    nt = np.asarray(normals).reshape(-1, 3).T.astype(np.float32, order="C")  # one pass: cast, transpose
+    keep = np.isfinite(nt[0])
+    return nt if keep.all() else np.compress(keep, nt, axis=1)
+
+
+def _weighted_scatter(nt: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(3, 3) float64 sum of w_i n_i n_i^T over normals nt (3, N) float32 with weights w (N,)."""
+    x, y, z = nt
+    wx, wy, wz = w * x, w * y, w * z
+    a_xy, a_xz, a_yz = wx @ y, wx @ z, wy @ z
+    return np.array([[wx @ x, a_xy, a_xz], [a_xy, wy @ y, a_yz], [a_xz, a_yz, wz @ z]], dtype=np.float64)
 
 
 def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, iterations: int) -> np.ndarray:
     """getYDirHelper: hard-assign floor-like and wall-like normals, take the smallest eigenvector
-    of sum(wall n n^T) - sum(floor n n^T). nt: (3, N) normals as rows."""
+    of sum(wall n n^T) - sum(floor n n^T). nt: (3, N) C-contiguous normals as rows.
+
+    An iteration that assigns every normal as the one before gives the same matrix and so the
+    same y: a fixed point, where the remaining iterations would change nothing; they are
+    skipped (the answer is bit for bit that of running them all). The sums stay float32 dot
+    products over every normal: a float64 update of the matrix by only the normals that changed
+    side was 3x faster but moved gravity by up to 9e-6 deg, and through the camera height the
+    laser plane, so the reference by up to 7e-3 mm (benchmarks/prep_nyu.py): too near the
+    0.01 mm that prep's answers may move."""
     cos_t, sin_t = np.cos(np.radians(threshold_deg)), np.sin(np.radians(threshold_deg))
-    x, yy, z = nt
+    previous: np.ndarray | None = None
     for _ in range(iterations):
         sim = np.abs(y.astype(np.float32) @ nt)
         w = (sim < sin_t).astype(np.float32) - (sim > cos_t)
-        wx, wy, wz = w * x, w * yy, w * z
-        a_xy, a_xz, a_yz = wx @ yy, wx @ z, wy @ z
-        A = np.array([[wx @ x, a_xy, a_xz], [a_xy, wy @ yy, a_yz], [a_xz, a_yz, wz @ z]], dtype=np.float64)
-        _, vecs = np.linalg.eigh(A)  # ascending eigenvalues, as MATLAB's eig on a symmetric matrix
+        if previous is not None and np.array_equal(w, previous):
+            break
+        previous = w
+        _, vecs = np.linalg.eigh(_weighted_scatter(nt, w))  # ascending eigenvalues, as MATLAB's eig
         new_y = vecs[:, 0]
         s = np.sign(y @ new_y)
         y = new_y * (s if s != 0 else 1.0)
@@ -215,11 +231,12 @@ def back_project_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: 
     """depth (H, W) metres (0 = missing) -> points (H, W, 3) metres in the level frame.
 
     Missing pixels come out at the origin (depth 0); callers mask them with ``depth_m > 0``."""
-    rays_level = (camera.pixel_rays().reshape(-1, 3) @ np.asarray(R_level_cam, np.float64).T).reshape(camera.height, camera.width, 3)
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
-    return rays_level * depth[..., None]
+    out = np.matmul(camera.pixel_rays().reshape(-1, 3), np.asarray(R_level_cam, np.float64).T)
+    out *= depth.reshape(-1, 1)  # in place: one (H, W, 3) array, not three
+    return out.reshape(camera.height, camera.width, 3)
 
 
 def up_along_rays(camera: PinholeCamera, gravity_cam: np.ndarray) -> np.ndarray:

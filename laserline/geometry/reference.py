@@ -228,6 +228,10 @@ def _render_off_axis(
     [0, 1]. Chords are binned by the bearing interval they cover as seen from the camera; each
     pixel tries the chords of its bin and keeps the nearest hit. Bearings (around O) beyond a
     partial scan's span meet the arc of the edge beam's range around O.
+
+    A chord that lies behind another over the whole part of a bin it covers is left out of that
+    bin (see _prune_hidden): most bins then hold one chord covering all of it, whose pixels
+    take its hit with no test, and only the rest try each of their bin's chords.
     """
     r = np.asarray(scan.ranges_m, dtype=np.float64)
     O = np.asarray(scan.origin_level, dtype=np.float64)[:2]
@@ -251,33 +255,66 @@ def _render_off_axis(
     k1 = np.floor((hi + np.pi) / width).astype(np.int64)
     counts = k1 - k0 + 1
     chord = np.repeat(np.arange(len(A)), counts)
-    binned = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(k0, counts)) % bins
+    unwrapped = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(k0, counts)
+    keep, full = _prune_hidden(A, E, lo, hi, chord, unwrapped, width)
+    chord, unwrapped, full = chord[keep], unwrapped[keep], full[keep]
+    binned = unwrapped % bins
     order = np.argsort(binned, kind="stable")
-    chord, binned = chord[order], binned[order]
+    chord, binned, full = chord[order], binned[order], full[order]
     per_bin = np.bincount(binned, minlength=bins)
     slots = int(per_bin.max()) if len(per_bin) else 0
     table = np.full((bins, max(slots, 1)), -1, np.int64)
     rank = np.arange(len(binned)) - np.repeat(np.cumsum(per_bin) - per_bin, per_bin)
     table[binned, rank] = chord
+    simple_bin = np.zeros(bins, bool)  # one chord, covering the whole bin
+    simple_bin[binned[full & (per_bin[binned] == 1)]] = True
+    split_bin, split_bearing, below, above = _split_bins(A, B, a, b, wrap, table, per_bin, width)
 
     dx, dy = _level_rays_xy(camera, R)
-    pixel_bin = (np.floor((np.arctan2(dy, dx) + np.pi) / width).astype(np.int64)) % bins
-    best = np.full(dx.shape, np.inf)
-    fdx, fdy, fbin, fbest = dx.ravel(), dy.ravel(), pixel_bin.ravel(), best.ravel()
-    count = per_bin[fbin]
-    idx = np.flatnonzero(count > 0)
-    for slot in range(table.shape[1]):
-        if slot:  # only the pixels whose bin has a chord in this slot (~1.9 chords a pixel in all)
-            idx = idx[count[idx] > slot]
-        c = table[fbin[idx], slot]
-        px, py = fdx[idx], fdy[idx]
+    bearing = np.arctan2(dy, dx)
+    work = bearing + np.pi  # (per-pixel temporaries reused in place: fewer fresh megabytes)
+    work /= width
+    pixel_bin = work.astype(np.int64)  # >= 0: truncation is floor
+    pixel_bin[pixel_bin >= bins] = 0  # bearing +pi is -pi
+    fdx, fdy, fbin = dx.ravel(), dy.ravel(), pixel_bin.ravel()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # every pixel first takes its bin's first chord, as if the bin were simple (the hit's s is
+        # in [0, 1] there: the chord covers the bin); per-bin constants, then one ratio a pixel
+        first = np.maximum(table[:, 0], 0)
+        ax, ay, ex, ey = A[first, 0], A[first, 1], E[first, 0], E[first, 1]
+        cross = ax * ey - ay * ex
+        den = work.ravel()
+        np.take(ey, fbin, out=den)
+        den *= fdx
+        fbest = np.take(ex, fbin)
+        fbest *= fdy
+        np.subtract(den, fbest, out=den)  # fdx ey - fdy ex
+        np.take(cross, fbin, out=fbest)
+        fbest /= den
+        fbest[~(fbest > 0)] = np.inf
+        # a bin where the polyline turns from one chord to the next: the side of the joint's bearing
+        sp = np.flatnonzero(split_bin[fbin])
+        kb = fbin[sp]
+        c = np.where(bearing.ravel()[sp] < split_bearing[kb], below[kb], above[kb])
+        px, py = fdx[sp], fdy[sp]
         ax, ay, ex, ey = A[c, 0], A[c, 1], E[c, 0], E[c, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ax * ey - ay * ex) / (px * ey - py * ex)
+        fbest[sp] = np.where(t > 0, t, np.inf)
+        idx = np.flatnonzero(~(simple_bin | split_bin)[fbin])  # the others try each chord of their bin
+        fbest[idx] = np.inf
+        count = per_bin[fbin[idx]]
+        idx, count = idx[count > 0], count[count > 0]
+        for slot in range(table.shape[1]):
+            if slot:  # only the pixels whose bin has a chord in this slot
+                idx, count = idx[count > slot], count[count > slot]
+            c = table[fbin[idx], slot]
+            px, py = fdx[idx], fdy[idx]
+            ax, ay, ex, ey = A[c, 0], A[c, 1], E[c, 0], E[c, 1]
             den = px * ey - py * ex
             t = (ax * ey - ay * ex) / den
             s = (ax * py - ay * px) / den
-        ok = (t > 0) & (s >= -1e-9) & (s <= 1 + 1e-9) & (t < fbest[idx])
-        fbest[idx[ok]] = t[ok]
+            ok = (t > 0) & (s >= -1e-9) & (s <= 1 + 1e-9) & (t < fbest[idx])
+            fbest[idx[ok]] = t[ok]
     best = fbest.reshape(dx.shape)
 
     if not scan.full_circle:
@@ -296,8 +333,95 @@ def _render_off_axis(
             ok &= t < fbest[idx]
             fbest[idx[ok]] = t[ok]
         best = fbest.reshape(dx.shape)
-    best[~np.isfinite(best)] = max_depth_m
-    return np.clip(best, min_depth_m, max_depth_m).astype(np.float32)
+    # no NaN can be left (a NaN hit never passes t > 0): clipping takes the rays that never
+    # reach the surface (inf) to max_depth_m
+    np.clip(best, min_depth_m, max_depth_m, out=best)
+    return best.astype(np.float32)
+
+
+def _split_bins(A: np.ndarray, B: np.ndarray, a: np.ndarray, b: np.ndarray, wrap: np.ndarray, table: np.ndarray,
+                per_bin: np.ndarray, width: float) -> tuple[np.ndarray, ...]:
+    """Bins whose two chords meet at a joint inside the bin, one on each side of it, together
+    covering the bin: (split (bins,) bool, the joint's bearing, the chord below it, the chord
+    above it; per bin). Their pixels take the chord on their side of the joint, whose hit is
+    the one the per-pixel test would keep (at the joint itself both hits are the joint).
+    a, b: camera bearings of the chords' ends A, B; wrap: chords across bearing +-pi (left out,
+    as are the two bins at +-pi)."""
+    bins = len(per_bin)
+    split = np.zeros(bins, bool)
+    joint = np.zeros(bins)
+    below = np.zeros(bins, np.int64)
+    above = np.zeros(bins, np.int64)
+    k = np.flatnonzero(per_bin == 2)
+    k = k[(k > 0) & (k < bins - 1)]
+    if len(k) == 0 or table.shape[1] < 2:
+        return split, joint, below, above
+    c1, c2 = table[k, 0], table[k, 1]
+    # order each pair so that the first chord's end B is the second's start A (the joint)
+    swap = ~np.all(B[c1] == A[c2], axis=1)
+    first, second = np.where(swap, c2, c1), np.where(swap, c1, c2)
+    joined = np.all(B[first] == A[second], axis=1) & ~wrap[first] & ~wrap[second]
+    beta = b[first]  # the joint's bearing (= a[second]: the same point)
+    lo_end, hi_end = a[first], b[second]  # the far ends of the two chords
+    b_lo, b_hi = k * width - np.pi, (k + 1) * width - np.pi
+    rising = (lo_end < beta) & (hi_end > beta) & (lo_end <= b_lo) & (hi_end >= b_hi)
+    falling = (lo_end > beta) & (hi_end < beta) & (lo_end >= b_hi) & (hi_end <= b_lo)
+    ok = joined & (rising | falling)
+    kk = k[ok]
+    split[kk] = True
+    joint[kk] = beta[ok]
+    below[kk] = np.where(rising[ok], first[ok], second[ok])
+    above[kk] = np.where(rising[ok], second[ok], first[ok])
+    return split, joint, below, above
+
+
+def _prune_hidden(A: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, chord: np.ndarray,
+                  unwrapped: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which (chord, bin) incidences a pixel of the bin may need: (keep, full) bool per incidence.
+
+    Incidence i: chord ``chord[i]`` in bin ``unwrapped[i]`` (not yet taken modulo the bin count:
+    the bin's bearings are [k w - pi, (k + 1) w - pi], in the chord's own unwrapped bearings
+    lo..hi). ``full``: the chord covers the whole bin. The chords of one scan do not cross (each
+    lies in its own sector around O), so in each bin one full-covering chord, the nearest at the
+    bin's centre, is in front of every other full one; another chord is hidden behind it, and
+    dropped, where it is farther at both ends of its own part of the bin (the difference of two
+    chords' inverse ranges is a sinusoid of the bearing: over less than pi it cannot change sign
+    twice), by a margin that leaves near ties to the per-pixel test."""
+    b_lo = unwrapped * width - np.pi
+    b_hi = b_lo + width
+    full = (lo[chord] <= b_lo) & (hi[chord] >= b_hi)
+    keep = np.ones(len(chord), bool)
+    if not full.any():
+        return keep, full
+
+    def horizontal_range(c: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+        cross = A[c, 0] * E[c, 1] - A[c, 1] * E[c, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return cross / (np.cos(bearing) * E[c, 1] - np.sin(bearing) * E[c, 0])
+
+    # the front full chord of each bin: the nearest at its centre
+    f = np.flatnonzero(full)
+    centre = horizontal_range(chord[f], b_lo[f] + width / 2)
+    centre = np.where(centre > 0, centre, np.inf)
+    order = np.lexsort((centre, unwrapped[f]))
+    f = f[order]
+    first = np.r_[True, unwrapped[f][1:] != unwrapped[f][:-1]]
+    front_bin, front_chord = unwrapped[f][first], chord[f][first]
+    pos = np.searchsorted(front_bin, unwrapped)
+    has = (pos < len(front_bin)) & (front_bin[np.minimum(pos, len(front_bin) - 1)] == unwrapped)
+    i = np.flatnonzero(has)
+    front = front_chord[pos[i]]
+    i, front = i[front != chord[i]], front[front != chord[i]]
+    # the part of the bin chord i covers, in the bin's bearings
+    p_lo = np.maximum(lo[chord[i]], b_lo[i])
+    p_hi = np.minimum(hi[chord[i]], b_hi[i])
+    margin = 1.0 - 1e-9
+    hidden = np.ones(len(i), bool)
+    for bearing in (p_lo, p_hi):
+        mine, theirs = horizontal_range(chord[i], bearing), horizontal_range(front, bearing)
+        hidden &= (theirs > 0) & np.isfinite(theirs) & (theirs < mine * margin) & np.isfinite(mine)
+    keep[i[hidden]] = False
+    return keep, full
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

@@ -33,11 +33,11 @@ def project_to_depth(points: np.ndarray, P_image_velo: np.ndarray, width: int, h
     matches the official benchmark's velodyne_raw maps best on the fixture frame (monodepth2's
     round-then-minus-one and floor both match fewer pixels); the nearest point wins a pixel.
     """
-    X = np.asarray(points, dtype=np.float64)[:, :3]
+    X = np.asarray(np.asarray(points)[:, :3], dtype=np.float64)  # x, y, z only (not the reflectance), contiguous
     uvw = X @ P_image_velo[:, :3].T + P_image_velo[:, 3]
+    front = uvw[:, 2] > 0
+    uvw = np.compress(front, uvw, axis=0)  # = uvw[front], several times faster
     z = uvw[:, 2]
-    front = z > 0
-    uvw, z = uvw[front], z[front]
     u = np.round(uvw[:, 0] / z).astype(np.int64)
     v = np.round(uvw[:, 1] / z).astype(np.int64)
     inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
@@ -50,33 +50,59 @@ def project_to_depth(points: np.ndarray, P_image_velo: np.ndarray, width: int, h
 
 def polar_angles_deg(points: np.ndarray) -> np.ndarray:
     """Angle of each point from the Velodyne's up axis (+z), degrees: 90 = horizontal."""
-    X = np.asarray(points, dtype=np.float64)[:, :3]
-    r = np.linalg.norm(X, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.degrees(np.arccos(np.clip(X[:, 2] / r, -1.0, 1.0)))
+        return np.degrees(np.arccos(np.clip(_cos_polar(points), -1.0, 1.0)))
+
+
+def _cos_polar(points: np.ndarray) -> np.ndarray:
+    """z / |p| of each point (N,): the cosine of its polar angle (NaN at the origin)."""
+    X = np.asarray(points, dtype=np.float64)
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    r = np.sqrt(x * x + y * y + z * z)  # = np.linalg.norm(X[:, :3], axis=1), bit for bit
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return z / r
 
 
 def band_mask(points: np.ndarray, centre_deg: float = 88.0, halfwidth_deg: float = 2.0) -> np.ndarray:
-    """Points whose polar angle lies within centre +- halfwidth (the paper's 88 +- 2 deg)."""
-    return np.abs(polar_angles_deg(points) - centre_deg) <= halfwidth_deg
+    """Points whose polar angle lies within centre +- halfwidth (the paper's 88 +- 2 deg).
+
+    The angle is taken (arccos) only of the points whose cosine lies within a hundredth of a
+    degree of the band: the same points as testing every one, at a fraction of the cost."""
+    c = _cos_polar(points)
+    margin = 0.01
+    lo, hi = np.cos(np.radians(min(180.0, centre_deg + halfwidth_deg + margin))), np.cos(np.radians(max(0.0, centre_deg - halfwidth_deg - margin)))
+    with np.errstate(invalid="ignore"):
+        near = np.flatnonzero((c >= lo) & (c <= hi))
+    out = np.zeros(len(c), bool)
+    angle = np.degrees(np.arccos(np.clip(c[near], -1.0, 1.0)))
+    out[near] = np.abs(angle - centre_deg) <= halfwidth_deg
+    return out
 
 
 def recover_rings(points: np.ndarray) -> np.ndarray:
     """Ring number of each point from the point order: a new ring starts where the azimuth
     drops by more than pi (the counter-clockwise turn wraps). Ring 0 may be a partial turn."""
     X = np.asarray(points, dtype=np.float64)
-    az = np.arctan2(X[:, 1], X[:, 0])
-    starts = np.diff(az) < -np.pi
-    return np.concatenate([[0], np.cumsum(starts)]).astype(np.int64)
+    x, y = X[:, 0], X[:, 1]
+    # A drop of more than pi goes from an azimuth > 0 (y >= 0) to one < 0 (y <= 0): the azimuths
+    # are taken at those steps only, not at every point.
+    steps = np.flatnonzero((y[:-1] >= 0) & (y[1:] <= 0))
+    drop = np.arctan2(y[steps + 1], x[steps + 1]) - np.arctan2(y[steps], x[steps])
+    starts = np.zeros(max(len(X) - 1, 0), np.int64)
+    starts[steps[drop < -np.pi]] = 1
+    rings = np.zeros(len(starts) + 1, np.int64)  # (one label, 0, for no point at all)
+    np.cumsum(starts, out=rings[1:])
+    return rings
 
 
 def ring_nearest_polar(points: np.ndarray, rings: np.ndarray, centre_deg: float = 88.0, mask: np.ndarray | None = None) -> int:
     """The ring whose median polar angle is nearest centre_deg (among points in mask)."""
-    pol = polar_angles_deg(points)
-    sel = np.ones(len(pol), bool) if mask is None else np.asarray(mask, bool)
+    sel = np.ones(len(rings), bool) if mask is None else np.asarray(mask, bool)
+    pol = polar_angles_deg(np.compress(sel, np.asarray(points), axis=0))  # the points in the mask only
+    ring_of = np.asarray(rings)[sel]
     best, best_d = -1, np.inf
-    for k in np.unique(rings[sel]):
-        d = abs(float(np.median(pol[sel & (rings == k)])) - centre_deg)
+    for k in np.unique(ring_of):
+        d = abs(float(np.median(pol[ring_of == k])) - centre_deg)
         if d < best_d:
             best, best_d = int(k), d
     if best < 0:

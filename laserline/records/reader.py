@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import h5py
+import hdf5plugin  # noqa: F401  (registers the Blosc and Zstandard filters the shards are compressed with)
 import numpy as np
 
 from ..errors import InputFileError

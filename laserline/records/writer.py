@@ -7,11 +7,40 @@ import io
 import os
 
 import h5py
+import hdf5plugin  # registers the Blosc and Zstandard filters with HDF5 (readers need the same import)
 import numpy as np
 
 from .manifest import write_bytes_atomic
 
-__all__ = ["write_shard"]
+__all__ = ["write_shard", "CODECS", "DEFAULT_CODEC", "codec_of"]
+
+# A column's codec (records.schema.Column.codec_name) -> h5py create_dataset arguments, chosen by
+# benchmarks/codecs.py on NYU and KITTI shards (CPU ms to write / read one sample, kB; deflate
+# level 1 + shuffle was the codec before): a 640x480 float32 depth map 14.6 / 4.1 ms, 563 kB with
+# deflate; 2.1 / 1.3 ms, 558 kB with zstd 1 + shuffle; 1.2 / 0.7 ms, 633 kB with Blosc lz4 +
+# shuffle, which the float images take (NYU reference 1.1 / 0.6 ms, KITTI reference 1.4 / 0.8 ms,
+# 5-13 % larger than zstd); the uint8 rgb 6.5 / 2.9 ms, 203 kB with deflate, 2.5 / 1.2 ms, 143 kB
+# with zstd 1 (Blosc lz4: 290 kB). Both are deterministic: one-shot compression, no threads
+# (Blosc's BLOSC_NTHREADS defaults to 1; its blocks are cut by size alone), no timestamps.
+CODECS: dict[str, dict] = {
+    "blosc-lz4+shuffle": dict(hdf5plugin.Blosc(cname="lz4", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE)),
+    "zstd1+shuffle": {**hdf5plugin.Zstd(clevel=1), "shuffle": True},
+    "zstd1": dict(hdf5plugin.Zstd(clevel=1)),
+    "gzip1+shuffle": {"compression": "gzip", "compression_opts": 1, "shuffle": True},  # before issue 11
+    "none": {},
+}
+DEFAULT_CODEC = "zstd1+shuffle"  # for arrays the schema does not name
+
+
+def codec_of(name: str) -> str:
+    """The codec of a stored column name (``rgb``, ``depth_320x256``, ...): the schema's, else
+    DEFAULT_CODEC."""
+    from .schema import split_column_name
+
+    try:
+        return split_column_name(name)[0].codec_name
+    except KeyError:
+        return DEFAULT_CODEC
 
 
 def write_shard(
@@ -20,14 +49,15 @@ def write_shard(
     """Write arrays (name -> array stacked on axis 0, or str list) to path; return its sha256.
 
     Arrays named in ``shared`` hold one value for every sample (e.g. ``scan_angles``) and are
-    marked so (attribute ``shared``); the rest have a per-sample first axis. Those are chunked
-    one sample per chunk, byte-shuffled and deflate-compressed at level 1; lists of str become
-    fixed-length UTF-8 strings (as long as the longest). No timestamps are stored, so the same arrays give the same
-    bytes. (Not lzf: h5py's lzf leaves its hash table uninitialised, so the same chunk can
-    compress to different bytes in different processes - seen as 3 bytes' difference in one
-    chunk of a raw-prep shard. Deflate level 1 is deterministic, reads as fast and is 15 %
-    smaller; writing costs ~25 ms more per 640x480 frame.) The file appears under its name only
-    when complete, under a temporary name unique to the writing process until then.
+    marked so (attribute ``shared``); the rest have a per-sample first axis. Those of two or more
+    dimensions are chunked one sample per chunk and compressed by their column's codec (see
+    CODECS: hdf5plugin's Blosc lz4 + byte shuffle for float images, Zstandard level 1 for the
+    rest; reading needs ``import hdf5plugin`` beside h5py, which laserline.records does); lists of str become
+    fixed-length UTF-8 strings (as long as the longest). No timestamps are stored, so the same
+    arrays give the same bytes. (Not lzf: h5py's lzf leaves its hash table uninitialised, so the
+    same chunk can compress to different bytes in different processes - seen as 3 bytes'
+    difference in one chunk of a raw-prep shard.) The file appears under its name only when
+    complete, under a temporary name unique to the writing process until then.
 
     The HDF5 file is built in memory and written with plain, checked file writes: a full disk
     or a file-size limit is an OSError naming the file, and no temporary file is left (HDF5
@@ -70,6 +100,6 @@ def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
         ds.attrs["shared"] = True
         return ds
     if value.ndim >= 2 and value.shape[0] > 0:
-        return f.create_dataset(name, data=value, chunks=(1,) + value.shape[1:], compression="gzip", compression_opts=1,
-                                shuffle=True, track_times=False)
+        return f.create_dataset(name, data=value, chunks=(1,) + value.shape[1:], track_times=False,
+                                **CODECS[codec_of(name)])
     return f.create_dataset(name, data=value, track_times=False)

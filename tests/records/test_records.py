@@ -16,6 +16,12 @@ def arrays(n=3, seed=0):
     }
 
 
+def plugin_filter_ids() -> tuple[int, int]:
+    import hdf5plugin
+
+    return hdf5plugin.ZSTD_ID, hdf5plugin.BLOSC_ID
+
+
 def make_set(tmp_path, shards=2):
     entries = []
     for k in range(shards):
@@ -31,6 +37,36 @@ class TestShards:
         b = write_shard(tmp_path / "b.h5", arrays())
         assert a == b == file_sha256(tmp_path / "a.h5")
         assert not list(tmp_path.glob("*.tmp"))
+
+    def test_each_column_holds_its_codec_and_reads_back_exactly_in_plain_h5py(self, tmp_path):
+        import subprocess
+        import sys
+
+        from laserline.records.schema import COLUMNS
+        from laserline.records.writer import CODECS
+
+        assert all(c.codec_name in CODECS for c in COLUMNS.values())
+        a = arrays()
+        write_shard(tmp_path / "a.h5", a, shared=("scan_angles",))
+        # a fresh interpreter: plain h5py after `import hdf5plugin`, nothing of laserline imported
+        code = ("import sys, h5py, hdf5plugin; f = h5py.File(sys.argv[1], 'r'); "
+                "print(list(f['rgb']._filters), list(f['depth']._filters), f['rgb'][()].sum(), f['depth'][()].sum())")
+        out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "a.h5")], capture_output=True, text=True, check=True)
+        zstd, blosc = plugin_filter_ids()  # rgb: Zstandard level 1; depth: Blosc (lz4, its own shuffle)
+        assert out.stdout.split("] ")[:2] == [f"['{zstd}'", f"['{blosc}'"]
+        assert out.stdout.split()[-2:] == [str(a["rgb"].sum()), str(a["depth"].sum())]
+
+    def test_same_arrays_same_bytes_in_another_process(self, tmp_path):
+        import subprocess
+        import sys
+
+        here = write_shard(tmp_path / "a.h5", arrays(5, 3))
+        code = ("import sys; sys.path.insert(0, sys.argv[2]); from tests.records.test_records import arrays; "
+                "from laserline.records import write_shard; print(write_shard(sys.argv[1], arrays(5, 3)))")
+        root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
+        there = subprocess.run([sys.executable, "-c", code, str(tmp_path / "b.h5"), root], capture_output=True, text=True,
+                               check=True).stdout.strip()
+        assert here == there
 
     def test_failed_write_leaves_no_shard(self, tmp_path):
         bad = arrays()
@@ -50,6 +86,11 @@ class TestRecordSet:
         assert s["scan_angles"].shape == (7,)
         with pytest.raises(IndexError):
             rs.sample(6)
+
+    def test_manifest_states_each_columns_codec(self, tmp_path):
+        rs = RecordSet(make_set(tmp_path))
+        assert rs.manifest["codecs"] == {"depth": "blosc-lz4+shuffle", "frame_id": "none", "rgb": "zstd1",
+                                         "scan_angles": "none"}
 
     def test_verify_finds_a_changed_shard(self, tmp_path):
         make_set(tmp_path)

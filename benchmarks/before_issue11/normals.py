@@ -1,0 +1,163 @@
+"""Surface normals from a depth map with square support (Gupta et al., CVPR 2013).
+
+A port of rgbdutils' computeNormalsSquareSupport: for every pixel a plane n . p = 1 is fitted
+by least squares to the back-projected points of the (2r+1) x (2r+1) window around it, with
+missing pixels left out and zero padding at the border (MATLAB's filter2 'same'). Normals are
+oriented away from the camera (n . p >= 0).
+
+MATLAB semantics of a window with no plane: filter2 sums every window directly, so a window with
+no valid pixel sums to exactly 0 and its normal is 0/0 = NaN, which getYDir leaves out. More
+generally the 3 x 3 normal matrix is singular exactly when the window's valid pixels are
+collinear in the image (none, one, two, or all on one line); the adjugate solution is then 0 in
+exact arithmetic. Running sums (cv2.boxFilter) leave round-off there instead, i.e. random
+normals that vote for gravity. Here the singular windows are found exactly, from integer
+moments of the valid-pixel mask, and given NaN.
+
+Method. Dividing n . p = 1 by z gives 1/z = alpha + beta (u - cx) + gamma (v - cy) with
+n ~ (beta fx, gamma fy, alpha) (n . (x/z, y/z, 1) = 1/z, the pixel's ray). Per window, with
+k valid pixels, integer offsets (du, dv) from the window centre and sums S[.] over them:
+  a11 = k S[dv^2] - S[dv]^2,  a22 = k S[du^2] - S[du]^2,  a12 = S[du] S[dv] - k S[du dv]
+(the centred 2 x 2 scatter, times k), D = a11 a22 - a12^2 = k det(3 x 3 normal matrix) >= 0,
+zero exactly when no plane can be fitted. All are integers: the moments are exact in float32
+(below 2^24 for radius <= 50) and D in float64 (below 2^53 for radius <= 15; beyond that a
+collinear window still gives D = 0 exactly, its two products being the same real number).
+With t = k S[(u - cx, v - cy)/z] - S[(u - cx, v - cy)] S[1/z] (float64 running sums; their
+round-off in empty windows no longer matters), the centred solution is
+(beta, gamma) D = (a11 t0 + a12 t1, a12 t0 + a22 t1) =: (g0, g1) and alpha k D = D S[1/z] -
+g0 S[u - cx] - g1 S[v - cy], so n ~ (k fx g0, k fy g1, D S[1/z] - g0 S[u - cx] - g1 S[v - cy]),
+the same line as MATLAB's adjugate solution. The per-pixel solve runs in blocks of rows so that
+its temporaries stay in cache.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from laserline.geometry.camera import PinholeCamera
+
+__all__ = ["gupta_normals"]
+
+_BORDER = cv2.BORDER_CONSTANT  # zero outside the image, as filter2 'same'
+_BLOCK_PIXELS = 16384  # per-pixel solve in blocks of about this many pixels (cache-sized)
+
+
+def _window_sums(keep: np.ndarray, inv_z: np.ndarray, du: np.ndarray, dv: np.ndarray, radius: int) -> tuple:
+    """The nine window sums, (H, W) each: k, S[du], S[dv], S[du^2], S[dv^2], S[du dv] of the
+    valid pixels (du, dv: integer offsets from the window centre; exact integers) and S[1/z],
+    S[(u - cx)/z], S[(v - cy)/z] (float64)."""
+    side = 2 * radius + 1
+    depth_type = cv2.CV_32F if radius <= 50 else cv2.CV_64F
+    ones = np.ones(side, np.float32 if depth_type == cv2.CV_32F else np.float64)
+    ramp = np.arange(-radius, radius + 1, dtype=ones.dtype)
+    mask = keep.view(np.uint8)
+
+    def moment(kx: np.ndarray, ky: np.ndarray) -> np.ndarray:  # direct sums of small integers
+        return cv2.sepFilter2D(mask, depth_type, kx, ky, borderType=_BORDER)
+
+    def box(plane: np.ndarray, ddepth: int = -1) -> np.ndarray:
+        return cv2.boxFilter(plane, ddepth, (side, side), normalize=False, borderType=_BORDER)
+
+    return (
+        box(mask, depth_type),
+        moment(ramp, ones),
+        moment(ones, ramp),
+        moment(ramp * ramp, ones),
+        moment(ones, ramp * ramp),
+        moment(ramp, ramp),
+        box(inv_z),
+        box(inv_z * du),
+        box(inv_z * dv),
+    )
+
+
+def _solve(sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: float, fy: float, out: np.ndarray) -> None:
+    """Unit normals into out (h, W, 3) from one block of rows of the window sums."""
+    k, s_u, s_v, s_uu, s_vv, s_uv, s_z, t0, t1 = sums
+    f64 = np.float64
+    a11 = np.multiply(k, s_vv, dtype=f64)
+    a11 -= np.square(s_v, dtype=f64)
+    a22 = np.multiply(k, s_uu, dtype=f64)
+    a22 -= np.square(s_u, dtype=f64)
+    a12 = np.multiply(s_u, s_v, dtype=f64)
+    a12 -= np.multiply(k, s_uv, dtype=f64)
+    det = a11 * a22
+    det -= a12 * a12  # k det(normal matrix): exactly 0 where no plane can be fitted (k = 0 included)
+    kf = k.astype(f64)
+    su = kf * du  # S[u - cx] = S[du] + k (x0 - cx)
+    su += s_u
+    sv = kf * dv
+    sv += s_v
+    t0 = t0 * kf
+    t0 -= su * s_z
+    t1 = t1 * kf
+    t1 -= sv * s_z
+    g0 = a11 * t0
+    g0 += a12 * t1
+    g1 = a12 * t0
+    g1 += a22 * t1
+    nz = det * s_z
+    nz -= g0 * su
+    nz -= g1 * sv
+    g0 *= kf
+    g1 *= kf
+    # n . p for the unmasked point p = depth (ray): Gupta's Xf, which fixes the orientation.
+    facing = g0 * du
+    facing += g1 * dv
+    facing += nz
+    facing *= depth
+    nx, ny = g0, g1
+    nx *= fx
+    ny *= fy
+    norm = nx * nx
+    norm += ny * ny
+    norm += nz * nz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.divide(1.0, np.sqrt(norm, out=norm), out=norm)
+    # MATLAB: first z >= 0, then n . p >= 0 with sign 0 or NaN counted as +1; together: the sign
+    # of n . p where it has one, else that of n_z (0 counted as +1).
+    flip = (facing < 0) | (~(facing > 0) & (nz < 0))
+    np.negative(scale, out=scale, where=flip)
+    scale[det <= 0] = np.nan
+    np.multiply(nx, scale, out=out[..., 0])
+    np.multiply(ny, scale, out=out[..., 1])
+    np.multiply(nz, scale, out=out[..., 2])
+
+
+def gupta_normals(
+    depth_m: np.ndarray,
+    missing: np.ndarray | None,
+    camera: PinholeCamera,
+    radius: int = 10,
+) -> np.ndarray:
+    """Per-pixel unit normals, (H, W, 3) in the camera frame, NaN where no plane can be fitted
+    (the window's valid pixels are collinear in the image, or there are none).
+
+    depth_m: (H, W) metres (NYU's filled ``depths``); 0 or non-finite counts as missing.
+    missing: (H, W) bool, pixels to leave out of the fits (NYU: ``rawDepths == 0``), or None.
+    radius: half-width r of the square window; Gupta uses 10 for gravity, 3 for features.
+    """
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
+    if missing is not None and np.shape(missing) != depth.shape:
+        raise ValueError(f"missing must have the depth's shape {depth.shape}, got {np.shape(missing)}")
+    if radius < 1:
+        raise ValueError(f"radius must be >= 1, got {radius}")
+
+    keep = depth > 0
+    keep &= depth < np.inf
+    if missing is not None:
+        keep &= ~np.asarray(missing, dtype=bool)
+    du = np.arange(camera.width, dtype=np.float64) - camera.cx  # u - cx, per column
+    dv = (np.arange(camera.height, dtype=np.float64) - camera.cy)[:, None]  # v - cy, per row
+    inv_z = np.zeros(depth.shape)
+    np.divide(1.0, depth, out=inv_z, where=keep)
+    sums = _window_sums(keep, inv_z, du, dv, radius)
+
+    out = np.empty(depth.shape + (3,))
+    rows = max(1, _BLOCK_PIXELS // camera.width)
+    for r0 in range(0, camera.height, rows):
+        block = slice(r0, r0 + rows)
+        _solve(tuple(s[block] for s in sums), du, dv[block], depth[block], camera.fx, camera.fy, out[block])
+    return out

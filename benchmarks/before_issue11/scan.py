@@ -1,0 +1,302 @@
+"""2D laser scans: sensor models, simulation from a depth map, median filter + interpolation.
+
+A ``LaserScan`` follows the ROS LaserScan layout in the level frame: beam k has bearing
+``angle_min_rad + k * angle_increment_rad`` (counter-clockwise from +x, the camera's forward
+direction on the floor) and horizontal range ``ranges_m[k]`` (NaN = no return) from
+``origin_level``, the laser's position in the level frame (camera centre at 0, +z up).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from laserline.errors import LaserlineError
+
+__all__ = [
+    "SensorModel",
+    "SENSOR_PRESETS",
+    "LaserScan",
+    "NoReturnsError",
+    "beam_angles",
+    "full_circle_bearings",
+    "plane_crossings",
+    "scan_from_segments",
+    "simulate_scan_from_depth",
+    "apply_sensor_noise",
+    "filter_scan",
+]
+
+
+class NoReturnsError(LaserlineError):
+    """A scan has no valid return at all, so no reference surface can be made from it."""
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """A 2D laser range finder: field of view centred on +x, resolution, range limits, errors."""
+
+    name: str = "paper"
+    fov_deg: float = 180.0
+    resolution_deg: float = 0.25
+    min_range_m: float = 0.05
+    max_range_m: float = 10.0
+    range_noise_m: float = 0.0  # Gaussian sigma
+    dropout: float = 0.0  # probability that a return is lost
+
+    MIN_RESOLUTION_DEG = 0.01  # 36,000 beams a turn at most
+
+    def __post_init__(self) -> None:
+        if not (0 < self.fov_deg <= 360):
+            raise ValueError(f"sensor {self.name}: fov_deg {self.fov_deg} is not in (0, 360]")
+        if not (self.MIN_RESOLUTION_DEG <= self.resolution_deg <= min(90.0, self.fov_deg)):
+            raise ValueError(f"sensor {self.name}: resolution_deg {self.resolution_deg} is not in "
+                             f"[{self.MIN_RESOLUTION_DEG}, {min(90.0, self.fov_deg):g}]")
+        if not (0 <= self.min_range_m < self.max_range_m <= 1000):
+            raise ValueError(f"sensor {self.name}: range {self.min_range_m}..{self.max_range_m} m is not 0 <= min < max <= 1000")
+        if not (0 <= self.range_noise_m <= 1):
+            raise ValueError(f"sensor {self.name}: range_noise_m {self.range_noise_m} is not in [0, 1]")
+        if not (0 <= self.dropout < 1):
+            raise ValueError(f"sensor {self.name}: dropout {self.dropout} is not in [0, 1)")
+
+    @property
+    def full_circle(self) -> bool:
+        return self.fov_deg >= 360.0 - 1e-9
+
+
+SENSOR_PRESETS: dict[str, SensorModel] = {
+    # The paper's simulation on NYU: the depth map's own points in the laser plane, no noise.
+    "paper": SensorModel(),
+    # Hokuyo UTM-30LX: 270 deg, 0.25 deg, 0.1-30 m, about 3 cm error under 10 m.
+    "hokuyo-utm30lx": SensorModel("hokuyo-utm30lx", 270.0, 0.25, 0.1, 30.0, 0.015, 0.01),
+    # SICK LMS111: 270 deg, 0.5 deg, 0.5-20 m, typical 12 mm error.
+    "sick-lms111": SensorModel("sick-lms111", 270.0, 0.5, 0.5, 20.0, 0.012, 0.01),
+    # RPLIDAR A2: 360 deg, 0.9 deg, 0.15-12 m, about 1 % of range; modelled as 2 cm.
+    "rplidar-a2": SensorModel("rplidar-a2", 360.0, 0.9, 0.15, 12.0, 0.02, 0.03),
+}
+
+
+def beam_angles(sensor: SensorModel) -> tuple[float, float, int]:
+    """(angle_min_rad, angle_increment_rad, beam_count) for a sensor centred on +x."""
+    if sensor.full_circle:
+        return full_circle_bearings(sensor.resolution_deg)
+    inc = np.radians(sensor.resolution_deg)
+    count = int(np.floor(np.radians(sensor.fov_deg) / inc + 1e-9)) + 1
+    return -0.5 * inc * (count - 1), inc, count
+
+
+def full_circle_bearings(resolution_deg: float) -> tuple[float, float, int]:
+    """(angle_min_rad = -pi, angle_increment_rad, count) of a full-circle bearing grid whose
+    increment is the nearest to ``resolution_deg`` that divides the circle evenly."""
+    if not (SensorModel.MIN_RESOLUTION_DEG <= resolution_deg <= 90):
+        raise ValueError(f"resolution_deg {resolution_deg} is not in [{SensorModel.MIN_RESOLUTION_DEG}, 90]")
+    count = int(round(360.0 / resolution_deg))
+    if count < 3:
+        raise ValueError(f"resolution_deg {resolution_deg} leaves fewer than 3 bearings in a circle")
+    return -np.pi, 2 * np.pi / count, count
+
+
+@dataclass(frozen=True)
+class LaserScan:
+    """One horizontal scan in the level frame (see the module docstring)."""
+
+    angle_min_rad: float
+    angle_increment_rad: float
+    ranges_m: np.ndarray  # (B,) float, NaN = no return
+    origin_level: np.ndarray  # (3,)
+    height_m: float  # laser height above the floor
+    full_circle: bool = False
+
+    @property
+    def angles_rad(self) -> np.ndarray:
+        return self.angle_min_rad + self.angle_increment_rad * np.arange(len(self.ranges_m))
+
+    @property
+    def valid_count(self) -> int:
+        return int(np.isfinite(self.ranges_m).sum())
+
+    def points_level(self) -> np.ndarray:
+        """(B, 3) end points in the level frame (NaN where no return)."""
+        a = self.angles_rad
+        r = self.ranges_m
+        o = np.asarray(self.origin_level, float)
+        return np.stack([o[0] + r * np.cos(a), o[1] + r * np.sin(a), np.full_like(r, o[2])], axis=-1)
+
+
+def plane_crossings(
+    points_level: np.ndarray, valid: np.ndarray, plane_z_m: float, max_grazing_deg: float = 85.0
+) -> np.ndarray:
+    """Segments where the horizontal plane z = plane_z_m cuts the depth map's surface.
+
+    The surface is the depth map's triangle mesh: each 2x2 block of valid pixels gives two
+    triangles, except those seen at more than ``max_grazing_deg`` from their normal, which are
+    occlusion edges (a foreground and a background pixel joined), not surfaces.
+
+    points_level: (H, W, 3) metres, level frame; valid: (H, W) bool.
+    Returns (S, 2, 2): each segment's two end points (x, y) in the level frame.
+    """
+    P = np.asarray(points_level, dtype=np.float64)
+    ok = np.asarray(valid, bool) & np.isfinite(P).all(axis=-1)
+    s = np.where(ok, P[..., 2] - plane_z_m, np.nan)
+    c00, c01, c10, c11 = s[:-1, :-1], s[:-1, 1:], s[1:, :-1], s[1:, 1:]
+    with np.errstate(invalid="ignore"):  # fmin/fmax skip NaN (invalid pixels)
+        low = np.fmin(np.fmin(c00, c01), np.fmin(c10, c11))
+        high = np.fmax(np.fmax(c00, c01), np.fmax(c10, c11))
+        straddle = (low < 0) & (high >= 0)
+    vs, us = np.nonzero(straddle)
+    if len(vs) == 0:
+        return np.zeros((0, 2, 2))
+    a = (vs, us)
+    b = (vs, us + 1)
+    c = (vs + 1, us)
+    d = (vs + 1, us + 1)
+    tris = [(a, b, c), (b, d, c)]
+    out = []
+    cos_max = np.cos(np.radians(max_grazing_deg))
+    for i0, i1, i2 in tris:
+        p = np.stack([P[i0], P[i1], P[i2]], axis=1)  # (T, 3, 3)
+        z = np.stack([s[i0], s[i1], s[i2]], axis=1)  # (T, 3)
+        good = np.isfinite(z).all(axis=1)
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        centroid = p.mean(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cosang = np.abs(np.sum(n * centroid, axis=1)) / (
+                np.linalg.norm(n, axis=1) * np.linalg.norm(centroid, axis=1)
+            )
+        good &= cosang > cos_max
+        neg = z < 0
+        good &= neg.any(axis=1) & (~neg).any(axis=1)
+        p, z, neg = p[good], z[good], neg[good]
+        if len(p) == 0:
+            continue
+        # The lone vertex is the one on its own side of the plane; cut its two edges.
+        lone = np.where(neg.sum(axis=1) == 1, np.argmax(neg, axis=1), np.argmax(~neg, axis=1))
+        rows = np.arange(len(p))
+        o1, o2 = (lone + 1) % 3, (lone + 2) % 3
+        pl, zl = p[rows, lone], z[rows, lone]
+        ends = []
+        for o in (o1, o2):
+            po, zo = p[rows, o], z[rows, o]
+            t = zl / (zl - zo)
+            ends.append(pl[:, :2] + t[:, None] * (po[:, :2] - pl[:, :2]))
+        out.append(np.stack(ends, axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2, 2))
+
+
+def scan_from_segments(
+    segments_xy: np.ndarray, origin_xy: np.ndarray, angle_min_rad: float, angle_increment_rad: float, count: int
+) -> np.ndarray:
+    """Range of the nearest segment along each beam from origin_xy; (count,) with NaN = no hit.
+
+    segments_xy: (S, 2, 2) level-frame end points. Each segment is cast only against the beams
+    whose bearing lies between its end points', so the work grows with the segments, not S x B.
+    """
+    if len(segments_xy) == 0:
+        return np.full(count, np.nan)
+    A = segments_xy[:, 0] - origin_xy
+    B = segments_xy[:, 1] - origin_xy
+    a = np.arctan2(A[:, 1], A[:, 0])
+    b = np.arctan2(B[:, 1], B[:, 0])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    wrap = hi - lo > np.pi  # the segment passes behind the laser (through bearing +-pi)
+    lo, hi = np.where(wrap, hi, lo), np.where(wrap, lo + 2 * np.pi, hi)
+    seg_idx, beam_idx = [], []
+    for shift in (0.0, -2 * np.pi):
+        k0 = np.ceil((lo + shift - angle_min_rad) / angle_increment_rad - 1e-12).astype(np.int64)
+        k1 = np.floor((hi + shift - angle_min_rad) / angle_increment_rad + 1e-12).astype(np.int64)
+        k0 = np.clip(k0, 0, count)
+        k1 = np.clip(k1, -1, count - 1)
+        n = np.maximum(k1 - k0 + 1, 0)
+        if n.sum() == 0:
+            continue
+        si = np.repeat(np.arange(len(A)), n)
+        starts = np.repeat(k0 - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+        seg_idx.append(si)
+        beam_idx.append(np.arange(n.sum()) + starts)
+    ranges = np.full(count, np.inf)
+    if seg_idx:
+        si = np.concatenate(seg_idx)
+        bi = np.concatenate(beam_idx)
+        theta = angle_min_rad + angle_increment_rad * bi
+        ux, uy = np.cos(theta), np.sin(theta)
+        e = B[si] - A[si]
+        num = A[si, 0] * B[si, 1] - A[si, 1] * B[si, 0]  # cross(A, B)
+        den = ux * e[:, 1] - uy * e[:, 0]  # cross(u, B - A)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = num / den
+        good = np.isfinite(r) & (r > 0)
+        np.minimum.at(ranges, bi[good], r[good])
+    ranges[~np.isfinite(ranges)] = np.nan
+    return ranges
+
+
+def apply_sensor_noise(ranges_m: np.ndarray, sensor: SensorModel, rng: np.random.Generator) -> np.ndarray:
+    """Range limits, Gaussian range noise and dropout of a sensor model applied to clean ranges."""
+    r = np.array(ranges_m, dtype=np.float64)
+    if sensor.range_noise_m > 0:
+        r = r + rng.normal(0.0, sensor.range_noise_m, size=r.shape)
+    if sensor.dropout > 0:
+        r[rng.random(r.shape) < sensor.dropout] = np.nan
+    with np.errstate(invalid="ignore"):
+        r[(r < sensor.min_range_m) | (r > sensor.max_range_m)] = np.nan
+    return r
+
+
+def simulate_scan_from_depth(
+    points_level: np.ndarray,
+    valid: np.ndarray,
+    camera_height_m: float,
+    laser_height_m: float,
+    sensor: SensorModel,
+    rng: np.random.Generator | None = None,
+) -> LaserScan:
+    """A horizontal scan at laser_height_m above the floor, its origin on the camera's vertical axis.
+
+    points_level: (H, W, 3) level-frame points of the depth map; valid: (H, W) bool.
+    The laser sees the depth map's surface only: where it sits below the camera it can look under
+    tables the camera sees from above, and those beams come back empty (NaN) here; the filter's
+    interpolation fills them.
+    """
+    if laser_height_m <= 0:
+        raise ValueError(f"laser_height_m must be positive, got {laser_height_m}")
+    plane_z = laser_height_m - camera_height_m
+    origin = np.array([0.0, 0.0, plane_z])
+    angle_min, inc, count = beam_angles(sensor)
+    segs = plane_crossings(points_level, valid, plane_z)
+    ranges = scan_from_segments(segs, origin[:2], angle_min, inc, count)
+    ranges = apply_sensor_noise(ranges, sensor, rng if rng is not None else np.random.default_rng(0))
+    return LaserScan(angle_min, inc, ranges, origin, float(laser_height_m), sensor.full_circle)
+
+
+def _nan_median_filter(r: np.ndarray, window: int, circular: bool) -> np.ndarray:
+    half = window // 2
+    padded = np.pad(r, half, mode="wrap") if circular else np.pad(r, half, mode="constant", constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(padded, window)
+    with warnings.catch_warnings():  # all-NaN windows warn; they stay NaN, as wanted
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(win, axis=1)
+    return np.where(np.isfinite(r), med, np.nan)
+
+
+def filter_scan(scan: LaserScan, median_window: int = 5) -> LaserScan:
+    """Median filter along the beams (returns only), then linear interpolation across missing beams.
+
+    Beyond the first and last return the nearest return's range is held (a full-circle scan
+    interpolates across the wrap instead). Raises NoReturnsError if the scan has no return.
+    """
+    if median_window < 1 or median_window % 2 == 0:
+        raise ValueError(f"median_window must be odd and >= 1, got {median_window}")
+    r = np.asarray(scan.ranges_m, dtype=np.float64)
+    valid = np.isfinite(r)
+    if not valid.any():
+        raise NoReturnsError("the laser scan has no return: its plane meets no surface in range")
+    med = _nan_median_filter(r, median_window, scan.full_circle) if median_window > 1 else r.copy()
+    idx = np.arange(len(r))
+    good = np.isfinite(med)
+    if scan.full_circle:
+        filled = np.interp(idx, idx[good], med[good], period=len(r))
+    else:
+        filled = np.interp(idx, idx[good], med[good])
+    return replace(scan, ranges_m=filled)

@@ -1,0 +1,157 @@
+"""Velodyne sweeps: projection into a camera for ground truth, the 2D scan band, rings.
+
+Pure numpy. Points are (N, 3) metres in the Velodyne frame (x forward, y left, z up); a sweep
+stores its 64 rings one after another, each one counter-clockwise turn, so a ring ends where
+the azimuth wraps from +pi back to -pi.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from before_issue11.scan import LaserScan, scan_from_segments
+
+__all__ = [
+    "project_to_depth",
+    "polar_angles_deg",
+    "band_mask",
+    "recover_rings",
+    "ring_nearest_polar",
+    "scan_from_points",
+    "scan_from_ring",
+    "COLLAPSE_RULES",
+]
+
+COLLAPSE_RULES = ("ring", "nearest", "median")
+
+
+def project_to_depth(points: np.ndarray, P_image_velo: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Camera-z depth map (H, W) float32 of a sweep, 0 where no point lands.
+
+    Each point goes through P (3, 4) to (u, v) = (p0/p2, p1/p2) and depth p2; points with
+    depth <= 0 (behind the camera) are dropped; pixels take the *rounded* (u, v), the rule that
+    matches the official benchmark's velodyne_raw maps best on the fixture frame (monodepth2's
+    round-then-minus-one and floor both match fewer pixels); the nearest point wins a pixel.
+    """
+    X = np.asarray(points, dtype=np.float64)[:, :3]
+    uvw = X @ P_image_velo[:, :3].T + P_image_velo[:, 3]
+    z = uvw[:, 2]
+    front = z > 0
+    uvw, z = uvw[front], z[front]
+    u = np.round(uvw[:, 0] / z).astype(np.int64)
+    v = np.round(uvw[:, 1] / z).astype(np.int64)
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    u, v, z = u[inside], v[inside], z[inside]
+    depth = np.zeros((height, width), np.float32)
+    order = np.argsort(-z, kind="stable")  # far first, so the nearest is written last
+    depth[v[order], u[order]] = z[order]
+    return depth
+
+
+def polar_angles_deg(points: np.ndarray) -> np.ndarray:
+    """Angle of each point from the Velodyne's up axis (+z), degrees: 90 = horizontal."""
+    X = np.asarray(points, dtype=np.float64)[:, :3]
+    r = np.linalg.norm(X, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.degrees(np.arccos(np.clip(X[:, 2] / r, -1.0, 1.0)))
+
+
+def band_mask(points: np.ndarray, centre_deg: float = 88.0, halfwidth_deg: float = 2.0) -> np.ndarray:
+    """Points whose polar angle lies within centre +- halfwidth (the paper's 88 +- 2 deg)."""
+    return np.abs(polar_angles_deg(points) - centre_deg) <= halfwidth_deg
+
+
+def recover_rings(points: np.ndarray) -> np.ndarray:
+    """Ring number of each point from the point order: a new ring starts where the azimuth
+    drops by more than pi (the counter-clockwise turn wraps). Ring 0 may be a partial turn."""
+    X = np.asarray(points, dtype=np.float64)
+    az = np.arctan2(X[:, 1], X[:, 0])
+    starts = np.diff(az) < -np.pi
+    return np.concatenate([[0], np.cumsum(starts)]).astype(np.int64)
+
+
+def ring_nearest_polar(points: np.ndarray, rings: np.ndarray, centre_deg: float = 88.0, mask: np.ndarray | None = None) -> int:
+    """The ring whose median polar angle is nearest centre_deg (among points in mask)."""
+    pol = polar_angles_deg(points)
+    sel = np.ones(len(pol), bool) if mask is None else np.asarray(mask, bool)
+    best, best_d = -1, np.inf
+    for k in np.unique(rings[sel]):
+        d = abs(float(np.median(pol[sel & (rings == k)])) - centre_deg)
+        if d < best_d:
+            best, best_d = int(k), d
+    if best < 0:
+        raise ValueError("no points in the band: the scan has no returns")
+    return best
+
+
+def scan_from_points(
+    points_level: np.ndarray,
+    origin_level: np.ndarray,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    count: int,
+    rule: str = "nearest",
+    height_m: float = float("nan"),
+) -> LaserScan:
+    """Collapse level-frame points into one range per bearing bin around origin_level.
+
+    Bin k spans bearings [angle_min + (k - 1/2) inc, angle_min + (k + 1/2) inc); its range is
+    the nearest ("nearest") or median ("median") horizontal distance of its points, NaN if none.
+    """
+    if rule not in ("nearest", "median"):
+        raise ValueError(f"rule must be nearest or median, got {rule!r}")
+    P = np.asarray(points_level, dtype=np.float64)
+    o = np.asarray(origin_level, dtype=np.float64)
+    dx, dy = P[:, 0] - o[0], P[:, 1] - o[1]
+    r = np.hypot(dx, dy)
+    k = np.round((np.arctan2(dy, dx) - angle_min_rad) / angle_increment_rad).astype(np.int64)
+    full = count * angle_increment_rad >= 2 * np.pi - 1e-9
+    if full:
+        k %= count
+    ok = (k >= 0) & (k < count) & np.isfinite(r)
+    k, r = k[ok], r[ok]
+    ranges = np.full(count, np.nan)
+    if rule == "nearest":
+        tmp = np.full(count, np.inf)
+        np.minimum.at(tmp, k, r)
+        ranges = np.where(np.isfinite(tmp), tmp, np.nan)
+    else:
+        order = np.lexsort((r, k))
+        k, r = k[order], r[order]
+        starts = np.flatnonzero(np.r_[True, np.diff(k) > 0])
+        ends = np.r_[starts[1:], len(k)]
+        for s, e in zip(starts, ends):
+            ranges[k[s]] = np.median(r[s:e])
+    return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), height_m, bool(full))
+
+
+def scan_from_ring(
+    ring_points_level: np.ndarray,
+    origin_level: np.ndarray,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    count: int,
+    max_gap_rad: float = np.radians(0.3),
+    max_jump: float = 0.1,
+    height_m: float = float("nan"),
+) -> LaserScan:
+    """One ring, in its stored (azimuth) order, as a polyline cast exactly at every bin's bearing.
+
+    Consecutive points are joined unless their bearings (around the origin) are more than
+    ``max_gap_rad`` apart (a missing return) or their ranges differ by more than ``max_jump``
+    of the nearer (an occlusion edge). Casting the joined segments, rather than binning points,
+    removes the bin quantisation: on a facade seen at a grazing angle a point 0.1 deg off a bin's
+    centre is 10 cm off in range at 20 m.
+    """
+    P = np.asarray(ring_points_level, dtype=np.float64)
+    o = np.asarray(origin_level, dtype=np.float64)
+    xy = P[:, :2] - o[:2]
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    a = np.arctan2(xy[:, 1], xy[:, 0])
+    gap = np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+    jump = np.abs(np.diff(r)) / np.maximum(np.minimum(r[:-1], r[1:]), 1e-6)
+    join = (gap <= max_gap_rad) & (jump <= max_jump)
+    segs = np.stack([P[:-1, :2][join], P[1:, :2][join]], axis=1)
+    ranges = scan_from_segments(segs, o[:2], angle_min_rad, angle_increment_rad, count)
+    full = count * angle_increment_rad >= 2 * np.pi - 1e-9
+    return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), height_m, bool(full))
