@@ -21,6 +21,8 @@ from .options import SizeType, executor_options, parse_number_list, sensor_from_
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Record set directory.")
 @click.option("--height-m", "heights", type=float, multiple=True, default=(0.8,), show_default=True,
               help="Laser height above the floor (repeatable; the first goes in the base set, others in overlays).")
+@click.option("--combine-lasers", is_flag=True, help="Also one reference from the scans at every --height-m (column "
+              "reference_combined): each laser owns the height band nearest its plane.")
 @click.option("--size", "sizes", type=SizeType(), multiple=True, help="Also store copies resized to WxH (repeatable).")
 @click.option("--shard-size", type=click.IntRange(1, 100_000), default=64, show_default=True)
 @click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
@@ -38,7 +40,7 @@ from .options import SizeType, executor_options, parse_number_list, sensor_from_
 @click.option("--accel-disagree-deg", type=float, default=5.0, show_default=True,
               help="With --raw: flag frames where accelerometer and Gupta gravity differ more.")
 @executor_options
-def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, workers, sensor, camera_height_m, seed,
+def prep_nyu_cmd(mat, splits, split, frames, out, heights, combine_lasers, sizes, shard_size, workers, sensor, camera_height_m, seed,
                  raw_root, sample, scenes, max_offset_s, accel_disagree_deg, executor, scheduler) -> None:
     """Gravity, floor, simulated laser scan(s) and reference depth for every frame, as sharded
     HDF5 records with a manifest. Re-running the same command resumes an interrupted run.
@@ -49,7 +51,7 @@ def prep_nyu_cmd(mat, splits, split, frames, out, heights, sizes, shard_size, wo
     try:
         options = NyuPrepOptions(split=split, frames=_parse_frames(frames), heights_m=tuple(heights), sizes=tuple(sizes),
                                  shard_size=shard_size, sensor=sensor_from_option(sensor), camera_height_m=camera_height_m,
-                                 seed=seed)
+                                 seed=seed, combine_lasers=combine_lasers)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
     if scheduler and executor != "dask":

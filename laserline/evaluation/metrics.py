@@ -9,6 +9,22 @@ prediction clipped to [min_depth, cap]):
 - delta_k = share of pixels with max(d / d*, d* / d) < 1.25^k, k = 1, 2, 3
 
 then averaged over images (not pooled over pixels).
+
+KITTI's depth benchmark metrics (``kitti_sums`` / ``kitti_metrics``), as the official devkit
+(devkit_depth, cpp/evaluate_depth.cpp, ``depthError``) computes them per image over the valid
+ground-truth pixels, e = d - d* in metres, natural logs:
+
+- MAE  = mean(|e|)            RMSE  = sqrt(mean(e^2))              reported in mm (x 1000)
+- iMAE = mean(|1/d - 1/d*|)   iRMSE = sqrt(mean((1/d - 1/d*)^2))   reported in 1/km (x 1000)
+- SILog = sqrt(mean(g^2) - mean(g)^2), g = log d* - log d; the devkit returns it unscaled, the
+  benchmark's tables show it x 100, as printed here
+- AbsRel = mean(|e| / d*), SqRel = mean(e^2 / d*^2) (the devkit divides by d*^2, unlike Eigen's
+  squared relative error e^2 / d*): printed in per cent, as the benchmark's tables show them
+
+and the image means are averaged over images (the devkit's ``statMean``). ``pooled`` gives the
+same metrics over every scored pixel of every image at once, for comparison. The devkit sums in
+float32; here every sum is float64. Pixels: those of the evaluation protocol (crop, depth range),
+the same as the paper's metrics; the devkit itself scores every valid pixel of its maps.
 """
 
 from __future__ import annotations
@@ -28,8 +44,15 @@ __all__ = [
     "protocol_for",
     "garg_crop",
     "eigen_crop_nyu",
+    "scored_mask",
     "image_metrics",
     "mean_metrics",
+    "KITTI_METRIC_NAMES",
+    "KITTI_METRIC_UNITS",
+    "KittiSums",
+    "kitti_sums",
+    "kitti_metrics",
+    "kitti_summary",
 ]
 
 METRIC_NAMES = ("rms", "rel", "log10", "delta1", "delta2", "delta3")
@@ -91,6 +114,16 @@ def protocol_for(dataset: str | None) -> EvalProtocol:
     return KITTI_PROTOCOL if dataset == "kitti-raw" else NYU_PROTOCOL
 
 
+def scored_mask(gt_m: np.ndarray, protocol: EvalProtocol, valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: the pixels an image is scored on (ground truth inside the protocol's depth
+    range and crop, and inside ``valid`` where given)."""
+    gt = np.asarray(gt_m, dtype=np.float64)
+    m = (gt > protocol.min_depth_m) & (gt < protocol.max_depth_m) & protocol.mask(*gt.shape)
+    if valid is not None:
+        m &= np.asarray(valid, bool)
+    return m
+
+
 def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL,
                   valid: np.ndarray | None = None) -> dict[str, float] | None:
     """The six metrics of one image (see the module doc), or None if no pixel is valid.
@@ -101,9 +134,7 @@ def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol =
     gt = np.asarray(gt_m, dtype=np.float64)
     if pred.shape != gt.shape:
         raise ValueError(f"prediction {pred.shape} and ground truth {gt.shape} differ in shape")
-    m = (gt > protocol.min_depth_m) & (gt < protocol.max_depth_m) & protocol.mask(*gt.shape)
-    if valid is not None:
-        m &= np.asarray(valid, bool)
+    m = scored_mask(gt, protocol, valid)
     if not m.any():
         return None
     d = np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m)
@@ -127,3 +158,86 @@ def mean_metrics(per_image: list[dict[str, float] | None]) -> dict[str, float]:
     out = {k: float(np.mean([r[k] for r in rows])) for k in METRIC_NAMES}
     out["images"] = len(rows)
     return out
+
+
+# -- KITTI's depth benchmark (see the module doc) -------------------------------------------------
+
+KITTI_METRIC_NAMES = ("mae", "rmse", "imae", "irmse", "silog", "absrel", "sqrel")
+KITTI_METRIC_UNITS = {"mae": "mm", "rmse": "mm", "imae": "1/km", "irmse": "1/km", "silog": "100 log",
+                      "absrel": "%", "sqrel": "%"}
+_SUM_FIELDS = ("abs", "sq", "inv_abs", "inv_sq", "log", "log_sq", "rel_abs", "rel_sq")
+
+
+@dataclass(frozen=True)
+class KittiSums:
+    """The devkit's per-image sums over ``pixels`` scored pixels (metres, 1/m, natural log):
+    sum |e|, sum e^2, sum |1/d - 1/d*|, sum (1/d - 1/d*)^2, sum g, sum g^2 (g = log d* - log d),
+    sum |e|/d*, sum e^2/d*^2. Sums of several images add (``+``): their metrics are pooled."""
+
+    pixels: int
+    abs: float = 0.0
+    sq: float = 0.0
+    inv_abs: float = 0.0
+    inv_sq: float = 0.0
+    log: float = 0.0
+    log_sq: float = 0.0
+    rel_abs: float = 0.0
+    rel_sq: float = 0.0
+
+    def __add__(self, other: "KittiSums") -> "KittiSums":
+        return KittiSums(self.pixels + other.pixels, *(getattr(self, f) + getattr(other, f) for f in _SUM_FIELDS))
+
+
+def kitti_sums(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = KITTI_PROTOCOL,
+               valid: np.ndarray | None = None) -> KittiSums | None:
+    """The devkit's sums of one image (pred_m, gt_m: (H, W) metres, gt 0 = missing), over the
+    protocol's pixels (and ``valid``), the prediction clipped to the protocol's depth range as
+    for the paper's metrics; None where no pixel is scored."""
+    pred = np.asarray(pred_m, dtype=np.float64)
+    gt = np.asarray(gt_m, dtype=np.float64)
+    if pred.shape != gt.shape:
+        raise ValueError(f"prediction {pred.shape} and ground truth {gt.shape} differ in shape")
+    m = scored_mask(gt, protocol, valid)
+    if not m.any():
+        return None
+    d = np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m)
+    g = gt[m]
+    e = d - g
+    ie = 1.0 / d - 1.0 / g
+    lg = np.log(g) - np.log(d)
+    return KittiSums(int(m.sum()), float(np.abs(e).sum()), float((e * e).sum()), float(np.abs(ie).sum()),
+                     float((ie * ie).sum()), float(lg.sum()), float((lg * lg).sum()), float((np.abs(e) / g).sum()),
+                     float((e * e / (g * g)).sum()))
+
+
+def kitti_metrics(s: KittiSums) -> dict[str, float]:
+    """The benchmark's metrics, in its units (KITTI_METRIC_UNITS), from the sums of one image
+    (the devkit's per-image values) or of several (pooled over their pixels)."""
+    n = float(s.pixels)
+    if n <= 0:
+        raise ValueError("no scored pixel")
+    mean_log = s.log / n
+    return {
+        "mae": 1000.0 * s.abs / n,
+        "rmse": 1000.0 * np.sqrt(s.sq / n),
+        "imae": 1000.0 * s.inv_abs / n,
+        "irmse": 1000.0 * np.sqrt(s.inv_sq / n),
+        "silog": 100.0 * float(np.sqrt(max(s.log_sq / n - mean_log * mean_log, 0.0))),
+        "absrel": 100.0 * s.rel_abs / n,
+        "sqrel": 100.0 * s.rel_sq / n,
+    }
+
+
+def kitti_summary(per_image: list[KittiSums | None]) -> dict:
+    """{"per_image_mean": the devkit's mean over images of the per-image metrics,
+    "pooled": the metrics over all scored pixels at once, "images", "pixels"} (images with no
+    scored pixel left out; ValueError if none is left)."""
+    rows = [s for s in per_image if s is not None]
+    if not rows:
+        raise ValueError("no image had a scored pixel")
+    each = [kitti_metrics(s) for s in rows]
+    total = rows[0]
+    for s in rows[1:]:
+        total = total + s
+    return {"per_image_mean": {k: float(np.mean([m[k] for m in each])) for k in KITTI_METRIC_NAMES},
+            "pooled": kitti_metrics(total), "images": len(rows), "pixels": total.pixels}

@@ -71,18 +71,21 @@ class RecordsDataset(Dataset):
     reference (1,H,W) and depth (1,H,W) metres, valid (1,H,W) bool (depth > 0).
 
     size: "WxH" to read the resized copies (e.g. "320x256"), or None for full resolution.
+    reference_column: the column read as the reference ("reference", the first laser's, or
+    "reference_combined", all lasers' in one: prep-nyu --combine-lasers).
     Shards are opened lazily in each DataLoader worker; checksums are verified once, here.
     """
 
     def __init__(self, directories: list[str | os.PathLike], size: str | None = None,
-                 augmentation: Augmentation | None = None, seed: int = 0, verify: bool = True) -> None:
+                 augmentation: Augmentation | None = None, seed: int = 0, verify: bool = True,
+                 reference_column: str = "reference") -> None:
         self.sets = [RecordSet(d, verify=verify) for d in directories]
         self.suffix = f"_{size}" if size else ""
         self.augmentation = augmentation
         self.seed = seed
         self.epoch = 0
         self.index = [(k, i) for k, rs in enumerate(self.sets) for i in range(len(rs))]
-        keys = [f"rgb{self.suffix}", f"reference{self.suffix}", f"depth{self.suffix}"]
+        keys = [f"rgb{self.suffix}", f"{reference_column}{self.suffix}", f"depth{self.suffix}"]
         for rs in self.sets:
             if len(rs) and not set(keys) <= set(rs.keys()):
                 raise ValueError(f"{rs.directory}: no {size or 'full-resolution'} arrays {keys} (sizes: {rs.manifest.get('sizes')})")

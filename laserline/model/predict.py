@@ -14,16 +14,19 @@ import torch.nn.functional as F
 
 from ..errors import InputFileError, LaserlineError
 from ..geometry.camera import PinholeCamera, Size, resize_image
+from ..geometry.combine import combined_reference, filtered_scans
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import LaserScan, NoReturnsError
 from ..outputs import make_output_dir, removed_if_failed, write_image
 from ..records import RecordSet
 from .data import RecordsDataset, to_tensors
-from .train import check_records_match, checkpoint_reference_spec, load_checkpoint
+from .train import check_records_match, checkpoint_reference_spec, load_checkpoint, reference_column
 
 __all__ = ["median_refine", "predict_depth", "predict_records", "predict_image", "write_depth_png", "parse_intrinsics",
-           "input_size", "input_reference"]
+           "input_size", "input_reference", "input_combined_reference", "read_scan_files"]
+
+SAME_GRAVITY_DEG = 0.1  # scan files of one image must agree on the camera's gravity this closely
 
 
 def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
@@ -58,7 +61,7 @@ def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path
     rs = RecordSet(records, verify=True)
     check_records_match(meta, rs, allow_other_laser=True)
     size = meta.get("records_expect", {}).get("size")
-    data = RecordsDataset([records], size, None, verify=False)
+    data = RecordsDataset([records], size, None, verify=False, reference_column=reference_column(meta))
     out = Path(out)
     created = make_output_dir(out)
     paths = []
@@ -123,17 +126,60 @@ def input_reference(spec: ReferenceSpec, scan: LaserScan, gravity_cam: np.ndarra
     return spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (size,), full=False).resized[size]
 
 
-def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_file: str | os.PathLike,
+def input_combined_reference(spec: ReferenceSpec, scans: list[LaserScan], gravity_cam: np.ndarray,
+                             camera: PinholeCamera, size: Size) -> np.ndarray:
+    """(h, w) float32 reference combining raw scans (NaN = no return; scans without a return
+    left out) by geometry.combine's rule, made by ``spec`` at the network's input ``size``: for a
+    record's own scans, gravity and intrinsics it equals the record's ``reference_combined`` at
+    that size bit for bit. NoReturnsError where no scan has a return."""
+    filtered = filtered_scans(spec, scans)
+    R = R_level_cam_from_gravity(gravity_cam)
+    return combined_reference(spec, filtered, camera, R, (size,), full=False).resized[size]
+
+
+def read_scan_files(paths: list[str | os.PathLike]) -> tuple[list[LaserScan], np.ndarray]:
+    """(scans, gravity) of one image's scan files: they must agree on the camera's gravity
+    (within SAME_GRAVITY_DEG; the first file's is used). InputFileError naming the file."""
+    from ..datasets.scan_file import read_scan_file
+    from ..geometry.gravity import angle_between_deg
+
+    scans, gravity = [], None
+    for path in paths:
+        scan, g = read_scan_file(path)
+        if gravity is None:
+            gravity = g
+        elif not angle_between_deg(g, gravity) <= SAME_GRAVITY_DEG:
+            raise InputFileError(path, f"its gravity_cam is {angle_between_deg(g, gravity):.2f} deg from {paths[0]}'s; "
+                                       f"the scans of one image share the camera's gravity")
+        scans.append(scan)
+    return scans, gravity
+
+
+def _scan_error(paths: list, problem: str) -> LaserlineError:
+    if len(paths) == 1:
+        return InputFileError(paths[0], problem)
+    return LaserlineError(f"--scan {', '.join(map(str, paths))}: {problem}")
+
+
+def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike,
+                  scan_file: str | os.PathLike | list[str | os.PathLike],
                   intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
-                  device: str = "cpu") -> Path:
+                  device: str = "cpu", combine_lasers: bool = False) -> Path:
     """One image plus its laser scan: the reference is made by the training records' own
     ReferenceSpec (median filter, interpolation, extrusion along gravity, clipping, rendered at
     the checkpoint's input size; equal to a record's reference for that record's scan), the depth
-    predicted and written at the image's resolution to ``out`` (a .png path or a folder)."""
+    predicted and written at the image's resolution to ``out`` (a .png path or a folder).
+
+    With ``combine_lasers``, ``scan_file`` may be several scan files (lasers at several heights
+    over the same image): one reference is made from all of them (geometry.combine), equal to a
+    record's ``reference_combined`` for that record's scans."""
     import cv2
 
-    from ..datasets.scan_file import read_scan_file
-
+    paths = [scan_file] if isinstance(scan_file, (str, os.PathLike)) else list(scan_file)
+    if not paths:
+        raise LaserlineError("give a laser scan file (--scan)")
+    if len(paths) > 1 and not combine_lasers:
+        raise LaserlineError(f"{len(paths)} scan files: give --combine-lasers to make one reference of them")
     bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
     if bgr is None:
         raise InputFileError(image, "not an image OpenCV can read")
@@ -142,13 +188,19 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike, scan_
     camera = intrinsics if isinstance(intrinsics, PinholeCamera) else parse_intrinsics(intrinsics, w, h)
     if (camera.width, camera.height) != (w, h):
         raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
-    scan, gravity_cam = read_scan_file(scan_file)
+    scans, gravity_cam = read_scan_files(paths)
     net, meta = load_checkpoint(checkpoint, device)
     in_size = input_size(meta, Size(w, h))
+    spec = checkpoint_reference_spec(meta)
     try:
-        reference = input_reference(checkpoint_reference_spec(meta), scan, gravity_cam, camera, in_size)
+        if combine_lasers:
+            reference = input_combined_reference(spec, scans, gravity_cam, camera, in_size)
+        else:
+            reference = input_reference(spec, scans[0], gravity_cam, camera, in_size)
     except NoReturnsError as exc:
-        raise InputFileError(scan_file, f"no reference can be made: {exc}") from exc
+        raise _scan_error(paths, f"no reference can be made: {exc}") from exc
+    except ValueError as exc:  # two scans in one plane
+        raise _scan_error(paths, f"cannot combine these scans: {exc}") from exc
     rgb_in = resize_image(rgb, in_size) if in_size != Size(w, h) else rgb
     with torch.no_grad():
         depth = predict_depth(net, to_tensors(rgb_in, reference), (h, w), refine, device)

@@ -23,9 +23,12 @@ from .losses import laserline_loss
 from .network import LaserlineNet, NetConfig
 
 __all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "learning_rate", "train", "load_checkpoint", "check_records_match", "iterations_for_epochs",
-           "checkpoint_reference_spec"]
+           "checkpoint_reference_spec", "REFERENCE_INPUTS", "reference_column"]
 
 LR_SCHEDULES = ("constant", "poly", "step")
+# what a network takes as its reference: the first laser's (column reference) or all lasers'
+# in one (column reference_combined, prep-nyu --combine-lasers); the checkpoint says which
+REFERENCE_INPUTS = {"laser": "reference", "combined": "reference_combined"}
 
 
 @dataclass(frozen=True)
@@ -72,10 +75,34 @@ def iterations_for_epochs(records: list[str], config: TrainConfig, epochs: float
     return max(1, math.ceil(epochs * max(1, n // min(config.batch, max(n, 1)))))
 
 
-def _expectations(directories, size: str | None) -> dict:
-    """What evaluation records must match: the dataset, the laser height and the input size."""
+def _expectations(directories, size: str | None, reference: str = "laser") -> dict:
+    """What evaluation records must match: the dataset, the laser height and the input size
+    (and, for a network on combined references, the heights combined)."""
     m = RecordSet(directories[0]).manifest
-    return {"dataset": m.get("dataset"), "laser_height_m": m.get("laser_height_m"), "size": size}
+    expect = {"dataset": m.get("dataset"), "laser_height_m": m.get("laser_height_m"), "size": size}
+    if reference == "combined":
+        expect["combined_heights_m"] = _combined_heights(directories)
+    return expect
+
+
+def _combined_heights(directories) -> list[float]:
+    """The laser heights the records' combined references were made from; the records must agree."""
+    heights = []
+    for d in directories:
+        field = RecordSet(d).manifest.get("reference_combined")
+        if not isinstance(field, dict):
+            raise LaserlineError(f"{d}: holds no combined reference; prepare it with prep-nyu --combine-lasers "
+                                 f"(or train with --reference laser)")
+        heights.append(field.get("laser_heights_m"))
+    for d, h in zip(directories[1:], heights[1:]):
+        if h != heights[0]:
+            raise LaserlineError(f"{d}: combines lasers at {h} m, {directories[0]} at {heights[0]} m")
+    return heights[0]
+
+
+def reference_column(meta: dict) -> str:
+    """The records' column a checkpoint's network takes as its reference (older checkpoints: the laser's)."""
+    return REFERENCE_INPUTS[meta.get("reference_input", "laser")]
 
 
 def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool = False) -> None:
@@ -90,6 +117,13 @@ def check_records_match(meta: dict, records: RecordSet, allow_other_laser: bool 
         problems.append(f"no {size} copies (has {m.get('sizes') or 'none'}); prepare them with --size {size}")
     if not allow_other_laser and expect.get("laser_height_m") is not None and m.get("laser_height_m") != expect["laser_height_m"]:
         problems.append(f"laser at {m.get('laser_height_m')} m, the checkpoint's at {expect['laser_height_m']} m")
+    if "combined_heights_m" in expect:
+        combined = m.get("reference_combined")
+        here = combined.get("laser_heights_m") if isinstance(combined, dict) else None
+        if here is None:
+            problems.append("no combined reference (the checkpoint takes one; prepare with prep-nyu --combine-lasers)")
+        elif here != expect["combined_heights_m"] and not allow_other_laser:
+            problems.append(f"lasers combined at {here} m, the checkpoint's at {expect['combined_heights_m']} m")
     trained, here = meta.get("reference_spec"), m.get("reference")
     if trained is not None and here is not None and trained != here:
         differ = sorted(k for k in set(trained) | set(here) if trained.get(k) != here.get(k))
@@ -158,10 +192,11 @@ def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, devic
     return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
 
 
-def _records_meta(records: list[str], size: str | None) -> dict:
+def _records_meta(records: list[str], size: str | None, reference: str = "laser") -> dict:
     """What a checkpoint records about its training records (read once per run)."""
     return {"records": [str(r) for r in records], "records_manifest_hash": _records_hashes(records),
-            "records_expect": _expectations(records, size), "reference_spec": _reference_spec(records)}
+            "records_expect": _expectations(records, size, reference), "reference_spec": _reference_spec(records),
+            "reference_input": reference}
 
 
 def weights_sha256(state_dict: dict) -> str:
@@ -246,8 +281,12 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
 def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, device: str = "cpu",
           resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0,
           val_records: list[str] | None = None, val_every: int = 0, save_every: int = 0,
-          loader_workers: int = 0, overwrite: bool = False) -> Path:
+          loader_workers: int = 0, overwrite: bool = False, reference: str = "laser") -> Path:
     """Train for ``iters`` iterations in all (a resumed run continues to ``iters``).
+
+    reference: what the network takes as its reference (REFERENCE_INPUTS): "laser", the first
+    laser's, or "combined", the records' reference_combined (prep-nyu --combine-lasers); the
+    checkpoint records it, and evaluate and predict follow it.
 
     Writes ``out/checkpoint.pt`` (atomically, every ``save_every`` iterations and at the end),
     ``out/log.jsonl`` (a row every ``log_every`` iterations; validation rows every ``val_every``
@@ -257,23 +296,30 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
     created = make_output_dir(out)
     with removed_if_failed(out, created):
         return _train(records, out, config, iters, device, resume, progress, log_every, seed, val_records, val_every,
-                      save_every, loader_workers, overwrite)
+                      save_every, loader_workers, overwrite, reference)
 
 
 def _train(records, out, config, iters, device, resume, progress, log_every, seed, val_records, val_every, save_every,
-           loader_workers, overwrite) -> Path:
+           loader_workers, overwrite, reference="laser") -> Path:
     val_records = list(val_records or [])
     torch.manual_seed(seed)
+    if reference not in REFERENCE_INPUTS:
+        raise ValueError(f"reference must be one of {sorted(REFERENCE_INPUTS)}, got {reference!r}")
+    column = REFERENCE_INPUTS[reference]
+    if reference == "combined":
+        _combined_heights(records)  # records without a combined reference: say how to make one
     try:
-        data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed)
+        data = RecordsDataset(records, config.size, Augmentation() if config.augment else None, seed, reference_column=column)
     except ValueError as exc:  # records without the config's size copies, say
         raise LaserlineError(str(exc)) from None
     if len(data) == 0:
         raise LaserlineError(f"no samples in {', '.join(map(str, records))}")
-    records_meta = _records_meta(records, config.size)
+    records_meta = _records_meta(records, config.size, reference)
     start = 0
     if resume is not None:
         ck = read_checkpoint(resume)
+        if ck.get("reference_input", "laser") != reference:
+            raise LaserlineError(f"{resume}: was trained with --reference {ck.get('reference_input', 'laser')}; resume with it")
         if ck.get("records_manifest_hash") != records_meta["records_manifest_hash"]:
             raise LaserlineError(f"{resume}: was trained on other records ({', '.join(ck.get('records', []))}); "
                                  "resume with the same --records")
@@ -295,7 +341,7 @@ def _train(records, out, config, iters, device, resume, progress, log_every, see
         opt.load_state_dict(ck["optimizer"])
     _prepare_run_directory(out, resume, overwrite, start)
     try:
-        val_data = RecordsDataset(val_records, config.size, None, seed) if val_records else None
+        val_data = RecordsDataset(val_records, config.size, None, seed, reference_column=column) if val_records else None
     except ValueError as exc:
         raise LaserlineError(str(exc)) from None
     batch = min(config.batch, len(data))

@@ -26,7 +26,8 @@ from ..geometry.camera import Size
 from ..geometry.gravity import R_level_cam_from_gravity, T_level_sensor
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import NoReturnsError, full_circle_bearings
-from ..geometry.velodyne import COLLAPSE_RULES, band_mask, recover_rings, ring_nearest_polar, scan_from_points, scan_from_ring
+from ..geometry.velodyne import (COLLAPSE_RULES, band_mask, project_to_depth, recover_rings, ring_nearest_polar,
+                                  scan_from_points, scan_from_ring)
 from ..quality import FloorRule, SkipReason
 from ..records.schema import LaserPart, Sample
 from .job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
@@ -169,8 +170,13 @@ class KittiSampleMaker:
                 scan = scan_from_ring(pts[chosen] @ T_level_velo[:3, :3].T + origin, origin, a0, inc, count,
                                       height_m=self.velodyne_height_m)
             else:
+                chosen = band
                 scan = scan_from_points(pts[band] @ T_level_velo[:3, :3].T + origin, origin, a0, inc, count,
                                         self.collapse, self.velodyne_height_m)
+            # the input laser's own pixels, projected as the ground truth is (evaluate --exclude-input-pixels)
+            cam = frame.camera
+            laser_pixels = project_to_depth(pts[chosen], cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3],
+                                            cam.width, cam.height) > 0
         with timings.stage("render"):
             try:
                 maps = self.spec.make(scan, frame.camera.as_float32(), R, self.sizes)
@@ -183,7 +189,7 @@ class KittiSampleMaker:
         laser = LaserPart(self.velodyne_height_m, maps.scan.origin_level.astype(np.float32), count, maps)
         return Sample(fid, frame.scene, frame.rgb, np.minimum(frame.depth_m, cap), np.minimum(frame.raw_depth_m, cap),
                       frame.camera.as_float32(), gravity, self.velodyne_height_m - float(T_level_velo[2, 3]), quality,
-                      (laser,))
+                      (laser,), extras={"laser_pixels": laser_pixels.astype(np.uint8)})
 
 
 def kitti_source(base: str | os.PathLike, frames: list[tuple[str, str, int]], options: KittiPrepOptions) -> KittiFrameSource:

@@ -7,7 +7,9 @@ first height goes into the base record set; every further height into an overlay
 ``laser-<h>m/`` beside it. A frame whose laser plane meets nothing at the base height is skipped
 (listed in the manifest); at an overlay height it keeps its place with an empty scan, a
 reference of 0 (missing) and ``laser_valid`` 0, and is listed under the overlay shard's
-``empty_scans``.
+``empty_scans``. With ``combine_lasers`` the base set also holds ``reference_combined``: one
+reference from every height's scan (geometry/combine.py), named in the manifest's
+``reference_combined``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 from ..datasets.nyu import NYU_MAX_DEPTH_M, NyuLabeled, read_nyu_splits
 from ..errors import LaserlineError
 from ..geometry.camera import Size
+from ..geometry.combine import COMBINE_RULE, band_edges_z
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import SENSOR_PRESETS, SensorModel
 from ..records.manifest import file_sha256
@@ -48,6 +51,7 @@ class NyuPrepOptions:
     min_depth_m: float = 0.1
     max_depth_m: float = NYU_MAX_DEPTH_M
     seed: int = 0
+    combine_lasers: bool = False  # also one reference from all heights (column reference_combined)
 
     def __post_init__(self) -> None:
         if self.split not in ("train", "test", "all"):
@@ -64,7 +68,9 @@ class NyuPrepOptions:
         if len(set(self.sizes)) != len(self.sizes):
             raise ValueError(f"--size repeats a size: {', '.join(map(str, self.sizes))}")
         ReferenceSpec(self.sensor, self.median_window, self.min_depth_m, self.max_depth_m, self.seed)  # checks them
-        check_shard_memory((640, 480), self.sizes, len(self.heights_m), self.shard_size)
+        if self.combine_lasers:
+            band_edges_z(self.heights_m)  # --combine-lasers: planes at least 1 mm apart
+        check_shard_memory((640, 480), self.sizes, len(self.heights_m) + self.combine_lasers, self.shard_size)
 
     @property
     def spec(self) -> ReferenceSpec:
@@ -73,13 +79,15 @@ class NyuPrepOptions:
 
     def sample_maker(self, accel_disagree_deg: float = 5.0) -> NyuSampleMaker:
         return NyuSampleMaker(self.spec, self.heights_m, self.sizes, self.camera_height_m, self.normal_radius,
-                              accel_disagree_deg)
+                              accel_disagree_deg, self.combine_lasers)
 
     def params(self) -> dict:
         """Every option as plain JSON (the manifest's ``params``)."""
         p = asdict(self)
         p["sizes"] = [str(s) for s in self.sizes]
         p["frames"] = None if self.frames is None else sorted(self.frames)
+        if not self.combine_lasers:  # absent unless asked for: earlier runs keep their fingerprint (and resume)
+            del p["combine_lasers"]
         return p
 
 
@@ -115,9 +123,18 @@ def _source_fingerprint(path: Path) -> dict:
 def nyu_manifest_fields(dataset: str, options: NyuPrepOptions, image_size: list[int], params: dict, source: dict,
                         frames_requested: int) -> dict:
     """The manifest fields of a NYU prep (labeled or raw)."""
-    return {"dataset": dataset, "split": options.split, "image_size": image_size, "sizes": [str(s) for s in options.sizes],
-            "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards", "params": params, "source": source,
-            "laser_height_m": options.heights_m[0], "frames_requested": int(frames_requested)}
+    fields = {"dataset": dataset, "split": options.split, "image_size": image_size, "sizes": [str(s) for s in options.sizes],
+              "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards", "params": params, "source": source,
+              "laser_height_m": options.heights_m[0], "frames_requested": int(frames_requested)}
+    if options.combine_lasers:
+        fields["reference_combined"] = combined_manifest_field(options.heights_m)
+    return fields
+
+
+def combined_manifest_field(heights_m: tuple[float, ...]) -> dict:
+    """What the manifest says of ``reference_combined``: the heights combined and the rule."""
+    return {"column": "reference_combined", "laser_heights_m": [float(h) for h in heights_m], "rule": COMBINE_RULE,
+            "lasers_without_return": "left out of the combination (their frames are listed in the overlay's empty_scans)"}
 
 
 def nyu_overlays(options: NyuPrepOptions) -> dict[str, dict]:

@@ -17,13 +17,14 @@ import numpy as np
 from ..datasets.frame import Frame
 from ..errors import FrameError
 from ..geometry.camera import PinholeCamera, Size
+from ..geometry.combine import combined_reference
 from ..geometry.floor import FloorEstimate, estimate_floor, refine_up_with_floor
 from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, angle_between_deg, back_project_level, estimate_gravity
 from ..geometry.normals import gupta_normals
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import beam_angles
 from ..quality import FLOOR_PLANE_SUFFIX, Flag, FloorRule, SkipReason
-from ..records.schema import LaserPart, Sample
+from ..records.schema import LaserPart, Sample, column_name
 from .job import Timings
 
 __all__ = ["FrameGeometry", "frame_geometry", "NyuSampleMaker"]
@@ -66,8 +67,9 @@ def frame_geometry(
     t2 = time.perf_counter()
     valid_raw = ~missing
     R = R_level_cam_from_gravity(gravity.gravity_cam)
-    valid_points = back_project_level(depth_m, camera, R)[valid_raw]
-    normals_up = normals[valid_raw] @ R[2]
+    points = back_project_level(depth_m, camera, R).reshape(-1, 3)
+    valid_points = np.compress(valid_raw.ravel(), points, axis=0)  # = points[valid_raw], 4x faster
+    normals_up = (normals @ R[2])[valid_raw]  # a dot per pixel, then the valid ones: no (N, 3) copy
     floor = estimate_floor(valid_points, normals_up, camera_height_m)
     if refine_with_floor and floor.rule == FloorRule.DOMINANT_PLANE:
         refined = refine_up_with_floor(valid_points, normals_up, floor.camera_height_m)
@@ -90,7 +92,9 @@ class NyuSampleMaker:
     of ``heights_m`` through ``spec`` (the first height in the base set). A frame whose first
     laser meets nothing is skipped; a further height with no return keeps the sample with an
     empty laser. Frames with a gravity prior (NYU raw's accelerometer) also store that prior and
-    its angle to the chosen gravity, flagged ``accel_disagrees`` over ``accel_disagree_deg``."""
+    its angle to the chosen gravity, flagged ``accel_disagrees`` over ``accel_disagree_deg``.
+    With ``combine_lasers``, the sample also holds ``reference_combined`` (at full resolution and
+    each size): one reference from every laser with a return (geometry.combine)."""
 
     spec: ReferenceSpec
     heights_m: tuple[float, ...] = (0.8,)
@@ -98,6 +102,7 @@ class NyuSampleMaker:
     camera_height_m: float | None = None
     normal_radius: int = 10
     accel_disagree_deg: float = 5.0
+    combine_lasers: bool = False
 
     def beam_grid(self) -> tuple[float, float, int, bool]:
         return (*beam_angles(self.spec.sensor), self.spec.sensor.full_circle)
@@ -119,6 +124,13 @@ class NyuSampleMaker:
                                  beams, m) for h, m in zip(self.heights_m, maps))
         flags = list(geom.flags) + list(frame.flags)
         extras = dict(frame.extras)
+        if self.combine_lasers:
+            with timings.stage("combine"):
+                R = R_level_cam_from_gravity(gravity.astype(np.float64))  # as simulate_lasers: from the stored gravity
+                combined = combined_reference(self.spec, [m.scan_filtered for m in maps if m is not None],
+                                              frame.camera.as_float32(), R, self.sizes)
+            extras["reference_combined"] = combined.full
+            extras.update({column_name("reference_combined", s): combined.resized[s] for s in self.sizes})
         if frame.gravity_prior_cam is not None:
             prior = np.asarray(frame.gravity_prior_cam, np.float64)
             angle = angle_between_deg(prior, gravity) if np.isfinite(prior).all() else float("nan")

@@ -123,3 +123,19 @@ class TestVelodyneOnTheRealFrame:
         band = band_mask(v, 88.0, 2.0)
         assert 10000 < band.sum() < 20000
         assert ring_nearest_polar(v, rings, 88.0, band) in (1, 2)  # 87.9 deg or 88.1 deg
+
+
+def test_oxts_roll_pitch_equals_pykitti():
+    """pykitti (a [dev] dependency: the reference our reader is checked against) reads the same
+    roll and pitch from the fixture's OXTS packet, and its IMU pose has the same tilt."""
+    pykitti_utils = pytest.importorskip("pykitti.utils", reason="pykitti is the [dev] extra")
+    base = shared_path("fixtures", "kitti", "raw")
+    d = KittiDrive(base, "2011_09_26", "0001")
+    roll, pitch = d.oxts_roll_pitch(5)
+    (ox,) = pykitti_utils.load_oxts_packets_and_poses([str(d.path / "oxts" / "data" / "0000000005.txt")])
+    assert (roll, pitch) == (ox.packet.roll, ox.packet.pitch)
+    from laserline.geometry.gravity import gravity_from_roll_pitch
+
+    # gravity in the IMU frame from our roll/pitch = world down seen through pykitti's R_w_imu
+    R_w_imu = ox.T_w_imu[:3, :3]
+    assert np.allclose(gravity_from_roll_pitch(roll, pitch), R_w_imu.T @ [0.0, 0.0, -1.0], atol=1e-12)

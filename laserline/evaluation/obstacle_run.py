@@ -1,0 +1,318 @@
+"""``laserline obstacles``: obstacle maps of the ground truth, checkpoints' predictions and simulated
+lasers, side by side per sample, scored against the ground truth's (the paper's Figure 7, measured).
+
+Records in (a base record set); per sample the ground-truth depth, each checkpoint's prediction
+(model.predict.predict_depth, as ``evaluate`` makes it) and the laser simulated at each height by
+the records' own ReferenceSpec (as ``sweep --mount-laser``: the raw scan, NaN = no return) are
+down-projected by geometry.obstacles in the records' level frame (their gravity and camera
+height) and scored by evaluation.obstacles. Written to OUT: obstacles.h5, summary.csv,
+sample-<index>.csv and sample-<index>.png. Everything is made in a staging folder inside OUT
+and moved in place at the end, so a failed run leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputFileError, LaserlineError, OutputDirectoryError
+from ..geometry.camera import PinholeCamera
+from ..geometry.obstacles import (BearingBins, GridSpec, ObstacleMap, camera_bearing_span, depth_obstacle_map,
+                                  scan_obstacle_map)
+from ..geometry.scan import LaserScan
+from ..outputs import make_output_dir, removed_if_failed
+from ..records import RecordSet
+from .obstacles import ObstacleProtocol, add_counts, grid_counts, scan_counts, scores_from_counts, write_scores_csv
+
+__all__ = ["run_obstacles", "ObstacleRun", "laser_source_name", "model_source_name", "MARKER"]
+
+MARKER = "laserline obstacles"  # obstacles.h5's "written_by" attribute: an output set this command may replace
+GROUND_TRUTH = "ground_truth"
+DEFAULT_LASER_HEIGHTS_M = (0.2, 0.8)  # the paper's Figure 7: a laser low on a robot and one at table height
+
+
+def laser_source_name(height_m: float) -> str:
+    """"laser_0.20m": the group of the laser simulated at ``height_m``."""
+    return f"laser_{height_m:.2f}m"
+
+
+def model_source_name(checkpoint: str | os.PathLike) -> str:
+    """"model_<checkpoint folder name>"."""
+    return f"model_{Path(checkpoint).resolve().parent.name}"
+
+
+@dataclass
+class ObstacleRun:
+    """What a run wrote: the summary rows (one per source), the files, and the protocol."""
+
+    out: Path
+    summary: list[dict]
+    protocol: str
+    samples: list[int]
+    files: list[Path] = field(default_factory=list)
+
+
+def _check_out(out: Path, records: Path) -> None:
+    """Refuse an output folder that is the record set, holds one, or holds files this command did not write."""
+    if out.resolve() == records.resolve():
+        raise OutputDirectoryError(f"--out {out}: is the record set itself; give the obstacle maps their own folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    h5 = out / "obstacles.h5"
+    ours = False
+    if h5.is_file():
+        import h5py
+
+        try:
+            with h5py.File(h5, "r") as f:
+                ours = f.attrs.get("written_by") == MARKER
+        except OSError:
+            ours = False
+    if not ours:
+        raise OutputDirectoryError(f"--out {out}: not empty and not an earlier `laserline obstacles` output; "
+                                   f"choose another folder")
+
+
+class _Models:
+    """The checkpoints' networks and their record datasets (torch imported only when asked for)."""
+
+    def __init__(self, checkpoints: list[Path], records: Path, rs: RecordSet, device: str, refine: bool) -> None:
+        self.entries = []
+        self.device, self.refine = device, refine
+        if not checkpoints:
+            return
+        from ..model import train as train_mod
+        from ..model.data import RecordsDataset
+
+        for ck in checkpoints:
+            net, meta = train_mod.load_checkpoint(ck, device)
+            train_mod.check_records_match(meta, rs, allow_other_laser=True)
+            size = meta.get("records_expect", {}).get("size")
+            extra = {}
+            if hasattr(train_mod, "reference_column"):
+                extra["reference_column"] = train_mod.reference_column(meta)
+            data = RecordsDataset([records], size, None, verify=False, **extra)
+            self.entries.append((model_source_name(ck), net, data))
+
+    def predict(self, i: int, shape: tuple[int, int]) -> list[tuple[str, np.ndarray]]:
+        if not self.entries:
+            return []
+        import torch
+
+        from ..model.predict import predict_depth
+
+        out = []
+        with torch.no_grad():
+            for name, net, data in self.entries:
+                out.append((name, predict_depth(net, data[i], shape, self.refine, self.device)))
+        return out
+
+
+def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: list[int] | None = None,
+                  checkpoints: list[str | os.PathLike] = (), laser_heights_m: list[float] | None = DEFAULT_LASER_HEIGHTS_M,
+                  protocol: ObstacleProtocol = ObstacleProtocol(), refine: bool = True, device: str = "cpu",
+                  figures: bool = True, progress: bool = True,
+                  laser_scans: Callable[[int, str, float], LaserScan | None] | None = None) -> ObstacleRun:
+    """Obstacle maps and scores of every source for the chosen samples (0-based record indices;
+    None = all); see the module docstring for what is written. laser_heights_m None: the default
+    heights where the records' laser was simulated (prep-nyu), none where it is a real one's.
+
+    laser_scans: (sample index, frame id, height) -> the laser's scan in the records' level frame
+    (None = no return), in place of the records' ReferenceSpec simulating it from the depth map:
+    e.g. the exact laser of a synthetic scene (examples/obstacle_map.py)."""
+    from tqdm import tqdm
+
+    records, out = Path(records), Path(out)
+    rs = RecordSet(records, verify=True)
+    m = rs.manifest
+    if m.get("kind") != "base":
+        raise LaserlineError(f"{records}: an overlay set ({m.get('layer')}); give the base record set it belongs to")
+    if len(rs) == 0:
+        raise LaserlineError(f"{records}: holds no sample")
+    chosen = list(range(len(rs))) if samples is None else list(dict.fromkeys(samples))
+    bad = [i for i in chosen if not 0 <= i < len(rs)]
+    if bad or not chosen:
+        raise LaserlineError(f"--samples: {bad[:5] or 'none'} outside 0..{len(rs) - 1} ({records} holds {len(rs)} samples)")
+    spec = rs.reference_spec
+    if laser_heights_m is None:
+        laser_heights_m = DEFAULT_LASER_HEIGHTS_M if spec is not None and spec.sensor is not None else ()
+    heights = [float(h) for h in dict.fromkeys(round(float(h), 6) for h in laser_heights_m)]
+    if heights and laser_scans is None and (spec is None or spec.sensor is None):
+        raise LaserlineError(f"{records}: --laser-height-m needs records whose laser was simulated from depth "
+                             f"(prep-nyu); these are {m.get('dataset')!r}")
+    checkpoints = [Path(c) for c in checkpoints]
+    names = [model_source_name(c) for c in checkpoints]
+    if len(set(names)) != len(names):
+        raise LaserlineError(f"--checkpoint: two checkpoints share a folder name ({', '.join(names)}); their groups "
+                             f"are named after it")
+    _check_out(out, records)
+    models = _Models(checkpoints, records, rs, device, refine)
+
+    try:
+        angles = rs.sample(chosen[0], ["scan_angles"])["scan_angles"]
+    except KeyError:
+        raise InputFileError(records, "holds no scan_angles: the laser's bearings make the bins") from None
+    try:
+        laser_bins = BearingBins.from_angles(angles)
+    except ValueError as exc:
+        raise InputFileError(records, f"scan_angles: {exc}") from None
+    keys = ["rgb", "depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"]
+    # the camera's view of each frame, then the laser's bins inside any of them
+    views = []
+    for i in chosen:
+        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam"])
+        h, w = s["depth"].shape
+        views.append(camera_bearing_span(PinholeCamera.from_matrix(s["intrinsics"], w, h), s["gravity_cam"]))
+    lo, hi = min(v[0] for v in views), max(v[1] for v in views)
+    try:
+        bins = laser_bins.within(lo, hi)
+    except ValueError:
+        raise LaserlineError(f"{records}: the laser's bearings ({laser_bins.angles_rad[0]:.3f}..{laser_bins.angles_rad[-1]:.3f} "
+                             f"rad) miss the camera's view ({lo:.3f}..{hi:.3f} rad)") from None
+    grid = GridSpec.ahead(protocol.range_m, protocol.cell_m)
+    sources = [GROUND_TRUTH, *(laser_source_name(h) for h in heights), *names]
+    kinds = {GROUND_TRUTH: "depth", **{laser_source_name(h): "laser" for h in heights}, **{n: "model" for n in names}}
+    n, B = len(chosen), bins.count
+    ranges = {src: np.full((n, B), np.nan, np.float32) for src in sources}
+    grids = {src: np.zeros((n, grid.rows, grid.cols), np.uint8) for src in sources}
+    observed = np.full((n, B), np.nan, np.float32)
+    looked_from = np.full((n, B), np.nan, np.float32)
+    nearest_pixel = np.full((n, B), -1, np.int32)
+    in_view = np.zeros((n, B), np.uint8)
+    laser_valid = {h: np.zeros(n, np.uint8) for h in heights}
+    frame_ids: list[str] = []
+    totals = {src: {} for src in sources[1:]}
+    per_sample_rows: list[list[dict]] = []
+    figure_inputs = []
+    c = bins.angles_rad
+    for row, i in enumerate(tqdm(chosen, desc="obstacles", unit="sample", disable=not progress)):
+        s = rs.sample(i, keys)
+        depth = np.asarray(s["depth"], np.float32)
+        hgt, wid = depth.shape
+        cam = PinholeCamera.from_matrix(s["intrinsics"], wid, hgt)
+        g, ch = np.asarray(s["gravity_cam"], np.float64), float(s["camera_height_m"])
+        frame_ids.append(str(s["frame_id"]))
+        v_lo, v_hi = views[row]
+        view = (c >= v_lo) & (c <= v_hi)
+        in_view[row] = view
+        cells = grid.view_mask(v_lo, v_hi, protocol.range_m)
+        band = dict(max_height_m=protocol.max_height_m, min_height_m=protocol.min_height_m, max_range_m=protocol.range_m)
+        maps: dict[str, ObstacleMap] = {GROUND_TRUTH: depth_obstacle_map(depth, cam, g, ch, bins, grid, **band)}
+        scans: dict[str, LaserScan] = {}
+        if heights:
+            if laser_scans is None:
+                lasers = [None if m_ is None else m_.scan
+                          for m_ in spec.simulate_lasers(depth, cam, g, ch, frame_ids[-1], tuple(heights), (), full=False)]
+            else:
+                lasers = [laser_scans(i, frame_ids[-1], h) for h in heights]
+            for h, laser in zip(heights, lasers):
+                name = laser_source_name(h)
+                if laser is None or laser.valid_count == 0:  # its plane meets nothing: no return at all
+                    scan = LaserScan(laser_bins.angle_min_rad, laser_bins.angle_increment_rad,
+                                     np.full(laser_bins.count, np.nan), np.array([0.0, 0.0, h - ch]), h)
+                else:
+                    scan = laser
+                    laser_valid[h][row] = 1
+                scans[name] = scan
+                maps[name] = scan_obstacle_map(scan, bins, grid, protocol.range_m)
+        for name, pred in models.predict(i, depth.shape):
+            maps[name] = depth_obstacle_map(pred, cam, g, ch, bins, grid, **band)
+        truth = maps[GROUND_TRUTH]
+        observed[row] = np.where(view, truth.observed_m, np.nan)
+        looked_from[row] = np.where(view, truth.looked_from_m, np.nan)
+        nearest_pixel[row] = np.where(view, truth.nearest_index, -1)
+        rows_here = []
+        for src in sources:
+            mp = maps[src]
+            ranges[src][row] = np.where(view, mp.ranges_m, np.nan)
+            grids[src][row] = mp.grid
+            if src == GROUND_TRUTH:
+                continue
+            counts = {**scan_counts(ranges[src][row], ranges[GROUND_TRUTH][row], observed[row], view, protocol.tolerance_m,
+                                    looked_from[row]),
+                      **grid_counts(mp.grid, truth.grid, cells)}
+            totals[src] = add_counts(totals[src], counts)
+            rows_here.append({"sample": i, "frame_id": frame_ids[-1], "source": src, "kind": kinds[src],
+                              **scores_from_counts(counts), **counts})
+        per_sample_rows.append(rows_here)
+        if figures:
+            figure_inputs.append((i, s["rgb"], cam, g, scans, {src: ranges[src][row] for src in sources}, truth.grid,
+                                  (v_lo, v_hi)))
+
+    summary = [{"source": src, "kind": kinds[src], "frames": n, **scores_from_counts(totals[src]), **totals[src]}
+               for src in sources[1:]]
+    created = make_output_dir(out)
+    staging = out / f".obstacles-partial-{os.getpid()}"
+    files: list[Path] = []
+    with removed_if_failed(out, created):
+        try:
+            staging.mkdir(exist_ok=True)
+            for i, rows_here in zip(chosen, per_sample_rows):
+                write_scores_csv(staging / f"sample-{i:05d}.csv", rows_here, ("sample", "frame_id", "source", "kind"))
+            if figures:
+                from ..viz.obstacles import obstacle_figure
+
+                for i, rgb, cam, g, scans, src_ranges, truth_grid, fov in figure_inputs:
+                    obstacle_figure(staging / f"sample-{i:05d}.png", rgb, cam, g, scans, c, src_ranges, truth_grid, grid,
+                                    fov, protocol.range_m, f"sample {i} (frame {frame_ids[chosen.index(i)]})")
+            write_scores_csv(staging / "summary.csv", summary, ("source", "kind", "frames"))
+            _write_h5(staging / "obstacles.h5", c, frame_ids, chosen, in_view, np.array(views), observed, looked_from,
+                      nearest_pixel, ranges, grids, kinds, grid, heights, laser_valid, protocol, records, checkpoints)
+            # in place: old sample files of an earlier run first, then the new files, obstacles.h5 last
+            for old in list(out.glob("sample-*.csv")) + list(out.glob("sample-*.png")):
+                old.unlink()
+            names_out = sorted(p.name for p in staging.iterdir() if p.name != "obstacles.h5") + ["obstacles.h5"]
+            for name in names_out:
+                os.replace(staging / name, out / name)
+                files.append(out / name)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    return ObstacleRun(out, summary, protocol.describe(), chosen, files)
+
+
+def _write_h5(path: Path, bearings: np.ndarray, frame_ids: list[str], chosen: list[int], in_view: np.ndarray,
+              views: np.ndarray, observed: np.ndarray, looked_from: np.ndarray, nearest_pixel: np.ndarray,
+              ranges: dict, grids: dict, kinds: dict, grid: GridSpec, heights: list[float], laser_valid: dict, protocol: ObstacleProtocol, records: Path,
+              checkpoints: list[Path]) -> None:
+    import h5py
+
+    with h5py.File(path, "w") as f:
+        f.attrs["written_by"] = MARKER
+        f.attrs["laserline_version"] = __version__
+        f.attrs["protocol"] = protocol.describe()
+        f.attrs["protocol_json"] = json.dumps(asdict(protocol))
+        f.attrs["records"] = str(records.resolve())
+        f.attrs["checkpoints"] = json.dumps([str(c.resolve()) for c in checkpoints])
+        f.attrs["frame"] = ("level frame: origin at the camera centre, +z up, +x the camera's forward axis on the floor, "
+                            "+y left; bearings counter-clockwise from +x; ranges horizontal from the camera's vertical axis")
+        d = f.create_dataset("bearings_rad", data=np.asarray(bearings, np.float64))
+        d.attrs["bin_width_rad"] = float(bearings[1] - bearings[0]) if len(bearings) > 1 else float("nan")
+        f.create_dataset("frame_id", data=np.array(frame_ids, dtype=object), dtype=h5py.string_dtype())
+        f.create_dataset("sample_index", data=np.asarray(chosen, np.int64))
+        f.create_dataset("in_view", data=in_view)
+        f.create_dataset("camera_view_rad", data=np.asarray(views, np.float64))
+        for src in ranges:
+            g = f.create_group(src)
+            g.attrs["kind"] = kinds[src]
+            g.create_dataset("ranges_m", data=ranges[src])
+            gd = g.create_dataset("grid", data=grids[src], compression="gzip", compression_opts=4,
+                                  chunks=(1, grid.rows, grid.cols))
+            gd.attrs["cell_m"] = grid.cell_m
+            gd.attrs["origin_level_xy"] = np.asarray(grid.origin_level_xy, np.float64)
+            gd.attrs["axes"] = "rows along +x (forward), columns along +y (left); cell (i, j) covers x0 + i*cell .. x0 + (i+1)*cell"
+            for k, v in (("cell_m", grid.cell_m), ("origin_level_xy", np.asarray(grid.origin_level_xy, np.float64))):
+                g.attrs[k] = v
+            if src == GROUND_TRUTH:
+                g.create_dataset("observed_m", data=observed)
+                g.create_dataset("looked_from_m", data=looked_from)
+                g.create_dataset("nearest_pixel", data=nearest_pixel)
+        for h in heights:
+            f[laser_source_name(h)].attrs["laser_height_m"] = h
+            f[laser_source_name(h)].create_dataset("laser_valid", data=laser_valid[h])

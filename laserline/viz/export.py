@@ -1,0 +1,274 @@
+"""3D export of record samples for viewers (MeshLab, open3d, Blender): one frame for everything.
+
+Per sample, in the **level frame** (geometry/gravity.py: origin at the camera centre, +z up,
++x the camera's forward axis on the horizontal plane, +y left; metres; the floor at
+z = -camera_height_m):
+
+- ``ground_truth.ply``: the ground-truth depth back-projected, one point per pixel with depth,
+  coloured by the image (open3d);
+- ``prediction.ply``: the checkpoint's prediction at the ground truth's resolution, the same
+  way (with ``--checkpoint``);
+- ``scan.ply``: the laser's raw returns as 3D points on its plane (red);
+- ``reference_surface.ply`` and ``.glb``: the filtered scan extruded along gravity, the surface
+  the reference depth is rendered from, as a triangle mesh (trimesh).
+
+The extruded surface (``extruded_surface``): for each beam of the filtered scan whose end point
+lies in the camera's horizontal view (its bearing falls in the image's columns, in front of the
+camera), a vertical segment from the floor (z = -camera_height_m) up to where the image's top
+row sees it (the top-row ray of its column, at its horizontal distance from the camera), at most
+``max_height_m`` above the floor; consecutive kept beams are joined by two triangles (a strip).
+Beyond the top of the view nothing of the surface is seen, so nothing is drawn.
+
+open3d is imported lazily (laserline._o3d names the system library it needs); trimesh as well.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LaserlineError
+from ..geometry.camera import PinholeCamera
+from ..geometry.gravity import R_level_cam_from_gravity, back_project_level
+from ..geometry.scan import LaserScan
+
+__all__ = ["LEVEL_FRAME", "depth_cloud_level", "scan_points", "extruded_surface", "ExportedSample", "export_records",
+           "render_preview"]
+
+LEVEL_FRAME = ("level frame: origin at the camera centre, +z up (against gravity), +x the camera's forward axis "
+               "on the horizontal plane, +y left; metres; the floor at z = -camera_height_m")
+SCAN_COLOUR = (1.0, 0.1, 0.1)
+SURFACE_RGBA = (255, 160, 0, 160)
+
+
+def depth_cloud_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: np.ndarray, rgb: np.ndarray | None = None,
+                      stride: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
+    """depth (H, W) metres (0 = missing) -> (points (N, 3) level frame, colours (N, 3) in [0, 1]
+    or None): every ``stride``-th pixel in each direction that has depth, in row-major order."""
+    depth = np.asarray(depth_m, np.float64)
+    P = back_project_level(depth, camera, R_level_cam)
+    keep = np.zeros(depth.shape, bool)
+    keep[::stride, ::stride] = True
+    keep &= depth > 0
+    colours = None if rgb is None else np.asarray(rgb, np.float64)[keep] / 255.0
+    return P[keep], colours
+
+
+def scan_points(scan: LaserScan) -> np.ndarray:
+    """(M, 3) level-frame end points of the scan's returns (NaN beams left out), beam order."""
+    P = scan.points_level()
+    return P[np.isfinite(P).all(axis=1)]
+
+
+def extruded_surface(scan_filtered: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray, camera_height_m: float,
+                     max_height_m: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    """The filtered scan extruded along gravity inside the camera's view (see the module doc).
+
+    Returns (vertices (2K, 3) level frame: bottom of kept beam k at 2k, top at 2k + 1; faces
+    (F, 3) int, counter-clockwise seen from the camera's side for a scan whose beams turn
+    counter-clockwise), F = 2 x the joined pairs."""
+    r = np.asarray(scan_filtered.ranges_m, np.float64)
+    a = scan_filtered.angles_rad
+    o = np.asarray(scan_filtered.origin_level, np.float64)
+    R = np.asarray(R_level_cam, np.float64)
+    end = np.stack([o[0] + r * np.cos(a), o[1] + r * np.sin(a), np.zeros_like(r)], axis=-1)
+    ok = np.isfinite(r) & (r > 0)
+    cam = end @ R  # level -> camera
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = camera.fx * cam[:, 0] / cam[:, 2] + camera.cx
+    keep = ok & (cam[:, 2] > 0) & (u >= -0.5) & (u <= camera.width - 0.5)
+    idx = np.flatnonzero(keep)
+    if len(idx) < 2:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    # the top row's ray in each kept beam's column: its rise per metre of horizontal travel
+    col = np.clip(np.round(u[idx]), 0, camera.width - 1).astype(np.int64)
+    x = (col - camera.cx) / camera.fx
+    y = np.full_like(x, (0 - camera.cy) / camera.fy)
+    ray = np.stack([x, y, np.ones_like(x)], axis=-1) @ R.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rise = ray[:, 2] / np.hypot(ray[:, 0], ray[:, 1])
+    horizontal = np.hypot(end[idx, 0], end[idx, 1])
+    floor_z = -float(camera_height_m)
+    top = np.minimum(np.where(np.isfinite(rise), horizontal * rise, np.inf), floor_z + max_height_m)
+    top = np.maximum(top, floor_z)
+    verts = np.empty((2 * len(idx), 3))
+    verts[0::2] = end[idx]
+    verts[0::2, 2] = floor_z
+    verts[1::2] = end[idx]
+    verts[1::2, 2] = top
+    n = len(r)
+    pos = np.arange(len(idx))
+    nxt_beam = (idx + 1) % n if scan_filtered.full_circle else idx + 1
+    joined = np.isin(nxt_beam, idx)
+    k = pos[joined]
+    k2 = np.searchsorted(idx, nxt_beam[joined])
+    b0, t0, b1, t1 = 2 * k, 2 * k + 1, 2 * k2, 2 * k2 + 1
+    faces = np.concatenate([np.stack([b0, t0, b1], axis=-1), np.stack([t0, t1, b1], axis=-1)])
+    return verts, faces.astype(np.int64)
+
+
+@dataclass(frozen=True)
+class ExportedSample:
+    """What was written for one sample: its folder, files and the counts in them."""
+
+    index: int
+    frame_id: str
+    folder: Path
+    files: dict[str, Path]
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+def _write_cloud(o3d, path: Path, points: np.ndarray, colours: np.ndarray | None) -> None:
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, np.float64)))
+    if colours is not None:
+        pc.colors = o3d.utility.Vector3dVector(np.ascontiguousarray(colours, np.float64))
+    if not o3d.io.write_point_cloud(str(path), pc, write_ascii=False):
+        raise LaserlineError(f"{path}: open3d could not write the point cloud")
+
+
+def _write_mesh(path_ply: Path, path_glb: Path, verts: np.ndarray, faces: np.ndarray) -> None:
+    import trimesh
+
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    mesh.visual.vertex_colors = np.tile(np.array(SURFACE_RGBA, np.uint8), (len(verts), 1))
+    mesh.export(path_ply)
+    mesh.export(path_glb)
+
+
+def export_records(records: str | os.PathLike, samples: list[int], out: str | os.PathLike,
+                   checkpoint: str | os.PathLike | None = None, refine: bool = True, device: str = "cpu",
+                   stride: int = 1, max_height_m: float = 4.0) -> list[ExportedSample]:
+    """Export ``samples`` (indices) of a record set to ``out/<index>_<frame id>/`` (module doc).
+
+    With ``checkpoint``, the prediction is made as ``laserline evaluate`` makes it
+    (model.predict.predict_depth at the ground truth's resolution). Nothing is left behind in a
+    new ``out`` if it fails; LaserlineError names a bad index or a failed write."""
+    from .._o3d import import_open3d
+    from ..outputs import make_output_dir, removed_if_failed
+    from ..records import RecordSet
+    from ..records.schema import scan_from_columns
+
+    o3d = import_open3d()
+    rs = RecordSet(records, verify=True)
+    bad = [i for i in samples if not 0 <= i < len(rs)]
+    if bad:
+        raise LaserlineError(f"--samples: {', '.join(map(str, bad[:5]))} outside 0..{len(rs) - 1} ({records} holds {len(rs)})")
+    if stride < 1:
+        raise LaserlineError(f"--stride {stride}: give a whole number >= 1")
+    predictor = _Predictor(checkpoint, rs, device, refine) if checkpoint is not None else None
+    out = Path(out)
+    created = make_output_dir(out)
+    done: list[ExportedSample] = []
+    with removed_if_failed(out, created):
+        for i in samples:
+            s = rs.sample(i)
+            gt = np.asarray(s["depth"], np.float64)
+            H, W = gt.shape
+            camera = PinholeCamera.from_matrix(np.asarray(s["intrinsics"], np.float64), W, H)
+            R = R_level_cam_from_gravity(np.asarray(s["gravity_cam"], np.float64))
+            cam_h = float(s["camera_height_m"])
+            folder = out / f"{i:05d}_{str(s['frame_id']).replace('/', '_')}"
+            make_output_dir(folder)
+            files, counts = {}, {}
+            pts, col = depth_cloud_level(gt, camera, R, s["rgb"], stride)
+            files["ground_truth"] = folder / "ground_truth.ply"
+            _write_cloud(o3d, files["ground_truth"], pts, col)
+            counts["ground_truth_points"] = len(pts)
+            if predictor is not None:
+                pred = predictor(i, gt.shape)
+                pts, col = depth_cloud_level(pred, camera, R, s["rgb"], stride)
+                files["prediction"] = folder / "prediction.ply"
+                _write_cloud(o3d, files["prediction"], pts, col)
+                counts["prediction_points"] = len(pts)
+            valid_laser = int(s.get("laser_valid", 1)) == 1
+            scan = scan_from_columns(s)
+            sp = scan_points(scan) if valid_laser else np.zeros((0, 3))
+            files["scan"] = folder / "scan.ply"
+            _write_cloud(o3d, files["scan"], sp, np.tile(SCAN_COLOUR, (len(sp), 1)))
+            counts["scan_points"] = len(sp)
+            if valid_laser:
+                verts, faces = extruded_surface(scan_from_columns(s, filtered=True), camera, R, cam_h, max_height_m)
+            else:
+                verts, faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+            if len(faces):
+                files["reference_surface"] = folder / "reference_surface.ply"
+                files["reference_surface_glb"] = folder / "reference_surface.glb"
+                _write_mesh(files["reference_surface"], files["reference_surface_glb"], verts, faces)
+            counts["surface_vertices"], counts["surface_faces"] = len(verts), len(faces)
+            info = {"frame_id": str(s["frame_id"]), "sample": i, "frame": LEVEL_FRAME, "camera_height_m": cam_h,
+                    "laser_origin_level": [float(v) for v in s["laser_origin_level"]], "stride": stride,
+                    "checkpoint": None if checkpoint is None else str(checkpoint), "counts": counts,
+                    "files": {k: p.name for k, p in files.items()}}
+            (folder / "sample.json").write_text(json.dumps(info, indent=2) + "\n")
+            done.append(ExportedSample(i, str(s["frame_id"]), folder, files, counts))
+    return done
+
+
+class _Predictor:
+    """A checkpoint's depth for record samples, made as ``evaluate`` makes it."""
+
+    def __init__(self, checkpoint, rs, device: str, refine: bool) -> None:
+        from ..model.data import RecordsDataset
+        from ..model.train import check_records_match, load_checkpoint
+
+        self.net, meta = load_checkpoint(checkpoint, device)
+        check_records_match(meta, rs, allow_other_laser=True)
+        self.data = RecordsDataset([rs.directory], meta.get("records_expect", {}).get("size"), None, verify=False)
+        self.device, self.refine = device, refine
+
+    def __call__(self, i: int, shape: tuple[int, int]) -> np.ndarray:
+        import torch
+
+        from ..model.predict import predict_depth
+
+        with torch.no_grad():
+            return predict_depth(self.net, self.data[i], shape, self.refine, self.device)
+
+
+def render_preview(folder: str | os.PathLike, path: str | os.PathLike, max_points: int = 20000, dpi: int = 80) -> Path:
+    """A headless picture of one exported sample (matplotlib 3D; open3d's offscreen renderer
+    needs EGL or Vulkan): the ground-truth cloud, the scan and the extruded surface, read back
+    from the files in ``folder``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import trimesh
+
+    from .._o3d import import_open3d
+
+    o3d = import_open3d()
+    folder = Path(folder)
+    gt = o3d.io.read_point_cloud(str(folder / "ground_truth.ply"))
+    P, C = np.asarray(gt.points), np.asarray(gt.colors)
+    pick = np.random.default_rng(0).choice(len(P), min(max_points, len(P)), replace=False) if len(P) else []
+    scan = np.asarray(o3d.io.read_point_cloud(str(folder / "scan.ply")).points)
+    fig = plt.figure(figsize=(6, 4.5), dpi=dpi)
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(P[pick, 0], P[pick, 1], P[pick, 2], c=C[pick], s=0.5, linewidths=0)
+    if (folder / "reference_surface.ply").exists():
+        mesh = trimesh.load(folder / "reference_surface.ply", process=False)
+        ax.plot_trisurf(mesh.vertices[:, 0], mesh.vertices[:, 1], mesh.vertices[:, 2], triangles=mesh.faces,
+                        color=(1.0, 0.63, 0.0, 0.35), linewidth=0)
+    ax.scatter(scan[:, 0], scan[:, 1], scan[:, 2], c="red", s=2, linewidths=0)
+    ax.scatter([0], [0], [0], c="black", s=20, marker="^")
+    ax.set_xlabel("x forward (m)")
+    ax.set_ylabel("y left (m)")
+    ax.set_zlabel("z up (m)")
+    if len(P):  # the cloud's extent (1st..99th percentile), drawn to scale
+        lo, hi = np.percentile(P, 1, axis=0), np.percentile(P, 99, axis=0)
+        lo[0] = min(lo[0], 0.0)
+        for set_lim, a, b in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), lo, hi):
+            set_lim(a, b)
+        ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
+    ax.view_init(elev=20, azim=-160)  # from behind and above the camera
+    ax.set_title("level frame: ground truth, laser scan (red), extruded reference surface", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
