@@ -33,9 +33,12 @@ def main() -> None:
     """laserline: training data and evaluation for depth estimation guided by one laser line."""
 
 
-from . import demo as _demo  # noqa: E402,F401  (commands register themselves on main)
+from . import bag as _bag  # noqa: E402,F401  (commands register themselves on main)
+from . import demo as _demo  # noqa: E402,F401
+from . import export as _export  # noqa: E402,F401
 from . import inspect as _inspect  # noqa: E402,F401
 from . import model as _model  # noqa: E402,F401
+from . import obstacles as _obstacles  # noqa: E402,F401
 from . import prep as _prep  # noqa: E402,F401
 from . import synth as _synth  # noqa: E402,F401
 

@@ -47,15 +47,32 @@ def manifest_lines(manifest: dict) -> list[str]:
     return lines
 
 
+def is_bag(path: Path) -> bool:
+    """A ROS1 .bag file, or a ROS2 bag folder (metadata.yaml, or a .db3 / .mcap file)."""
+    if path.is_file():
+        return path.suffix in (".bag", ".db3", ".mcap")
+    return (path / "metadata.yaml").exists() or any(path.glob("*.db3")) or any(path.glob("*.mcap"))
+
+
 @main.command("inspect")
-@click.argument("records", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("records", type=click.Path(exists=True, path_type=Path))
 @click.option("--samples", default="0", show_default=True, help="Sample numbers to preview, e.g. 0,3,5-7.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where to write PNGs (default RECORDS/previews).")
 @click.option("--overlay", default=None, help="Overlay set to preview (e.g. laser-0.40m).")
 @click.option("--verify/--no-verify", default=False, help="Check every shard's sha256 first.")
 def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | None, verify: bool) -> None:
-    """Print the manifest of RECORDS readably and write one PNG preview per chosen sample."""
+    """Print the manifest of RECORDS readably and write one PNG preview per chosen sample.
+
+    Given a ROS bag instead (a .bag file or a ROS2 bag folder), list its topics (type, count,
+    rate), TF frames and the chain from each laser to each camera: the options prep-bag needs."""
+    if is_bag(records):
+        from .bag import echo_bag_summary
+
+        echo_bag_summary(records)
+        return
+    if not records.is_dir():
+        raise click.BadParameter(f"{records} is neither a record set folder nor a ROS bag", param_hint="RECORDS")
     from laserline.outputs import make_output_dir, write_image
     from laserline.records import RecordSet
     from laserline.viz.previews import sample_preview

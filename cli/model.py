@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from . import main
+from .bag import bag_options, bag_topic_options
 from .options import check_device, parse_heights
 
 
@@ -27,6 +28,9 @@ from .options import check_device, parse_heights
               help="A checkpoint.pt to continue to --iters (same records; same --iters gives the uninterrupted run's schedule).")
 @click.option("--overwrite", is_flag=True, help="Replace the training run already in --out (else it is refused).")
 @click.option("--input", "input_kind", type=click.Choice(["rgb+ref", "rgb"]), default="rgb+ref", show_default=True)
+@click.option("--reference", "reference_input", type=click.Choice(["laser", "combined"]), default="laser", show_default=True,
+              help="The reference the network takes: the first laser's, or all lasers' in one (records prepared with "
+                   "prep-nyu --combine-lasers). Evaluate and predict follow the checkpoint.")
 @click.option("--global-skip/--no-global-skip", default=True, show_default=True)
 @click.option("--loss", "loss_kind", type=click.Choice(["c+r", "c"]), default="c+r", show_default=True)
 @click.option("--lr", type=float, default=None, help="Base learning rate [default: the config's].")
@@ -37,8 +41,8 @@ from .options import check_device, parse_heights
 @click.option("--save-every", type=click.IntRange(0), default=500, show_default=True, help="Checkpoint every N iterations (0: only at the end).")
 @click.option("--workers", type=click.IntRange(0, 64), default=0, show_default=True, help="DataLoader worker processes.")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
-def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, overwrite, input_kind, global_skip, loss_kind,
-              lr, lr_schedule, batch, augment, val_every, save_every, workers, seed) -> None:
+def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, overwrite, input_kind, reference_input,
+              global_skip, loss_kind, lr, lr_schedule, batch, augment, val_every, save_every, workers, seed) -> None:
     """Train the residual-of-residual network on record sets (ablation switches as in Table I).
 
     Writes OUT/checkpoint.pt and OUT/log.jsonl (one JSON row per logged iteration)."""
@@ -61,7 +65,8 @@ def train_cmd(records, val_records, config_name, iters, epochs, out, device, res
     if epochs is not None:
         iters = iterations_for_epochs(list(records), cfg, epochs)
     path = train(list(records), out, cfg, iters or 300, device, resume, seed=seed, val_records=list(val_records),
-                 val_every=val_every, save_every=save_every, loader_workers=workers, overwrite=overwrite)
+                 val_every=val_every, save_every=save_every, loader_workers=workers, overwrite=overwrite,
+                 reference=reference_input)
     click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}" + (f"; best {out / 'best.pt'}" if val_records else ""))
 
 
@@ -72,13 +77,20 @@ def train_cmd(records, val_records, config_name, iters, epochs, out, device, res
 @click.option("--sweep", "sweep_dir", type=click.Path(exists=True, file_okay=False, path_type=Path), default=None,
               help="A sweep set from `laserline sweep`: metrics per height band, CSV and six-panel PNG.")
 @click.option("--refine/--no-refine", default=True, show_default=True, help="Median-filter refinement.")
+@click.option("--exclude-input-pixels/--include-input-pixels", "exclude_input", default=None,
+              help="Score only without the input laser's own pixels, or only with every ground-truth pixel "
+                   "[default: both, one after the other].")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @click.option("--device", default="cpu", show_default=True)
-def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> None:
-    """Score checkpoints on test records: rms, rel, log10, delta1-3, per image then averaged."""
-    from laserline.model.evaluate import evaluate_checkpoint, evaluate_sweep, format_table
+def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_out, device) -> None:
+    """Score checkpoints on test records: the paper's rms, rel, log10, delta1-3 and KITTI's
+    benchmark metrics (MAE, RMSE, iMAE, iRMSE, SILog, AbsRel, SqRel; per image then averaged,
+    and pooled over pixels), with and without the input laser's own pixels."""
+    from laserline.model.evaluate import evaluate_checkpoint, evaluate_sweep, format_report
 
     check_device(device)
+    if sweep_dir is not None and exclude_input is not None:
+        raise click.UsageError("--exclude-input-pixels/--include-input-pixels go with --records, not --sweep")
     if sweep_dir is not None:
         from laserline.evaluation.sweep import write_sweep_report
 
@@ -92,9 +104,9 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> N
     if records is None or len(checkpoints) != 1:
         raise click.UsageError("give one --checkpoint and --records, or --sweep")
     checkpoint = checkpoints[0]
-    r = evaluate_checkpoint(checkpoint, records, refine, device=device)
-    click.echo(f"{r['images']} images; {r['protocol']}; refinement {'on' if refine else 'off'}")
-    click.echo(format_table({Path(checkpoint).parent.name: r}))
+    choice = "both" if exclude_input is None else ("exclude" if exclude_input else "include")
+    r = evaluate_checkpoint(checkpoint, records, refine, device=device, input_pixels=choice)
+    click.echo(format_report(Path(checkpoint).parent.name, r))
     if json_out:
         json_out.write_text(json.dumps(r, indent=2) + "\n")
         click.echo(f"wrote {json_out}")
@@ -104,18 +116,40 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, json_out, device) -> N
 @click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
 @click.option("--records", type=click.Path(exists=True, file_okay=False), default=None, help="Predict every sample of a record set ...")
 @click.option("--image", type=click.Path(exists=True, dir_okay=False), default=None, help="... or one image (PNG/JPEG) ...")
-@click.option("--scan", "scan_file", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="... with its laser scan file (JSON; see laserline.datasets.scan_file) ...")
+@click.option("--scan", "scan_files", type=click.Path(exists=True, dir_okay=False), multiple=True,
+              help="... with its laser scan file (JSON; see laserline.datasets.scan_file; repeatable with "
+                   "--combine-lasers) ...")
+@click.option("--combine-lasers", is_flag=True, help="With --image: one reference from every --scan (lasers at several "
+              "heights; each owns the height band nearest its plane), as prep-nyu --combine-lasers makes it.")
 @click.option("--intrinsics", default=None, help="... and the camera: fx,fy,cx,cy in the image's pixels, or nyu.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="A folder (or, with --image, a .png path).")
 @click.option("--refine/--no-refine", default=True, show_default=True)
 @click.option("--limit", type=click.IntRange(1), default=None, help="Only the first N samples.")
 @click.option("--device", default="cpu", show_default=True)
-def predict_cmd(checkpoint, records, image, scan_file, intrinsics, out, refine, limit, device) -> None:
+@click.option("--bag", "bags", type=click.Path(exists=True, path_type=Path), multiple=True,
+              help="... or robot bags (repeatable; with --image-topic, --scan-topic, ...: the options of prep-bag).")
+@click.option("--video", is_flag=True, help="With --bag: also predictions.mp4, image | reference | prediction.")
+@click.option("--obstacles", is_flag=True, help="With --bag: also obstacle maps (prediction, the robot's laser, the "
+              "depth topic): obstacles.h5 and a figure per frame.")
+@bag_topic_options
+def predict_cmd(checkpoint, records, image, scan_files, intrinsics, out, refine, limit, device, combine_lasers, bags,
+                video, obstacles, **topic_options) -> None:
     """Predicted depth: 16-bit PNG in millimetres, and a colour image beside it."""
     from laserline.model.predict import predict_image, predict_records
 
     check_device(device)
+    if bags:
+        if records is not None or image is not None or scan_files:
+            raise click.UsageError("--bag goes alone (not with --records, --image or --scan)")
+        from laserline.model.predict_bag import predict_bag
+
+        result = predict_bag(checkpoint, bags, bag_options(**topic_options), out, refine, device, video, limit=limit,
+                             obstacles=obstacles)
+        for line in result.lines():
+            click.echo(line)
+        return
+    if video or obstacles or any(v for k, v in topic_options.items() if k not in ("gravity", "max_dt_s", "every")):
+        raise click.UsageError("--video, --obstacles and the bag topic options go with --bag")
     if image is not None and Path(out).resolve() == Path(image).resolve():
         raise click.BadParameter(f"{out} is the input image; write the depth elsewhere", param_hint="--out")
     if records is not None and (Path(out) / "manifest.json").exists():
@@ -123,11 +157,15 @@ def predict_cmd(checkpoint, records, image, scan_file, intrinsics, out, refine, 
     if (records is None) == (image is None):
         raise click.UsageError("give --records, or --image with --scan and --intrinsics")
     if image is not None:
-        if scan_file is None or intrinsics is None:
+        if not scan_files or intrinsics is None:
             raise click.UsageError("--image needs --scan and --intrinsics")
-        path = predict_image(checkpoint, image, scan_file, intrinsics, out, refine, device)
+        if len(scan_files) > 1 and not combine_lasers:
+            raise click.UsageError(f"{len(scan_files)} --scan files: give --combine-lasers to make one reference of them")
+        path = predict_image(checkpoint, image, list(scan_files), intrinsics, out, refine, device, combine_lasers)
         click.echo(f"wrote {path} (uint16 mm) and {path.with_name(path.stem + '_colour.png')}")
         return
+    if scan_files or combine_lasers:
+        raise click.UsageError("--scan and --combine-lasers go with --image (records carry their own references)")
     paths = predict_records(checkpoint, records, out, refine, device, limit)
     click.echo(f"wrote {len(paths)} depth maps (uint16 mm) and colour images to {out}")
 

@@ -76,3 +76,38 @@ def synth_nyu_raw_cmd(out: Path, scenes: int, frames_per_scene: int, fps: float,
         raise click.BadParameter(f"{test_scenes} test scenes of {scenes}", param_hint="--test-scenes")
     synth_nyu_raw(out, scenes, frames_per_scene, seed, fps, test_scenes, progress=True)
     click.echo(f"wrote {scenes} raw scenes, nyu_depth_v2_labeled.mat, splits.mat and ground_truth_raw.h5 under {out}")
+
+
+@synth.command("bag")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output directory.")
+@click.option("--seconds", type=float, default=2.0, show_default=True, help="Sim time recorded (0.1 to 120 s).")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True)
+@click.option("--format", "formats", type=click.Choice(["ros1", "ros2", "mcap"]), multiple=True,
+              help="Bag format (repeatable; default all three: robot.bag, robot_ros2/, robot_mcap/).")
+@click.option("--size", default="320x240", show_default=True, help="WxH of the colour and depth images (16..1920 a side).")
+@click.option("--compressed", is_flag=True, help="Also write /camera/color/image_raw/compressed.")
+@click.option("--compressed-format", type=click.Choice(["jpeg", "png"]), default="jpeg", show_default=True)
+@click.option("--image-encoding", type=click.Choice(["rgb8", "bgr8"]), default="rgb8", show_default=True)
+@click.option("--depth-encoding", type=click.Choice(["16UC1", "32FC1"]), default="16UC1", show_default=True)
+@click.option("--laser-upside-down", is_flag=True, help="Mount the laser rotated 180 deg about its x axis.")
+@click.option("--scan-noise-m", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Gaussian sigma of the laser's range noise (the truth stays exact).")
+def synth_bag_cmd(out: Path, seconds: float, seed: int, formats: tuple[str, ...], size: str, compressed: bool,
+                  compressed_format: str, image_encoding: str, depth_encoding: str, laser_upside_down: bool,
+                  scan_noise_m: float) -> None:
+    """A robot (2D laser, RGB-D camera behind a distorted lens, IMU, odometry, TF) driving round a
+    synthetic room, recorded as ROS1 and ROS2 (sqlite3, MCAP) bags with ground_truth.h5."""
+    from laserline.datasets.synthetic_bag import BAG_FORMATS, MAX_SECONDS, MIN_SECONDS, synth_bag
+    from laserline.geometry.camera import Size
+
+    if not MIN_SECONDS <= seconds <= MAX_SECONDS:
+        raise click.BadParameter(f"{seconds:g} s is not in [{MIN_SECONDS:g}, {MAX_SECONDS:g}] s", param_hint="--seconds")
+    try:
+        wh = Size.parse(size)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--size") from None
+    if not (16 <= wh.width <= 1920 and 16 <= wh.height <= 1920):
+        raise click.BadParameter(f"{size}: each side must be in [16, 1920] pixels", param_hint="--size")
+    paths = synth_bag(out, formats or BAG_FORMATS, seconds, seed, (wh.width, wh.height), compressed, compressed_format,
+                      image_encoding, depth_encoding, laser_upside_down, scan_noise_m, progress=True)
+    click.echo("wrote " + ", ".join(str(p) for p in paths.values()))

@@ -31,6 +31,8 @@ class Flag(str, Enum):
     RGB_OFFSET = "rgb_offset"  # NYU raw: colour image further off in time than --max-offset-s
     ACCEL_OFFSET = "accel_offset"  # NYU raw: accelerometer record further off in time
     ACCEL_DISAGREES = "accel_disagrees"  # NYU raw: accelerometer vs Gupta gravity over the limit
+    SCAN_NAN_RANGES = "scan_nan_ranges"  # bags: the LaserScan held NaN ranges (REP 117: an error), discarded
+    GRAVITY_PRIORS_DISAGREE = "gravity_priors_disagree"  # bags: TF, IMU and depth gravity over the limit apart
 
     def __str__(self) -> str:
         return self.value
@@ -45,6 +47,9 @@ class SkipReason(str, Enum):
     NO_OXTS = "no_oxts"  # KITTI --gravity oxts without the frame's OXTS file
     NO_BENCHMARK_GT = "no_benchmark_gt"  # KITTI --gt benchmark: no official map for the frame
     BAD_BENCHMARK_GT = "bad_benchmark_gt"  # KITTI --gt benchmark: the map is not a uint16 PNG of the image's size
+    NO_PARTNER = "no_partner"  # bags: no scan (or depth, IMU) stamped within --max-dt-s of the image
+    NO_TRANSFORM = "no_transform"  # bags: TF does not cover the frame's stamps (it would extrapolate)
+    NO_GRAVITY = "no_gravity"  # bags: the chosen gravity source gives none (an IMU reading zero)
 
     def __str__(self) -> str:
         return self.value
@@ -60,6 +65,8 @@ class GravityRule(str, Enum):
     VELODYNE = "velodyne"  # KITTI: the Velodyne's -z (fixed mount)
     OXTS = "oxts"  # KITTI: the Velodyne's -z corrected by the frame's OXTS roll and pitch
     ACCELEROMETER = "accelerometer"  # NYU raw: the Kinect's accelerometer (a prior, stored beside Gupta's)
+    TF_FRAME = "tf_frame"  # bags: -z of a TF frame whose +z is up (--gravity-frame)
+    IMU = "imu"  # bags: the IMU's orientation, else its accelerometer
 
     def __str__(self) -> str:
         return self.value

@@ -73,6 +73,7 @@ def test_demo_runs_end_to_end(tmp_path):
     assert "test metrics" in r.output and (tmp_path / "demo" / "sweep" / "sweep.png").exists()
     assert (tmp_path / "demo" / "sweep" / "sweep_mounted.png").exists()
     assert (tmp_path / "demo" / "records-test" / "previews" / "sample-00000.png").exists()
+    assert (tmp_path / "demo" / "obstacles" / "summary.csv").exists() and "obstacle maps:" in r.output
 
 
 def test_synth_raw_then_prep_raw_from_the_command_line(tmp_path):

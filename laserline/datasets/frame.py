@@ -47,7 +47,11 @@ class Frame:
     gravity_prior_cam: (3,) unit gravity in the camera frame from outside the image (NYU raw's
     accelerometer, KITTI's Velodyne mount or OXTS), or None; gravity_prior_rule names it.
     laser_points: (N, 3) metres in the laser's own frame, and T_cam_laser (4, 4) laser -> camera,
-    where the source has a real laser; else None.
+    where the source has a real laser; else None. A 2D laser's points are its beams in scan
+    order, NaN rows where a beam has no return (a robot's LaserScan, deskewed to time_s); a
+    full-circle scan repeats its first beam at the end, closing the ring.
+    camera_height_m: the camera centre above the floor where the source knows it (a robot's
+    TF), else NaN (found from the depth, or from the laser's mount).
     extras: per-sample columns the source adds to the records (names in records.schema).
     flags: quality flags the reader raised (the depth cleaning, synchronisation offsets).
     """
@@ -65,6 +69,7 @@ class Frame:
     T_cam_laser: np.ndarray | None = None
     extras: Mapping[str, np.ndarray] = field(default_factory=dict)
     flags: tuple[Flag, ...] = ()
+    camera_height_m: float = math.nan
 
     def __post_init__(self) -> None:
         shape = (self.camera.height, self.camera.width)

@@ -33,7 +33,7 @@ from ..geometry.reference import ReferenceSpec
 from ..outputs import make_output_dir, removed_if_failed
 from ..records.lock import output_lock
 from ..records.manifest import MANIFEST_NAME, PARTIAL_NAME, Manifest, file_sha256, fingerprint
-from ..records.schema import Layer, Sample, build_manifest, pack_columns, scan_columns, split_column_name
+from ..records.schema import COLUMNS, Layer, Sample, build_manifest, pack_columns, scan_columns, split_column_name
 from ..records.writer import write_shard
 
 __all__ = ["SampleMaker", "Timings", "ShardTask", "prep_shard", "run_prep", "PrepSummary", "shard_name", "plan_shards",
@@ -272,7 +272,11 @@ def run_prep(out: str | os.PathLike, source: FrameSource, shards: Sequence[Seque
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     out = Path(out)
     overlays = overlays or {}
-    job_fp = fingerprint({"params": fields["params"], "source": fields["source"], "reference": maker.spec.to_dict()})
+    # the codecs are part of the job: shards of an older laserline, in other codecs, are never resumed
+    # into a set whose manifest would then name codecs they are not in
+    codecs = {c.name: c.stored_codec for c in COLUMNS.values()}
+    job_fp = fingerprint({"params": fields["params"], "source": fields["source"], "reference": maker.spec.to_dict(),
+                          "codecs": codecs})
     check_output_directory(out, job_fp)  # refuse a foreign directory before creating anything
     created = make_output_dir(out)
     with removed_if_failed(out, created), output_lock(out):

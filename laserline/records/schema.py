@@ -57,7 +57,9 @@ class Layer(str, Enum):
 class Column:
     """One column: numpy dtype ("str" for UTF-8 strings), the per-sample shape (names for sizes
     that vary: H, W image rows/columns, B beams, K sweep heights), its layer, whether it has
-    resized copies, whether it is stored once per shard (``shared``), and what it holds."""
+    resized copies, whether it is stored once per shard (``shared``), what it holds, and the
+    codec of its per-sample arrays of two or more dimensions (records.writer.CODECS; the
+    manifest lists them under ``codecs``)."""
 
     name: str
     dtype: str
@@ -66,6 +68,24 @@ class Column:
     doc: str
     resized: bool = False
     shared: bool = False
+    codec: str | None = None  # None: by type and shape (codec_name)
+
+    @property
+    def codec_name(self) -> str:
+        """The codec of its per-sample arrays (records.writer.CODECS): ``codec`` if given, else
+        "zstd1" for one-byte types (images, masks), "blosc-lz4+shuffle" for wider images (depth
+        maps: the fastest to write and read, ~10 % larger than zstd), "zstd1+shuffle" for the rest."""
+        if self.codec is not None:
+            return self.codec
+        if self.dtype != "str" and np.dtype(self.dtype).itemsize == 1:
+            return "zstd1"
+        return "blosc-lz4+shuffle" if "H" in self.shape and "W" in self.shape else "zstd1+shuffle"
+
+    @property
+    def stored_codec(self) -> str:
+        """The codec its shards hold it in: ``codec_name`` for per-sample arrays (one dimension
+        or more per sample), "none" for scalars per sample, shared columns and strings."""
+        return self.codec_name if self.shape and not self.shared and self.dtype != "str" else "none"
 
 
 _COLUMNS = [
@@ -81,10 +101,19 @@ _COLUMNS = [
     # NYU raw scenes
     Column("gravity_accel_cam", "float32", (3,), Layer.BASE, "NYU raw: the accelerometer's gravity in the camera frame"),
     Column("gravity_accel_angle_deg", "float32", (), Layer.BASE, "NYU raw: angle between accelerometer and stored gravity"),
-    Column("time_s", "float64", (), Layer.BASE, "NYU raw: the depth frame's Unix time, seconds"),
+    Column("time_s", "float64", (), Layer.BASE, "NYU raw: the depth frame's Unix time; bags: the image's header.stamp, seconds"),
     Column("rgb_offset_s", "float32", (), Layer.BASE, "NYU raw: colour image time minus depth time, seconds"),
     Column("accel_offset_s", "float32", (), Layer.BASE, "NYU raw: accelerometer time minus depth time, seconds"),
     Column("accel_counts", "float32", (4,), Layer.BASE, "NYU raw: accelerometer x, y, z counts and tilt (deg)"),
+    # robot bags
+    Column("scan_offset_s", "float32", (), Layer.BASE, "bags: the scan's header.stamp minus the image's, seconds"),
+    Column("depth_offset_s", "float32", (), Layer.BASE, "bags: the depth image's header.stamp minus the image's (NaN: none)"),
+    Column("gravity_tf_cam", "float32", (3,), Layer.BASE, "bags: -z of the gravity frame (TF) in the camera frame"),
+    Column("gravity_tf_angle_deg", "float32", (), Layer.BASE, "bags: angle between the TF gravity and the stored one"),
+    Column("gravity_imu_cam", "float32", (3,), Layer.BASE, "bags: the IMU's gravity in the camera frame (NaN: none)"),
+    Column("gravity_imu_angle_deg", "float32", (), Layer.BASE, "bags: angle between the IMU gravity and the stored one"),
+    Column("gravity_depth_cam", "float32", (3,), Layer.BASE, "bags: Gupta's gravity from the depth (NaN: no depth)"),
+    Column("gravity_depth_angle_deg", "float32", (), Layer.BASE, "bags: angle between the depth gravity and the stored one"),
     # one laser
     Column("reference", "float32", ("H", "W"), Layer.LASER, "reference depth, metres (0 where laser_valid is 0)", resized=True),
     Column("scan_ranges", "float32", ("B",), Layer.LASER, "horizontal ranges from laser_origin_level, NaN = no return"),
@@ -96,6 +125,12 @@ _COLUMNS = [
     Column("laser_origin_level", "float32", (3,), Layer.LASER, "the laser's position in the level frame, metres"),
     Column("laser_height_m", "float32", (), Layer.LASER, "the laser plane's height above the floor, metres"),
     Column("laser_valid", "uint8", (), Layer.LASER, "1 = the scan has a return; 0 = empty scan, reference 0"),
+    Column("laser_pixels", "uint8", ("H", "W"), Layer.BASE,
+           "KITTI: 1 where one of the input laser's own points (the chosen ring or band) projects, as the ground truth's projection rounds"),
+    # all lasers in one (prep-nyu --combine-lasers; geometry/combine.py): in the base set
+    Column("reference_combined", "float32", ("H", "W"), Layer.BASE,
+           "one reference from every laser with a return: each owns the height band nearest its plane, metres",
+           resized=True),
     # height sweeps
     Column("height_above_floor_m", "float32", ("H", "W"), Layer.SWEEP, "each pixel's ground-truth point above the floor, NaN = none"),
     Column("mounted_reference", "float32", ("K", "H", "W"), Layer.SWEEP, "reference with the laser mounted at each sweep height", resized=True),
@@ -257,6 +292,7 @@ def build_manifest(kind: Layer, fields: Mapping[str, Any], job_fingerprint: str,
         **fields,
         "fingerprint": job_fingerprint,
         "columns": sorted(columns),
+        "codecs": {c: split_column_name(c)[0].stored_codec for c in sorted(columns)},  # h5py + import hdf5plugin
         "shards": shards,
         "samples": sum(int(s["samples"]) for s in shards if s is not None),
     }

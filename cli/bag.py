@@ -1,0 +1,102 @@
+"""``laserline prep-bag``: a robot's ROS bags -> training records (same schema as prep-nyu)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from . import main
+from .options import SizeType, executor_options
+from .prep import _report
+
+BAG_PATH = click.Path(exists=True, path_type=Path)
+
+
+def bag_topic_options(command):
+    """The topic, TF and synchronisation options shared by prep-bag and predict --bag."""
+    options = [
+        click.option("--image-topic", default=None, help="sensor_msgs/Image or CompressedImage of the colour camera."),
+        click.option("--camera-info-topic", default=None, help="Its CameraInfo (default: the image topic's sibling camera_info)."),
+        click.option("--scan-topic", default=None, help="sensor_msgs/LaserScan of the 2D laser."),
+        click.option("--depth-topic", default=None, help="Depth image (16UC1 mm / 32FC1 m) as ground truth; registered "
+                     "into the colour camera through TF."),
+        click.option("--depth-camera-info-topic", default=None, help="Its CameraInfo (default: its sibling camera_info)."),
+        click.option("--imu-topic", default=None, help="sensor_msgs/Imu (for --gravity imu; stored beside otherwise)."),
+        click.option("--gravity", type=click.Choice(["frame", "imu", "depth"]), default="frame", show_default=True,
+                     help="frame: -z of --gravity-frame; imu: the IMU; depth: Gupta on the depth topic."),
+        click.option("--gravity-frame", default=None, help="A TF frame whose +z is up (default base_footprint, else base_link)."),
+        click.option("--floor-frame", default=None, help="A TF frame whose z = 0 plane is the floor (default: base_footprint, REP 105)."),
+        click.option("--fixed-frame", default=None, help="The frame that does not move, through which scans are brought "
+                     "to the image's instant (default odom where the camera hangs under it, else the TF root)."),
+        click.option("--camera-height-m", type=float, default=None, help="The camera's known height (instead of the floor frame)."),
+        click.option("--max-dt-s", type=float, default=0.05, show_default=True,
+                     help="Pair each image with the scan/depth/IMU nearest its header.stamp within this."),
+        click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Every N-th colour image."),
+        click.option("--start", "start_s", type=float, default=None, help="Seconds after the first colour image."),
+        click.option("--end", "end_s", type=float, default=None, help="Seconds after the first colour image."),
+        click.option("--image-rectified", is_flag=True, help="The image topic is already rectified (its camera is CameraInfo's P)."),
+        click.option("--no-deskew", is_flag=True, help="Place the whole scan at its header.stamp (not ray by ray)."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def bag_options(image_topic, camera_info_topic, scan_topic, depth_topic, depth_camera_info_topic, imu_topic, gravity,
+                gravity_frame, floor_frame, fixed_frame, camera_height_m, max_dt_s, every, start_s, end_s, image_rectified,
+                no_deskew):
+    """The BagOptions of bag_topic_options' values (click errors naming the option)."""
+    from laserline.datasets.bag import BagOptions, BagTopics
+
+    if not image_topic or not scan_topic:
+        raise click.UsageError("give --image-topic and --scan-topic (laserline inspect BAG lists the topics)")
+    try:
+        return BagOptions(BagTopics(image_topic, scan_topic, camera_info_topic, depth_topic, depth_camera_info_topic,
+                                    imu_topic), gravity=gravity, gravity_frame=gravity_frame, floor_frame=floor_frame,
+                          fixed_frame=fixed_frame, camera_height_m=camera_height_m, max_dt_s=max_dt_s, every=every,
+                          start_s=start_s, end_s=end_s, image_rectified=image_rectified, deskew=not no_deskew)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+
+
+def echo_bag_summary(bag: Path) -> None:
+    from laserline.datasets.bag import summarize_bag
+
+    for line in summarize_bag(bag).lines():
+        click.echo(line)
+
+
+@main.command("prep-bag")
+@click.argument("bags", nargs=-1, type=BAG_PATH, required=True)
+@bag_topic_options
+@click.option("--list", "list_only", is_flag=True, help="Only list each bag's topics, TF frames and chains.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, help="Record set directory.")
+@click.option("--resolution-deg", type=float, default=0.25, show_default=True, help="Bearing grid of the stored scan.")
+@click.option("--size", "sizes", type=SizeType(), multiple=True, help="Also store copies resized to WxH (repeatable).")
+@click.option("--max-depth-m", type=float, default=10.0, show_default=True, help="Depth cap of ground truth and reference.")
+@click.option("--shard-size", type=click.IntRange(1, 100_000), default=32, show_default=True)
+@click.option("--workers", type=click.IntRange(1), default=1, show_default=True)
+@executor_options
+def prep_bag_cmd(bags, list_only, out, resolution_deg, sizes, max_depth_m, shard_size, workers, executor, scheduler,
+                 **topic_options) -> None:
+    """Records from robot bags (ROS1 .bag, ROS2 sqlite3 or MCAP folders; each BAG one
+    recording): the colour images, the real laser placed in the level frame through TF, the
+    reference depth, and the registered depth topic as ground truth where given. Re-running
+    the same command resumes an interrupted run."""
+    if list_only:
+        for bag in bags:
+            echo_bag_summary(bag)
+        return
+    if out is None:
+        raise click.UsageError("give --out (or --list to see the bags' topics)")
+    from laserline.prep.bag import BagPrepOptions, prep_bag
+
+    opts = bag_options(**topic_options)
+    try:
+        options = BagPrepOptions(opts, resolution_deg, tuple(sizes), max_depth_m=max_depth_m, shard_size=shard_size)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    if scheduler and executor != "dask":
+        raise click.UsageError("--scheduler goes with --executor dask")
+    _report(prep_bag(bags, out, options, workers, executor=executor, scheduler=scheduler))

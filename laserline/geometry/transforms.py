@@ -1,0 +1,254 @@
+"""Rigid transforms and a TF tree: static and time-stamped edges, chains looked up at any time.
+
+Pure numpy; no ROS. Conventions as ROS tf2 (REP 103): a transform ``T_parent_child`` (4, 4)
+maps a point in the child frame into the parent frame; a tf2 message with ``header.frame_id``
+P and ``child_frame_id`` C carries T_P_C (the child's pose in the parent). Quaternions are in
+ROS order (x, y, z, w). Time is int64 nanoseconds (a ROS stamp: sec * 1e9 + nanosec).
+
+A time-varying edge is interpolated between its two samples around the lookup time (linear in
+translation, slerp in rotation, as tf2 does); a lookup outside its samples, farther than
+``tolerance_ns`` beyond the first or last, raises ``TransformError`` (tf2's
+ExtrapolationException), so a pose is never invented.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["TransformError", "quaternion_to_matrix", "matrix_from_translation_quaternion", "invert", "slerp",
+           "TransformTree"]
+
+
+class TransformError(ValueError):
+    """No transform between two frames (no chain), or none at the time asked (extrapolation)."""
+
+
+def quaternion_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (x, y, z, w), normalised here -> (..., 3, 3) rotation matrices.
+    A zero quaternion raises (ROS: invalid)."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(~np.isfinite(n)) or np.any(n < 1e-9):
+        raise TransformError("a quaternion is zero or not finite")
+    x, y, z, w = np.moveaxis(q / n, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def matrix_from_translation_quaternion(t_m: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """(..., 3) translation (metres) and (..., 4) quaternion -> (..., 4, 4) transform."""
+    t = np.asarray(t_m, dtype=np.float64)
+    R = quaternion_to_matrix(q_xyzw)
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) rigid transform -> its inverse (R^T, -R^T t)."""
+    T = np.asarray(T, dtype=np.float64)
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions q0, q1 and (N,) fractions s in [0, 1] -> (N, 4) the shortest-arc
+    spherical interpolation (q and -q are one rotation: q1 is flipped to q0's hemisphere)."""
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    d = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(d[:, None] < 0, -q1, q1)
+    d = np.abs(d)
+    s = np.asarray(s, dtype=np.float64)[:, None]
+    theta = np.arccos(np.clip(d, -1.0, 1.0))[:, None]
+    sin_t = np.sin(theta)
+    small = sin_t[:, 0] < 1e-9
+    w0 = np.where(small[:, None], 1 - s, np.sin((1 - s) * theta) / np.where(small[:, None], 1, sin_t))
+    w1 = np.where(small[:, None], s, np.sin(s * theta) / np.where(small[:, None], 1, sin_t))
+    q = w0 * q0 + w1 * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+@dataclass
+class _Edge:
+    """parent <- child: static (one transform) or samples (times sorted, translations, quaternions)."""
+
+    parent: str
+    child: str
+    static: np.ndarray | None = None  # (4, 4)
+    times_ns: list[int] = field(default_factory=list)
+    translations: list[np.ndarray] = field(default_factory=list)
+    quaternions: list[np.ndarray] = field(default_factory=list)
+    _arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._arrays is None:
+            t = np.asarray(self.times_ns, dtype=np.int64)
+            order = np.argsort(t, kind="stable")
+            t, keep = np.unique(t[order], return_index=True)  # one sample per stamp (the first)
+            tr = np.asarray(self.translations, dtype=np.float64)[order][keep]
+            q = np.asarray(self.quaternions, dtype=np.float64)[order][keep]
+            self._arrays = (t, tr, q)
+        return self._arrays
+
+    def at(self, times_ns: np.ndarray, tolerance_ns: int) -> np.ndarray:
+        """(N, 4, 4) T_parent_child at each time."""
+        times_ns = np.asarray(times_ns, dtype=np.int64)
+        if self.static is not None:
+            return np.broadcast_to(self.static, (len(times_ns), 4, 4)).copy()
+        t, tr, q = self.arrays()
+        lo, hi = int(t[0]), int(t[-1])
+        bad = (times_ns < lo - tolerance_ns) | (times_ns > hi + tolerance_ns)
+        if bad.any():
+            when = int(times_ns[bad][0])
+            raise TransformError(f"no transform {self.parent} -> {self.child} at {when / 1e9:.6f} s: its samples span "
+                                 f"{lo / 1e9:.6f} .. {hi / 1e9:.6f} s")
+        if len(t) == 1:
+            return np.broadcast_to(matrix_from_translation_quaternion(tr[0], q[0]), (len(times_ns), 4, 4)).copy()
+        tc = np.clip(times_ns, lo, hi)
+        j = np.clip(np.searchsorted(t, tc, side="right") - 1, 0, len(t) - 2)
+        s = (tc - t[j]) / (t[j + 1] - t[j]).astype(np.float64)
+        trans = tr[j] + s[:, None] * (tr[j + 1] - tr[j])
+        return matrix_from_translation_quaternion(trans, slerp(q[j], q[j + 1], s))
+
+
+class TransformTree:
+    """tf2's buffer, minus ROS: add static and time-stamped transforms, then ``lookup`` any
+    chain (up and down the tree) at one time or at many.
+
+    A child frame has one parent (tf2's rule); a transform naming a second parent for a child
+    raises TransformError. Static and dynamic samples for one edge cannot be mixed."""
+
+    def __init__(self, tolerance_ns: int = 0) -> None:
+        self.tolerance_ns = int(tolerance_ns)
+        self._edges: dict[str, _Edge] = {}  # child -> edge
+
+    def __getstate__(self) -> dict:
+        for e in self._edges.values():
+            e.arrays() if e.static is None else None
+        return self.__dict__
+
+    @staticmethod
+    def _clean(name: str) -> str:
+        return name[1:] if name.startswith("/") else name  # tf2 strips a leading slash
+
+    def add(self, parent: str, child: str, translation_m, quaternion_xyzw, time_ns: int | None = None) -> None:
+        """One transform T_parent_child; time_ns None for a static one."""
+        parent, child = self._clean(parent), self._clean(child)
+        if parent == child:
+            raise TransformError(f"a transform from {parent!r} to itself")
+        edge = self._edges.get(child)
+        if edge is None:
+            edge = self._edges[child] = _Edge(parent, child)
+        elif edge.parent != parent:
+            raise TransformError(f"frame {child!r} has two parents: {edge.parent!r} and {parent!r}")
+        T = matrix_from_translation_quaternion(translation_m, quaternion_xyzw)
+        if time_ns is None:
+            if edge.times_ns:  # published on /tf before: the same transform is fine (it becomes static)
+                samples = matrix_from_translation_quaternion(np.asarray(edge.translations), np.asarray(edge.quaternions))
+                if not np.allclose(samples, T, atol=1e-6):
+                    raise TransformError(f"{parent} -> {child} is both static and time-varying (with other values)")
+                edge.times_ns, edge.translations, edge.quaternions, edge._arrays = [], [], [], None
+            edge.static = T
+        else:
+            if edge.static is not None:
+                if np.allclose(edge.static, T, atol=1e-6):
+                    return  # a static transform republished on /tf
+                raise TransformError(f"{parent} -> {child} is both static and time-varying (with other values)")
+            edge.times_ns.append(int(time_ns))
+            edge.translations.append(np.asarray(translation_m, dtype=np.float64))
+            edge.quaternions.append(np.asarray(quaternion_xyzw, dtype=np.float64))
+            edge._arrays = None
+
+    @property
+    def frames(self) -> list[str]:
+        names = set(self._edges)
+        names.update(e.parent for e in self._edges.values())
+        return sorted(names)
+
+    def edges(self) -> list[tuple[str, str, bool]]:
+        """(parent, child, static) of every edge, by child name."""
+        return [(e.parent, e.child, e.static is not None) for _, e in sorted(self._edges.items())]
+
+    def _path_to_root(self, frame: str) -> list[str]:
+        path = [frame]
+        seen = {frame}
+        while path[-1] in self._edges:
+            p = self._edges[path[-1]].parent
+            if p in seen:
+                raise TransformError(f"the TF tree has a loop through {p!r}")
+            seen.add(p)
+            path.append(p)
+        return path
+
+    def chain(self, target: str, source: str) -> list[str]:
+        """The frames from source up to the common ancestor and down to target (inclusive)."""
+        target, source = self._clean(target), self._clean(source)
+        for name in (target, source):
+            if name not in self._edges and name not in {e.parent for e in self._edges.values()}:
+                raise TransformError(f"frame {name!r} is not in the TF tree (frames: {', '.join(self.frames) or 'none'})")
+        up_s, up_t = self._path_to_root(source), self._path_to_root(target)
+        common = self._common(target, source)
+        return up_s[:up_s.index(common) + 1] + list(reversed(up_t[:up_t.index(common)]))
+
+    def _common(self, target: str, source: str) -> str:
+        up_s, up_t = self._path_to_root(source), self._path_to_root(target)
+        common = next((f for f in up_s if f in set(up_t)), None)
+        if common is None:
+            raise TransformError(f"no TF chain between {source!r} and {target!r}: {source!r} hangs under "
+                                 f"{up_s[-1]!r}, {target!r} under {up_t[-1]!r} (frames: {', '.join(self.frames)})")
+        return common
+
+    def ancestors(self, frame: str) -> list[str]:
+        """The frame and its parents up to the tree's root."""
+        return self._path_to_root(self._clean(frame))
+
+    def root_of(self, frame: str) -> str:
+        return self._path_to_root(self._clean(frame))[-1]
+
+    def _to_root(self, frame: str, times_ns: np.ndarray, stop: str | None = None) -> np.ndarray:
+        """(N, 4, 4) T_stop_frame (stop = the root by default) at each time."""
+        T = np.broadcast_to(np.eye(4), (len(times_ns), 4, 4)).copy()
+        f = frame
+        while f in self._edges and f != stop:
+            e = self._edges[f]
+            T = e.at(times_ns, self.tolerance_ns) @ T
+            f = e.parent
+        return T
+
+    def lookup_many(self, target: str, source: str, times_ns) -> np.ndarray:
+        """(N, 4, 4) T_target_source at each of the (N,) times (nanoseconds)."""
+        target, source = self._clean(target), self._clean(source)
+        times = np.atleast_1d(np.asarray(times_ns, dtype=np.int64))
+        self.chain(target, source)  # names a frame that is not there, or the two roots
+        common = self._common(target, source)
+        T_common_source = self._to_root(source, times, common)
+        T_common_target = self._to_root(target, times, common)
+        return invert(T_common_target) @ T_common_source
+
+    def lookup(self, target: str, source: str, time_ns: int) -> np.ndarray:
+        """(4, 4) T_target_source at one time (nanoseconds)."""
+        return self.lookup_many(target, source, [time_ns])[0]
+
+    def lookup_between(self, target: str, target_time_ns: int, source: str, source_times_ns, fixed: str) -> np.ndarray:
+        """(N, 4, 4) transforms from the source frame at each of its times to the target frame
+        at target_time_ns, through ``fixed`` (a frame that does not move: the tree's root,
+        e.g. odom): T_target(t)_source(s) = T_fixed_target(t)^-1 T_fixed_source(s) (tf2's
+        advanced lookupTransform). This places a moving robot's scan, ray by ray, into the
+        image taken at another instant."""
+        src = np.atleast_1d(np.asarray(source_times_ns, dtype=np.int64))
+        T_fixed_source = self.lookup_many(fixed, source, src)
+        T_fixed_target = self.lookup_many(fixed, target, [target_time_ns])[0]
+        return invert(T_fixed_target)[None] @ T_fixed_source
+

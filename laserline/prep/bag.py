@@ -1,0 +1,268 @@
+"""``laserline prep-bag``: a robot's bags -> sharded records (the same schema as NYU and KITTI).
+
+Per frame (datasets/bag.py reads and synchronises it): gravity from the chosen source (a TF
+frame, the IMU, or Gupta on the depth), the level frame of the colour camera, the robot's real
+scan placed in it through TF (deskewed, at the image's instant), stored as the schema's scan:
+bearings on a full-circle grid and horizontal ranges in the level frame about
+``laser_origin_level`` (wherever the laser is mounted), then median filter + interpolation and
+the exact reference, rendered as for KITTI's offset laser. Ground truth is the registered depth
+topic where there is one; without one, depth is 0 everywhere (records for prediction only).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..datasets.bag import BagFrameSource, BagIndex, BagOptions, GRAVITY_COLUMNS, index_bag
+from ..datasets.frame import Frame
+from ..errors import FrameError, LaserlineError
+from ..geometry.camera import Size
+from ..geometry.gravity import R_level_cam_from_gravity, T_level_sensor, angle_between_deg
+from ..geometry.reference import ReferenceSpec
+from ..geometry.scan import LaserScan, NoReturnsError, full_circle_bearings, scan_from_segments
+from ..geometry.velodyne import scan_from_points
+from ..quality import Flag, FloorRule, SkipReason
+from ..records.schema import LaserPart, Sample
+from .job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
+from .nyu_sample import frame_geometry
+
+__all__ = ["BagPrepOptions", "BagSampleMaker", "scan_from_beams", "bag_source", "check_bag_names", "prep_bag",
+           "BAG_MAX_DEPTH_M"]
+
+BAG_MAX_DEPTH_M = 10.0
+
+
+def scan_from_beams(points_level: np.ndarray, origin_level: np.ndarray, angle_min_rad: float, angle_increment_rad: float,
+                    count: int, height_m: float, max_jump: float = 0.1) -> LaserScan:
+    """A 2D laser's beams (B, 3) in scan order in the level frame (NaN rows = no return) ->
+    a LaserScan on the bearing grid about ``origin_level``.
+
+    Consecutive beams with returns are joined into a segment unless their ranges (from the
+    origin) differ by more than ``max_jump`` of the nearer (an occlusion edge), and every grid
+    bearing takes the nearest segment it crosses (exact, no bin quantisation); a bearing no
+    segment crosses takes the nearest lone return in its bin."""
+    P = np.asarray(points_level, np.float64)
+    o = np.asarray(origin_level, np.float64)
+    xy = P[:, :2] - o[:2]
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    ok = np.isfinite(r)
+    with np.errstate(invalid="ignore"):
+        jump = np.abs(np.diff(r)) / np.maximum(np.minimum(r[:-1], r[1:]), 1e-6)
+    join = ok[:-1] & ok[1:] & (jump <= max_jump)
+    segs = np.stack([P[:-1, :2][join], P[1:, :2][join]], axis=1)
+    ranges = scan_from_segments(segs, o[:2], angle_min_rad, angle_increment_rad, count)
+    if ok.any():
+        lone = scan_from_points(P[ok], o, angle_min_rad, angle_increment_rad, count, "nearest").ranges_m
+        ranges = np.where(np.isnan(ranges), lone, ranges)
+    full = count * angle_increment_rad >= 2 * np.pi - 1e-9
+    return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), float(height_m), bool(full))
+
+
+@dataclass(frozen=True)
+class BagSampleMaker:
+    """Frame (a robot's image, its deskewed scan, depth and gravity priors) -> Sample (see the
+    module doc). ``gravity``: "frame" | "imu" take the frame's prior; "depth" runs Gupta (and
+    finds the floor where the frame does not know the camera's height). Priors not chosen are
+    stored beside with their angle to the chosen gravity; ``gravity_priors_disagree`` is raised
+    over ``disagree_deg``."""
+
+    spec: ReferenceSpec
+    gravity: str = "frame"
+    resolution_deg: float = 0.25
+    sizes: tuple[Size, ...] = ()
+    max_jump: float = 0.1
+    normal_radius: int = 10
+    disagree_deg: float = 5.0
+    with_depth: bool = False
+
+    def beam_grid(self) -> tuple[float, float, int, bool]:
+        return (*full_circle_bearings(self.resolution_deg), True)
+
+    def __call__(self, frame: Frame, timings: Timings) -> Sample:
+        fid = frame.frame_id
+        extras = dict(frame.extras)
+        flags = list(frame.flags)
+        height = frame.camera_height_m
+        floor_rule = FloorRule.GIVEN
+        depth_gravity = None
+        quality: dict = {}
+        has_depth = bool((frame.depth_m > 0).any())
+        if self.with_depth:
+            depth_gravity = np.full(3, np.nan)
+            if has_depth:
+                with timings.stage("gravity"):
+                    geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera,
+                                          height if math.isfinite(height) else None, self.normal_radius)
+                depth_gravity = geom.gravity.gravity_cam
+                if self.gravity == "depth":
+                    quality.update({"gravity_support": round(float(geom.gravity.support), 4),
+                                    "floor_confidence": round(float(geom.floor.confidence), 4)})
+                    flags.extend(geom.flags)
+                    if not math.isfinite(height):
+                        height = float(geom.floor.camera_height_m)
+                        floor_rule = geom.floor.rule
+            elif self.gravity == "depth":
+                raise FrameError(fid, SkipReason.NO_VALID_DEPTH, "--gravity depth: the frame's depth image is empty")
+        if self.gravity == "depth":
+            gravity = np.asarray(depth_gravity, np.float64)
+            rule = str(geom.gravity.rule)
+        else:
+            if frame.gravity_prior_cam is None:
+                raise FrameError(fid, SkipReason.NO_PARTNER, f"no {self.gravity} gravity for the frame")
+            gravity = np.asarray(frame.gravity_prior_cam, np.float64)
+            rule = frame.gravity_prior_rule
+        if not (np.isfinite(gravity).all() and np.linalg.norm(gravity) > 0):
+            raise FrameError(fid, SkipReason.NO_GRAVITY, f"the {self.gravity} gives no gravity (an IMU without "
+                                                         f"orientation whose acceleration is zero?)")
+        gravity = gravity / np.linalg.norm(gravity)
+        if not math.isfinite(height):
+            raise FrameError(fid, SkipReason.NO_TRANSFORM, "the camera's height above the floor is unknown")
+        if self.with_depth:
+            extras["gravity_depth_cam"] = np.asarray(depth_gravity, np.float32)
+        for col in (*GRAVITY_COLUMNS.values(), "gravity_depth_cam"):
+            if col in extras:
+                prior = np.asarray(extras[col], np.float64)
+                angle = angle_between_deg(prior, gravity) if np.isfinite(prior).all() else math.nan
+                extras[col.replace("_cam", "_angle_deg")] = np.float32(angle)
+                if angle > self.disagree_deg and Flag.GRAVITY_PRIORS_DISAGREE not in flags:
+                    flags.append(Flag.GRAVITY_PRIORS_DISAGREE)
+        g32 = gravity.astype(np.float32)
+        with timings.stage("scan"):
+            R = R_level_cam_from_gravity(g32.astype(np.float64))
+            T_level_laser = T_level_sensor(R, frame.T_cam_laser)
+            pts = frame.laser_points @ T_level_laser[:3, :3].T + T_level_laser[:3, 3]
+            origin = T_level_laser[:3, 3]
+            a0, inc, count = full_circle_bearings(self.resolution_deg)
+            scan = scan_from_beams(pts, origin, a0, inc, count, height + float(origin[2]), self.max_jump)
+        with timings.stage("render"):
+            try:
+                maps = self.spec.make(scan, frame.camera.as_float32(), R, self.sizes)
+            except NoReturnsError as exc:
+                raise FrameError(fid, SkipReason.NO_SCAN_RETURNS, str(exc)) from exc
+        cap = np.float32(self.spec.max_depth_m)
+        quality.update({"gravity_rule": rule, "floor_rule": str(floor_rule), "flags": [str(f) for f in flags],
+                        "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())})
+        laser = LaserPart(float(scan.height_m), maps.scan.origin_level.astype(np.float32), count, maps)
+        return Sample(fid, frame.scene, frame.rgb, np.minimum(frame.depth_m, cap), np.minimum(frame.raw_depth_m, cap),
+                      frame.camera.as_float32(), g32, float(height), quality, (laser,), extras)
+
+
+@dataclass(frozen=True)
+class BagPrepOptions:
+    """prep-bag's options: how frames are read (BagOptions) and how samples are made."""
+
+    bag: BagOptions
+    resolution_deg: float = 0.25
+    sizes: tuple[Size, ...] = ()
+    median_window: int = 5
+    min_depth_m: float = 0.1
+    max_depth_m: float = BAG_MAX_DEPTH_M
+    shard_size: int = 32
+
+    def __post_init__(self) -> None:
+        try:
+            full_circle_bearings(self.resolution_deg)
+        except ValueError as exc:
+            raise ValueError(f"--resolution-deg: {exc}") from None
+        object.__setattr__(self, "sizes", tuple(s if isinstance(s, Size) else Size(*s) for s in self.sizes))
+        if len(set(self.sizes)) != len(self.sizes):
+            raise ValueError(f"--size repeats a size: {', '.join(map(str, self.sizes))}")
+        if self.shard_size < 1:
+            raise ValueError(f"--shard-size must be >= 1, got {self.shard_size}")
+        self.spec  # checks the reference options
+
+    @property
+    def spec(self) -> ReferenceSpec:
+        """The reference recipe (a real laser: nothing simulated, no noise)."""
+        return ReferenceSpec(None, self.median_window, self.min_depth_m, self.max_depth_m)
+
+    def sample_maker(self) -> BagSampleMaker:
+        return BagSampleMaker(self.spec, self.bag.gravity, self.resolution_deg, self.sizes,
+                              with_depth=self.bag.topics.depth is not None)
+
+    def params(self) -> dict:
+        p = asdict(self)
+        p["sizes"] = [str(s) for s in self.sizes]
+        return p
+
+
+def check_bag_names(bags: Sequence[str | os.PathLike]) -> list[Path]:
+    """The bags' paths (a ROS2 .db3 / .mcap file as its folder); LaserlineError where two name
+    the same bag or share a name (frame ids are <bag name>/<stamp>, they would clash)."""
+    from ..datasets.bag import bag_path
+
+    paths = [bag_path(b) for b in bags]
+    names = [p.name for p in paths]
+    if len(set(names)) != len(names):
+        raise LaserlineError(f"two bags share a name ({', '.join(names)}): frame ids would clash; rename one or give "
+                             f"each bag once")
+    return paths
+
+
+def bag_source(bags: Sequence[str | os.PathLike], options: BagOptions) -> tuple[BagFrameSource, list[BagIndex]]:
+    """Index each bag (one recording each) and make one FrameSource of their frames."""
+    indexes = [index_bag(b, options) for b in bags]
+    return BagFrameSource(indexes), indexes
+
+
+def _bag_identity(p: Path) -> dict:
+    """A bag's identity for the job's fingerprint: its files' names, sizes and content hashes
+    of their first and last MiB (hashing whole multi-GB bags would cost more than the prep)."""
+    files = [p] if p.is_file() else sorted(f for f in p.iterdir() if f.is_file())
+    out = []
+    for f in files:
+        size = f.stat().st_size
+        h = hashlib.sha256()
+        with open(f, "rb") as fh:
+            h.update(fh.read(1 << 20))
+            if size > 2 << 20:
+                fh.seek(-(1 << 20), os.SEEK_END)
+                h.update(fh.read(1 << 20))
+        out.append({"file": f.name, "bytes": size, "sha256_head_tail": h.hexdigest()})
+    return {"bag": p.name, "files": out}
+
+
+def prep_bag(bags: Sequence[str | os.PathLike], out: str | os.PathLike, options: BagPrepOptions, workers: int = 1,
+             progress: bool = True, executor: str = "process", scheduler: str | None = None) -> PrepSummary:
+    """Records from robot bags; resumable; returns a PrepSummary. Frames without a partner
+    within --max-dt-s, or outside TF's span, are listed as skipped with the reason."""
+    if not bags:
+        raise LaserlineError("give at least one bag")
+    bags = check_bag_names(bags)
+    source, indexes = bag_source(bags, options.bag)
+    if len(source) == 0:
+        raise LaserlineError(f"no colour image selected in {', '.join(map(str, bags))} (check --start, --end, --every)")
+    ix0 = indexes[0]
+    cam = ix0.colour.camera
+    check_shard_memory((cam.width, cam.height), options.sizes, 1, options.shard_size)
+    params = options.params()
+    fields = {
+        "dataset": "ros-bag",
+        "split": "custom",
+        "image_size": [cam.width, cam.height],
+        "sizes": [str(s) for s in options.sizes],
+        "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
+        "params": params,
+        "source": {"bags": [_bag_identity(Path(b)) for b in bags],
+                   "frames": {ix.name: {"images": len(ix.frames), "unmatched": len(ix.unmatched),
+                                        "camera_frame": ix.camera_frame, "laser_frame": ix.laser_frame,
+                                        "gravity_frame": ix.gravity_frame, "floor_frame": ix.floor_frame, "fixed_frame": ix.fixed_frame,
+                                        "imu_frame": ix.imu_frame} for ix in indexes}},
+        "frames_requested": len(source),
+    }
+    for ix in indexes[1:]:
+        if ix.colour.camera != cam:
+            raise LaserlineError(f"{ix.path}: its camera {ix.colour.camera} differs from {ix0.path}'s {cam}; "
+                                 f"prepare bags with different cameras into separate record sets")
+    shards = plan_shards(len(source), options.shard_size)
+    manifest, stats = run_prep(out, source, shards, options.sample_maker(), fields, None, workers, progress, executor,
+                               scheduler)
+    return PrepSummary.from_run(out, len(source), manifest, stats)
+
