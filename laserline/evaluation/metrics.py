@@ -124,12 +124,10 @@ def scored_mask(gt_m: np.ndarray, protocol: EvalProtocol, valid: np.ndarray | No
     return m
 
 
-def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL,
-                  valid: np.ndarray | None = None) -> dict[str, float] | None:
-    """The six metrics of one image (see the module doc), or None if no pixel is valid.
-
-    pred_m, gt_m: (H, W) metres, the same size; gt 0 = missing. valid: extra (H, W) mask.
-    """
+def scored_pixels(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol,
+                  valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(prediction clipped to the protocol's depth range, ground truth) at the protocol's scored
+    pixels (and ``valid``), float64 (P,) each; None where no pixel is scored."""
     pred = np.asarray(pred_m, dtype=np.float64)
     gt = np.asarray(gt_m, dtype=np.float64)
     if pred.shape != gt.shape:
@@ -137,8 +135,19 @@ def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol =
     m = scored_mask(gt, protocol, valid)
     if not m.any():
         return None
-    d = np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m)
-    g = gt[m]
+    return np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m), gt[m]
+
+
+def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL,
+                  valid: np.ndarray | None = None) -> dict[str, float] | None:
+    """The six metrics of one image (see the module doc), or None if no pixel is valid.
+
+    pred_m, gt_m: (H, W) metres, the same size; gt 0 = missing. valid: extra (H, W) mask.
+    """
+    scored = scored_pixels(pred_m, gt_m, protocol, valid)
+    if scored is None:
+        return None
+    d, g = scored
     ratio = np.maximum(d / g, g / d)
     return {
         "rms": float(np.sqrt(np.mean((d - g) ** 2))),
@@ -193,19 +202,14 @@ def kitti_sums(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = KI
     """The devkit's sums of one image (pred_m, gt_m: (H, W) metres, gt 0 = missing), over the
     protocol's pixels (and ``valid``), the prediction clipped to the protocol's depth range as
     for the paper's metrics; None where no pixel is scored."""
-    pred = np.asarray(pred_m, dtype=np.float64)
-    gt = np.asarray(gt_m, dtype=np.float64)
-    if pred.shape != gt.shape:
-        raise ValueError(f"prediction {pred.shape} and ground truth {gt.shape} differ in shape")
-    m = scored_mask(gt, protocol, valid)
-    if not m.any():
+    scored = scored_pixels(pred_m, gt_m, protocol, valid)
+    if scored is None:
         return None
-    d = np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m)
-    g = gt[m]
+    d, g = scored
     e = d - g
     ie = 1.0 / d - 1.0 / g
     lg = np.log(g) - np.log(d)
-    return KittiSums(int(m.sum()), float(np.abs(e).sum()), float((e * e).sum()), float(np.abs(ie).sum()),
+    return KittiSums(len(d), float(np.abs(e).sum()), float((e * e).sum()), float(np.abs(ie).sum()),
                      float((ie * ie).sum()), float(lg.sum()), float((lg * lg).sum()), float((np.abs(e) / g).sum()),
                      float((e * e / (g * g)).sum()))
 
