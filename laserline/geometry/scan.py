@@ -138,13 +138,18 @@ def plane_crossings(
     Returns (S, 2, 2): each segment's two end points (x, y) in the level frame.
     """
     P = np.asarray(points_level, dtype=np.float64)
-    ok = np.asarray(valid, bool) & np.isfinite(P).all(axis=-1)
+    finite = np.isfinite(P)
+    ok = np.asarray(valid, bool) & finite[..., 0]
+    ok &= finite[..., 1]
+    ok &= finite[..., 2]
     s = np.where(ok, P[..., 2] - plane_z_m, np.nan)
-    c00, c01, c10, c11 = s[:-1, :-1], s[:-1, 1:], s[1:, :-1], s[1:, 1:]
-    with np.errstate(invalid="ignore"):  # fmin/fmax skip NaN (invalid pixels)
-        low = np.fmin(np.fmin(c00, c01), np.fmin(c10, c11))
-        high = np.fmax(np.fmax(c00, c01), np.fmax(c10, c11))
-        straddle = (low < 0) & (high >= 0)
+    # A 2x2 cell straddles the plane when one of its valid corners lies below (s < 0) and one
+    # on or above it (s >= 0); NaN (invalid) is neither. Byte-wide ORs over the corners.
+    below, above = s < 0, s >= 0
+    below_v = below[:-1] | below[1:]
+    above_v = above[:-1] | above[1:]
+    straddle = below_v[:, :-1] | below_v[:, 1:]
+    straddle &= above_v[:, :-1] | above_v[:, 1:]
     vs, us = np.nonzero(straddle)
     if len(vs) == 0:
         return np.zeros((0, 2, 2))

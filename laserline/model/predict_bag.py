@@ -21,7 +21,8 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from contextlib import contextmanager
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -102,7 +103,7 @@ def predict_bag(checkpoint: str | os.PathLike, bags: Sequence[str | os.PathLike]
     video_path = out / "predictions.mp4" if video else None
     n = len(source) if limit is None else min(limit, len(source))
     maps_of = _ObstacleMaps(maker, spec.max_depth_m, max_height_m, out) if obstacles else None
-    with removed_if_failed(out, created), torch.no_grad():
+    with removed_if_failed(out, created), torch.no_grad(), _removed_on_failure(out, written, video_path):
         try:
             for i in range(n):
                 fid = source.frame_id(i)
@@ -149,8 +150,8 @@ def predict_bag(checkpoint: str | os.PathLike, bags: Sequence[str | os.PathLike]
         w.writerows(rows)
         from ..records.manifest import write_bytes_atomic
 
-        write_bytes_atomic(out / "frames.csv", buf.getvalue().encode())
         h5 = maps_of.write() if maps_of is not None else None
+        write_bytes_atomic(out / "frames.csv", buf.getvalue().encode())  # last: it marks a complete output
     return BagPrediction(out, written, skipped, video_path, time.perf_counter() - t0, h5)
 
 
@@ -162,6 +163,24 @@ def _check_out(out: Path) -> None:
     if out.is_dir() and any(out.iterdir()) and not (out / "frames.csv").is_file():
         raise OutputDirectoryError(f"--out {out}: not empty and not an earlier predict --bag output (no frames.csv); "
                                    f"choose a new folder")
+
+
+@contextmanager
+def _removed_on_failure(out: Path, written: list[Path], video: Path | None) -> Iterator[None]:
+    """If the block fails, remove what it wrote (the depth maps so far, the video, the obstacle
+    figures): no half-written output is left for a later run to take for a result."""
+    import shutil
+
+    try:
+        yield
+    except BaseException:
+        for p in written:
+            for q in (p, p.with_name(p.stem + "_colour.png")):
+                q.unlink(missing_ok=True)
+        if video is not None:
+            video.unlink(missing_ok=True)
+        shutil.rmtree(out / "obstacles", ignore_errors=True)
+        raise
 
 
 def _clear_own(out: Path) -> None:
