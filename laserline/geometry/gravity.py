@@ -39,10 +39,13 @@ def _valid_normals(normals: np.ndarray) -> np.ndarray:
     return nt if keep.all() else np.compress(keep, nt, axis=1)
 
 
-def _weighted_scatter(nt: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """(3, 3) float64 sum of w_i n_i n_i^T over normals nt (3, N) float32 with weights w (N,)."""
+def _weighted_scatter(nt: np.ndarray, w: np.ndarray, buf: np.ndarray | None = None) -> np.ndarray:
+    """(3, 3) float64 sum of w_i n_i n_i^T over normals nt (3, N) float32 with weights w (N,);
+    buf: optional (3, N) float32 scratch for the weighted rows (same products, no allocation)."""
     x, y, z = nt
-    wx, wy, wz = w * x, w * y, w * z
+    if buf is None:
+        buf = np.empty_like(nt)
+    wx, wy, wz = np.multiply(w, x, out=buf[0]), np.multiply(w, y, out=buf[1]), np.multiply(w, z, out=buf[2])
     a_xy, a_xz, a_yz = wx @ y, wx @ z, wy @ z
     return np.array([[wx @ x, a_xy, a_xz], [a_xy, wy @ y, a_yz], [a_xz, a_yz, wz @ z]], dtype=np.float64)
 
@@ -59,14 +62,18 @@ def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, itera
     laser plane, so the reference by up to 7e-3 mm (benchmarks/prep_nyu.py): too near the
     0.01 mm that prep's answers may move."""
     cos_t, sin_t = np.cos(np.radians(threshold_deg)), np.sin(np.radians(threshold_deg))
-    previous: np.ndarray | None = None
+    previous: tuple[np.ndarray, np.ndarray] | None = None
+    buf = np.empty_like(nt)
+    sim = np.empty(nt.shape[1], np.float32)
+    w = np.empty(nt.shape[1], np.float32)
     for _ in range(iterations):
-        sim = np.abs(y.astype(np.float32) @ nt)
-        w = (sim < sin_t).astype(np.float32) - (sim > cos_t)
-        if previous is not None and np.array_equal(w, previous):
-            break
-        previous = w
-        _, vecs = np.linalg.eigh(_weighted_scatter(nt, w))  # ascending eigenvalues, as MATLAB's eig
+        np.abs(np.matmul(y.astype(np.float32), nt, out=sim), out=sim)
+        wall, flat = sim < sin_t, sim > cos_t  # weights +1 (wall-like), -1 (floor-like), else 0
+        if previous is not None and np.array_equal(wall, previous[0]) and np.array_equal(flat, previous[1]):
+            break  # the same assignment as the last iteration: a fixed point
+        previous = (wall, flat)
+        np.subtract(wall, flat, out=w, dtype=np.float32)
+        _, vecs = np.linalg.eigh(_weighted_scatter(nt, w, buf))  # ascending eigenvalues, as MATLAB's eig
         new_y = vecs[:, 0]
         s = np.sign(y @ new_y)
         y = new_y * (s if s != 0 else 1.0)

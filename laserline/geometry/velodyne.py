@@ -88,9 +88,11 @@ def recover_rings(points: np.ndarray) -> np.ndarray:
     # are taken at those steps only, not at every point.
     steps = np.flatnonzero((y[:-1] >= 0) & (y[1:] <= 0))
     drop = np.arctan2(y[steps + 1], x[steps + 1]) - np.arctan2(y[steps], x[steps])
-    starts = np.zeros(max(len(X) - 1, 0), np.int64)
+    if len(X) == 0:
+        return np.zeros(0, np.int64)
+    starts = np.zeros(len(X) - 1, np.int64)
     starts[steps[drop < -np.pi]] = 1
-    rings = np.zeros(len(starts) + 1, np.int64)  # (one label, 0, for no point at all)
+    rings = np.zeros(len(X), np.int64)
     np.cumsum(starts, out=rings[1:])
     return rings
 
@@ -130,7 +132,8 @@ def scan_from_points(
     o = np.asarray(origin_level, dtype=np.float64)
     dx, dy = P[:, 0] - o[0], P[:, 1] - o[1]
     r = np.hypot(dx, dy)
-    k = np.round((np.arctan2(dy, dx) - angle_min_rad) / angle_increment_rad).astype(np.int64)
+    # bin k holds [k - 1/2, k + 1/2) increments: floor(x + 1/2), not np.round (half to even)
+    k = np.floor((np.arctan2(dy, dx) - angle_min_rad) / angle_increment_rad + 0.5).astype(np.int64)
     full = count * angle_increment_rad >= 2 * np.pi - 1e-9
     if full:
         k %= count

@@ -115,7 +115,6 @@ class TestRecoverRings:
     def test_one_point_is_ring_zero(self):
         np.testing.assert_array_equal(recover_rings(np.array([[1.0, 2.0, 0.1]])), [0])
 
-    @pytest.mark.xfail(strict=True, reason="recover_rings of 0 points returns one label ([0]), not an empty array")
     def test_no_points_no_rings(self):
         assert recover_rings(np.zeros((0, 3))).shape == (0,)
 
@@ -217,9 +216,6 @@ class TestScanFromPoints:
         with pytest.raises(ValueError, match="rule must be"):
             scan_from_points(np.zeros((1, 3)) + 1, np.zeros(3), -np.pi, 0.1, 10, rule)
 
-    @pytest.mark.xfail(strict=True, reason=(
-        "scan_from_points bins by np.round (half to even), so a bearing exactly half way between "
-        "bins k and k+1 goes to the even one, not to k+1 as the documented [.. (k - 1/2) inc, (k + 1/2) inc) says"))
     def test_half_way_bearing_goes_to_the_upper_bin(self):
         # bearing pi/4 = exactly 0.5 increments of pi/2 past 0 (exact in binary)
         s = scan_from_points(np.array([[1.0, 1.0, 0.0]]), np.zeros(3), 0.0, np.pi / 2, 4)
