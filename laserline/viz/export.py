@@ -148,6 +148,7 @@ def export_records(records: str | os.PathLike, samples: list[int], out: str | os
     (model.predict.predict_depth at the ground truth's resolution). Nothing is left behind in a
     new ``out`` if it fails; LaserlineError names a bad index or a failed write."""
     from .._o3d import import_open3d
+    from ..errors import OutputDirectoryError
     from ..outputs import make_output_dir, removed_if_failed
     from ..records import RecordSet
     from ..records.schema import scan_from_columns
@@ -161,6 +162,9 @@ def export_records(records: str | os.PathLike, samples: list[int], out: str | os
         raise LaserlineError(f"--stride {stride}: give a whole number >= 1")
     predictor = _Predictor(checkpoint, rs, device, refine) if checkpoint is not None else None
     out = Path(out)
+    rec = Path(records).resolve()
+    if out.resolve() == rec or rec in out.resolve().parents or (out / "manifest.json").exists():
+        raise OutputDirectoryError(f"--out {out}: is (or is inside) a record set; give the export its own folder")
     created = make_output_dir(out)
     done: list[ExportedSample] = []
     with removed_if_failed(out, created):

@@ -89,3 +89,10 @@ def test_bad_sample_is_one_line_and_leaves_nothing(tiny_records, tmp_path):
     r = CliRunner().invoke(main, ["export", "--records", str(tiny_records), "--samples", "2,99", "--out", str(tmp_path / "e")])
     assert r.exit_code == 2 and "--samples: 99 outside 0..3" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "e").exists()
+
+
+def test_export_into_the_record_set_is_refused(tiny_records):
+    before = sorted(p.name for p in tiny_records.iterdir())
+    r = CliRunner().invoke(main, ["export", "--records", str(tiny_records), "--samples", "0", "--out", str(tiny_records)])
+    assert r.exit_code == 2 and "is (or is inside) a record set" in r.output
+    assert sorted(p.name for p in tiny_records.iterdir()) == before
