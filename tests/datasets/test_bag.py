@@ -389,3 +389,23 @@ def test_duplicate_stamps_and_a_sparse_map_frame(bags, tmp_path):
     assert [s["reason"] for s in skipped] == ["no_partner"] and "same header.stamp" in skipped[0]["problem"]
     assert manifest["samples"] == manifest["frames_requested"] - 1
     assert manifest["source"]["frames"]["dup.bag"]["fixed_frame"] == "odom"
+
+
+def test_compressed_colour_and_32fc1_depth_read_as_the_raw_ones(tmp_path):
+    """A bag with a PNG CompressedImage topic beside the raw one and 32FC1 depth (metres, NaN
+    invalid): the compressed topic's frames equal the raw topic's, the depth the truth's."""
+    paths = synth_bag(tmp_path / "b", ("mcap",), seconds=0.3, seed=4, size=(96, 72), compressed=True,
+                      compressed_format="png", depth_encoding="32FC1")
+    raw = BagOptions(TOPICS, floor_frame="base_link")
+    comp = BagOptions(dataclasses.replace(TOPICS, image="/camera/color/image_raw/compressed"), floor_frame="base_link")
+    a, b = (BagFrameSource([index_bag(paths["mcap"], o)]) for o in (raw, comp))
+    assert len(a) == len(b) > 3
+    with h5py.File(paths["ground_truth"], "r") as f:
+        stamps, depth = f["image_stamp_ns"][()], f["depth_m"][()]
+    for i in (0, len(a) - 1):
+        fa, fb = a.frame(i), b.frame(i)
+        np.testing.assert_array_equal(fa.rgb, fb.rgb)
+        np.testing.assert_array_equal(fa.laser_points, fb.laser_points)
+        true = depth[int(np.flatnonzero(stamps == int(fa.frame_id.rsplit("/", 1)[1]))[0])]
+        both = (true > 0) & (fa.depth_m > 0)
+        assert both.mean() > 0.5 and np.median(np.abs(fa.depth_m[both] - true[both])) < 0.006
