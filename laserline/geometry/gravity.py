@@ -62,13 +62,20 @@ def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, itera
     laser plane, so the reference by up to 7e-3 mm (benchmarks/prep_nyu.py): too near the
     0.01 mm that prep's answers may move."""
     cos_t, sin_t = np.cos(np.radians(threshold_deg)), np.sin(np.radians(threshold_deg))
+    # The same tests in float32 (sim is float32): sim < sin_t <=> sim < the least float32 >= sin_t,
+    # sim > cos_t <=> sim > the greatest float32 <= cos_t (no cast of sim to float64).
+    sin32, cos32 = np.float32(sin_t), np.float32(cos_t)
+    if sin32 < sin_t:
+        sin32 = np.nextafter(sin32, np.float32(np.inf))
+    if cos32 > cos_t:
+        cos32 = np.nextafter(cos32, np.float32(-np.inf))
     previous: tuple[np.ndarray, np.ndarray] | None = None
     buf = np.empty_like(nt)
     sim = np.empty(nt.shape[1], np.float32)
     w = np.empty(nt.shape[1], np.float32)
     for _ in range(iterations):
         np.abs(np.matmul(y.astype(np.float32), nt, out=sim), out=sim)
-        wall, flat = sim < sin_t, sim > cos_t  # weights +1 (wall-like), -1 (floor-like), else 0
+        wall, flat = sim < sin32, sim > cos32  # weights +1 (wall-like), -1 (floor-like), else 0
         if previous is not None and np.array_equal(wall, previous[0]) and np.array_equal(flat, previous[1]):
             break  # the same assignment as the last iteration: a fixed point
         previous = (wall, flat)

@@ -279,6 +279,8 @@ def test_inspect_bag_lists_topics_and_chain(bags):
     assert p.returncode == 0, p.stderr
     assert "ROS2 MCAP" in p.stdout and "/scan" in p.stdout and "sensor_msgs/msg/LaserScan" in p.stdout
     assert "laser -> base_link -> camera_link -> camera_color_optical_frame" in p.stdout
+    listed = _run("prep-bag", str(bags["ros1"]), "--list")
+    assert listed.returncode == 0 and "ROS1 bag" in listed.stdout and "/imu/data" in listed.stdout
 
 
 def test_prep_bag_cli_resumes_and_predict_bag(bags, tmp_path):
