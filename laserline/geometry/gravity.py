@@ -60,7 +60,9 @@ def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, itera
     products over every normal: a float64 update of the matrix by only the normals that changed
     side was 3x faster but moved gravity by up to 9e-6 deg, and through the camera height the
     laser plane, so the reference by up to 7e-3 mm (benchmarks/prep_nyu.py): too near the
-    0.01 mm that prep's answers may move."""
+    0.01 mm that prep's answers may move. (Exact float64 sums from per-normal products, carried
+    across the stages and restarts, moved gravity by ~4e-4 deg and the reference by 0.055 mm on
+    4 synthetic frames, a few normals changing side near a threshold, and were no faster.)"""
     cos_t, sin_t = np.cos(np.radians(threshold_deg)), np.sin(np.radians(threshold_deg))
     # The same tests in float32 (sim is float32): sim < sin_t <=> sim < the least float32 >= sin_t,
     # sim > cos_t <=> sim > the greatest float32 <= cos_t (no cast of sim to float64).

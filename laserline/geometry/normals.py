@@ -75,53 +75,55 @@ def _solve(sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: f
     """Unit normals into out (h, W, 3) from one block of rows of the window sums."""
     k, s_u, s_v, s_uu, s_vv, s_uv, s_z, t0, t1 = sums
     f64 = np.float64
-    a11 = np.multiply(k, s_vv, dtype=f64)
-    a11 -= np.square(s_v, dtype=f64)
-    a22 = np.multiply(k, s_uu, dtype=f64)
-    a22 -= np.square(s_u, dtype=f64)
-    a12 = np.multiply(s_u, s_v, dtype=f64)
-    a12 -= np.multiply(k, s_uv, dtype=f64)
-    det = a11 * a22
-    det -= a12 * a12  # k det(normal matrix): exactly 0 where no plane can be fitted (k = 0 included)
+    mul = np.multiply
     kf = k.astype(f64)
+    tmp = np.empty_like(kf)  # scratch for the products (same operations, fewer allocations)
+    a11 = mul(kf, s_vv)
+    a11 -= np.square(s_v, out=tmp, dtype=f64)
+    a22 = mul(kf, s_uu)
+    a22 -= np.square(s_u, out=tmp, dtype=f64)
+    a12 = mul(s_u, s_v, dtype=f64)
+    a12 -= mul(kf, s_uv, out=tmp)
+    det = a11 * a22
+    det -= mul(a12, a12, out=tmp)  # k det(normal matrix): exactly 0 where no plane can be fitted (k = 0 included)
     su = kf * du  # S[u - cx] = S[du] + k (x0 - cx)
     su += s_u
     sv = kf * dv
     sv += s_v
     t0 = t0 * kf
-    t0 -= su * s_z
+    t0 -= mul(su, s_z, out=tmp)
     t1 = t1 * kf
-    t1 -= sv * s_z
+    t1 -= mul(sv, s_z, out=tmp)
     g0 = a11 * t0
-    g0 += a12 * t1
-    g1 = a12 * t0
-    g1 += a22 * t1
-    nz = det * s_z
-    nz -= g0 * su
-    nz -= g1 * sv
+    g0 += mul(a12, t1, out=tmp)
+    g1 = mul(a12, t0, out=a12)
+    g1 += mul(a22, t1, out=tmp)
+    nz = mul(det, s_z, out=a11)
+    nz -= mul(g0, su, out=tmp)
+    nz -= mul(g1, sv, out=tmp)
     g0 *= kf
     g1 *= kf
     # n . p for the unmasked point p = depth (ray): Gupta's Xf, which fixes the orientation.
-    facing = g0 * du
-    facing += g1 * dv
+    facing = mul(g0, du, out=t0)
+    facing += mul(g1, dv, out=tmp)
     facing += nz
     facing *= depth
     nx, ny = g0, g1
     nx *= fx
     ny *= fy
-    norm = nx * nx
-    norm += ny * ny
-    norm += nz * nz
+    norm = mul(nx, nx, out=a22)
+    norm += mul(ny, ny, out=tmp)
+    norm += mul(nz, nz, out=tmp)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.divide(1.0, np.sqrt(norm, out=norm), out=norm)
     # MATLAB: first z >= 0, then n . p >= 0 with sign 0 or NaN counted as +1; together: the sign
     # of n . p where it has one, else that of n_z (0 counted as +1).
     flip = (facing < 0) | (~(facing > 0) & (nz < 0))
     np.negative(scale, out=scale, where=flip)
-    scale[det <= 0] = np.nan
-    np.multiply(nx, scale, out=out[..., 0])
-    np.multiply(ny, scale, out=out[..., 1])
-    np.multiply(nz, scale, out=out[..., 2])
+    np.copyto(scale, np.nan, where=det <= 0)
+    mul(nx, scale, out=out[..., 0])
+    mul(ny, scale, out=out[..., 1])
+    mul(nz, scale, out=out[..., 2])
 
 
 def gupta_normals(

@@ -142,10 +142,14 @@ def plane_crossings(
     ok = np.asarray(valid, bool) & finite[..., 0]
     ok &= finite[..., 1]
     ok &= finite[..., 2]
-    s = np.where(ok, P[..., 2] - plane_z_m, np.nan)
-    # A 2x2 cell straddles the plane when one of its valid corners lies below (s < 0) and one
-    # on or above it (s >= 0); NaN (invalid) is neither. Byte-wide ORs over the corners.
-    below, above = s < 0, s >= 0
+    dz = P[..., 2] - plane_z_m  # height over the plane; counted only where ok
+    # A 2x2 cell straddles the plane when one of its valid corners lies below (dz < 0) and one
+    # on or above it (dz >= 0). Byte-wide ORs over the corners.
+    with np.errstate(invalid="ignore"):  # (NaN where not ok)
+        below = dz < 0
+        above = dz >= 0
+    below &= ok
+    above &= ok
     below_v = below[:-1] | below[1:]
     above_v = above[:-1] | above[1:]
     straddle = below_v[:, :-1] | below_v[:, 1:]
@@ -158,15 +162,19 @@ def plane_crossings(
     c = (vs + 1, us)
     d = (vs + 1, us + 1)
     tris = [(a, b, c), (b, d, c)]
+
+    def s(i: tuple) -> np.ndarray:  # dz at pixels i, NaN where not ok
+        return np.where(ok[i], dz[i], np.nan)
+
     out = []
     cos_max = np.cos(np.radians(max_grazing_deg))
     for i0, i1, i2 in tris:
         p = np.stack([P[i0], P[i1], P[i2]], axis=1)  # (T, 3, 3)
-        z = np.stack([s[i0], s[i1], s[i2]], axis=1)  # (T, 3)
+        z = np.stack([s(i0), s(i1), s(i2)], axis=1)  # (T, 3), NaN at invalid pixels
         good = np.isfinite(z).all(axis=1)
-        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        centroid = p.mean(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):  # (unusable corners: inf or NaN)
+            n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+            centroid = p.mean(axis=1)
             cosang = np.abs(np.sum(n * centroid, axis=1)) / (
                 np.linalg.norm(n, axis=1) * np.linalg.norm(centroid, axis=1)
             )

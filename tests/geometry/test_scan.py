@@ -68,6 +68,43 @@ class TestSimulateFromDepth:
         x = segs[..., 0]
         assert np.all((np.abs(x - 2.0) < 1e-9) | (np.abs(x - 4.0) < 1e-9))
 
+    def test_segments_are_those_of_every_triangle_cut_with_holes_and_non_finite_points(self):
+        # a bumpy 14 x 17 surface, some pixels invalid, some points NaN or infinite: the segments
+        # are exactly those of a triangle-by-triangle cut (all three corners usable, not grazing,
+        # one corner on its own side of z = 0), triangle type by type, cells in row order
+        rng = np.random.default_rng(3)
+        H, W = 14, 17
+        v, u = np.mgrid[0:H, 0:W].astype(float)
+        P = np.stack([3.0 + 0.3 * rng.standard_normal((H, W)), u * 0.1 - 0.8, v * 0.02 - 0.14 + 0.08 * rng.standard_normal((H, W))], -1)
+        valid = rng.random((H, W)) > 0.15
+        P[rng.random((H, W)) < 0.05] = np.nan
+        P[2, 3, 1] = np.inf
+        P[9, 4, 2] = -np.inf
+        P[6, 6, 2] = 0.0  # a corner exactly on the plane counts as above it
+        ok = valid & np.isfinite(P).all(-1)
+        want = []
+        for tri in (((0, 0), (0, 1), (1, 0)), ((0, 1), (1, 1), (1, 0))):
+            for r in range(H - 1):
+                for c in range(W - 1):
+                    idx = [(r + dr, c + dc) for dr, dc in tri]
+                    if not all(ok[i] for i in idx):
+                        continue
+                    p = np.array([P[i] for i in idx])
+                    n = np.cross(p[1] - p[0], p[2] - p[0])
+                    m = p.mean(0)
+                    if not abs(n @ m) / (np.linalg.norm(n) * np.linalg.norm(m)) > np.cos(np.radians(85.0)):
+                        continue
+                    neg = p[:, 2] < 0
+                    if neg.all() or not neg.any():
+                        continue
+                    lone = int(np.flatnonzero(neg)[0] if neg.sum() == 1 else np.flatnonzero(~neg)[0])
+                    ends = [p[lone, :2] + p[lone, 2] / (p[lone, 2] - p[o, 2]) * (p[o, :2] - p[lone, :2])
+                            for o in ((lone + 1) % 3, (lone + 2) % 3)]
+                    want.append(ends)
+        got = plane_crossings(P, valid, 0.0)
+        assert len(want) > 20
+        np.testing.assert_allclose(got, np.array(want), rtol=0, atol=1e-12)
+
 
 class TestScanFromSegments:
     def test_nearest_segment_wins(self):
