@@ -107,6 +107,7 @@ from ..errors import LaserlineError, OutputDirectoryError
 from ..geometry.camera import PinholeCamera
 from ..geometry.registration import undistorted_rays
 from ..geometry.scan import SENSOR_PRESETS, beam_angles
+from ..geometry.transforms import invert
 from ..outputs import make_output_dir, removed_if_failed
 from .raycast import MeshScene
 from .synthetic_rooms import RoomView, build_meshes, make_room, render_view
@@ -167,15 +168,6 @@ def _T(R: np.ndarray, t) -> np.ndarray:
 
 def _rz(a: float) -> np.ndarray:
     return Rotation.from_euler("z", a).as_matrix()
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    out = np.zeros_like(T)
-    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
 
 
 @dataclass(frozen=True)
@@ -672,11 +664,11 @@ def _write(staging: Path, formats, seconds, seed, W, H, compressed, compressed_f
                              (FRAMES["camera"], FRAMES["depth"], static["depth"])]
                     bags.write(topic, log, lambda m: m.tf(topic, edges, stamp))
                 elif topic == "/tf":
-                    T_ob = _inv(T_world_odom) @ path.T_world_base(rel(stamp))[0]
+                    T_ob = invert(T_world_odom) @ path.T_world_base(rel(stamp))[0]
                     bags.write(topic, log, lambda m: m.tf(topic, [(FRAMES["odom"], FRAMES["base"], T_ob)], stamp))
                 elif topic == "/odom":
                     t = rel(stamp)
-                    T_ob = _inv(T_world_odom) @ path.T_world_base(t)[0]
+                    T_ob = invert(T_world_odom) @ path.T_world_base(t)[0]
                     v, w = float(path.speed(t)), float(path.yaw_rate(t))
                     bags.write(topic, log, lambda m: m.odometry(topic, stamp, T_ob, v, w))
                 elif topic == "/imu/data":

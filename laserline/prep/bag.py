@@ -26,17 +26,20 @@ from ..errors import FrameError, LaserlineError
 from ..geometry.camera import Size
 from ..geometry.gravity import R_level_cam_from_gravity, T_level_sensor, angle_between_deg
 from ..geometry.reference import ReferenceSpec
-from ..geometry.scan import LaserScan, NoReturnsError, full_circle_bearings, scan_from_segments
+from ..geometry.scan import LaserScan, full_circle_bearings, scan_from_segments
 from ..geometry.velodyne import scan_from_points
 from ..quality import Flag, FloorRule, SkipReason
 from ..records.schema import LaserPart, Sample
-from .job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
+from .job import PrepSummary, Timings, check_shard_memory, plan_shards, real_laser_maps, run_prep
 from .nyu_sample import frame_geometry
 
 __all__ = ["BagPrepOptions", "BagSampleMaker", "scan_from_beams", "bag_source", "check_bag_names", "prep_bag",
            "BAG_MAX_DEPTH_M"]
 
 BAG_MAX_DEPTH_M = 10.0
+# each gravity prior's column (records.schema) and the column of its angle to the stored gravity
+PRIOR_ANGLE_COLUMNS = {GRAVITY_COLUMNS["frame"]: "gravity_tf_angle_deg", GRAVITY_COLUMNS["imu"]: "gravity_imu_angle_deg",
+                       "gravity_depth_cam": "gravity_depth_angle_deg"}
 
 
 def scan_from_beams(points_level: np.ndarray, origin_level: np.ndarray, angle_min_rad: float, angle_increment_rad: float,
@@ -126,11 +129,11 @@ class BagSampleMaker:
             raise FrameError(fid, SkipReason.NO_TRANSFORM, "the camera's height above the floor is unknown")
         if self.with_depth:
             extras["gravity_depth_cam"] = np.asarray(depth_gravity, np.float32)
-        for col in (*GRAVITY_COLUMNS.values(), "gravity_depth_cam"):
+        for col, angle_col in PRIOR_ANGLE_COLUMNS.items():
             if col in extras:
                 prior = np.asarray(extras[col], np.float64)
                 angle = angle_between_deg(prior, gravity) if np.isfinite(prior).all() else math.nan
-                extras[col.replace("_cam", "_angle_deg")] = np.float32(angle)
+                extras[angle_col] = np.float32(angle)
                 if angle > self.disagree_deg and Flag.GRAVITY_PRIORS_DISAGREE not in flags:
                     flags.append(Flag.GRAVITY_PRIORS_DISAGREE)
         g32 = gravity.astype(np.float32)
@@ -142,10 +145,7 @@ class BagSampleMaker:
             a0, inc, count = full_circle_bearings(self.resolution_deg)
             scan = scan_from_beams(pts, origin, a0, inc, count, height + float(origin[2]), self.max_jump)
         with timings.stage("render"):
-            try:
-                maps = self.spec.make(scan, frame.camera.as_float32(), R, self.sizes)
-            except NoReturnsError as exc:
-                raise FrameError(fid, SkipReason.NO_SCAN_RETURNS, str(exc)) from exc
+            maps = real_laser_maps(self.spec, fid, scan, frame.camera, R, self.sizes)
         cap = np.float32(self.spec.max_depth_m)
         quality.update({"gravity_rule": rule, "floor_rule": str(floor_rule), "flags": [str(f) for f in flags],
                         "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())})

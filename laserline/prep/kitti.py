@@ -25,12 +25,12 @@ from ..errors import FrameError, InputFileError, LaserlineError
 from ..geometry.camera import Size
 from ..geometry.gravity import R_level_cam_from_gravity, T_level_sensor
 from ..geometry.reference import ReferenceSpec
-from ..geometry.scan import NoReturnsError, full_circle_bearings
+from ..geometry.scan import full_circle_bearings
 from ..geometry.velodyne import (COLLAPSE_RULES, band_mask, project_to_depth, recover_rings, ring_nearest_polar,
                                   scan_from_points, scan_from_ring)
 from ..quality import FloorRule, SkipReason
 from ..records.schema import LaserPart, Sample
-from .job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
+from .job import PrepSummary, Timings, check_shard_memory, plan_shards, real_laser_maps, run_prep
 
 __all__ = ["KittiPrepOptions", "KittiSampleMaker", "prep_kitti", "kitti_frames", "kitti_sample", "right_camera_lines",
            "KITTI_MAX_DEPTH_M"]
@@ -178,10 +178,7 @@ class KittiSampleMaker:
             laser_pixels = project_to_depth(pts[chosen], cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3],
                                             cam.width, cam.height) > 0
         with timings.stage("render"):
-            try:
-                maps = self.spec.make(scan, frame.camera.as_float32(), R, self.sizes)
-            except NoReturnsError as exc:
-                raise FrameError(fid, SkipReason.NO_SCAN_RETURNS, str(exc)) from exc
+            maps = real_laser_maps(self.spec, fid, scan, frame.camera, R, self.sizes)
         cap = np.float32(self.spec.max_depth_m)
         quality = {"collapse": self.collapse, "ring": int(ring), "band_points": int(band.sum()),
                    "gravity_rule": frame.gravity_prior_rule, "floor_rule": str(FloorRule.VELODYNE_MOUNT),

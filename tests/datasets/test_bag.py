@@ -254,6 +254,14 @@ def test_truncated_bag(bags, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+def _prep_and_skipped(bag, out) -> tuple[dict, list[dict]]:
+    """prep-bag through the CLI (it must succeed): the manifest and the frames it lists as skipped."""
+    p = _run("prep-bag", str(bag), *TOPIC_ARGS, "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    return manifest, [s for e in manifest["shards"] for s in e["skipped"]]
+
+
 def test_unmatched_frames_are_listed(bags, tmp_path):
     """Scans dropped for part of the bag: those images are listed as skipped, not silently lost."""
     stamps = []
@@ -265,11 +273,7 @@ def test_unmatched_frames_are_listed(bags, tmp_path):
                 return None
         return m, log
 
-    bag = _edited(bags, tmp_path, "gap", edit)
-    p = _run("prep-bag", str(bag), *TOPIC_ARGS, "--out", str(tmp_path / "r"))
-    assert p.returncode == 0, p.stderr
-    manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
-    skipped = [s for e in manifest["shards"] for s in e["skipped"]]
+    manifest, skipped = _prep_and_skipped(_edited(bags, tmp_path, "gap", edit), tmp_path / "r")
     assert skipped and all(s["reason"] == "no_partner" and "no scan on /scan" in s["problem"] for s in skipped)
     assert manifest["samples"] + len(skipped) == manifest["frames_requested"]
 
@@ -383,11 +387,7 @@ def test_duplicate_stamps_and_a_sparse_map_frame(bags, tmp_path):
             m = dataclasses.replace(m, transforms=[*m.transforms, to_map, again])
         return m, log
 
-    bag = _edited(bags, tmp_path, "dup", edit)
-    p = _run("prep-bag", str(bag), *TOPIC_ARGS, "--out", str(tmp_path / "r"))
-    assert p.returncode == 0, p.stderr
-    manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
-    skipped = [s for e in manifest["shards"] for s in e["skipped"]]
+    manifest, skipped = _prep_and_skipped(_edited(bags, tmp_path, "dup", edit), tmp_path / "r")
     assert [s["reason"] for s in skipped] == ["no_partner"] and "same header.stamp" in skipped[0]["problem"]
     assert manifest["samples"] == manifest["frames_requested"] - 1
     assert manifest["source"]["frames"]["dup.bag"]["fixed_frame"] == "odom"
