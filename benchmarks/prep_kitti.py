@@ -24,7 +24,7 @@ from _compare import bytes_per_sample, compare_answers, interleaved, median_stag
 from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import synth_kitti
 from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
-from laserline.records.writer import write_shard
+from laserline.prep import job  # job.write_shard: the writer prep uses, which before_issue11 swaps
 
 
 def io_only(raw: Path, frames: list, out: Path) -> float:
@@ -37,7 +37,7 @@ def io_only(raw: Path, frames: list, out: Path) -> float:
         rgb = np.stack([drive.image(f) for f in fs])
         velo = [drive.velo(f) for f in fs]
         z = np.zeros((len(fs),) + rgb.shape[1:3], np.float32)
-        write_shard(out / f"io-{k}.h5", {"rgb": rgb, "depth": z, "raw_depth": z, "reference": z + len(velo)})
+        job.write_shard(out / f"io-{k}.h5", {"rgb": rgb, "depth": z, "raw_depth": z, "reference": z + len(velo)})
     return time.perf_counter() - t0
 
 

@@ -26,7 +26,7 @@ from _compare import bytes_per_sample, compare_answers, interleaved, median_stag
 from laserline.datasets.nyu import NyuLabeled
 from laserline.datasets.synthetic import synth_nyu
 from laserline.prep.nyu import NyuPrepOptions, prep_nyu
-from laserline.records.writer import write_shard
+from laserline.prep import job  # job.write_shard: the writer prep uses, which before_issue11 swaps
 
 
 def io_only(mat: Path, out: Path, shard_size: int) -> float:
@@ -36,7 +36,7 @@ def io_only(mat: Path, out: Path, shard_size: int) -> float:
     t0 = time.perf_counter()
     for k, start in enumerate(range(0, len(reader), shard_size)):
         frames = [reader.frame(i) for i in range(start, min(len(reader), start + shard_size))]
-        write_shard(out / f"shard-{k:05d}.h5", {
+        job.write_shard(out / f"shard-{k:05d}.h5", {
             "rgb": np.stack([f.rgb for f in frames]),
             "depth": np.stack([f.depth_m for f in frames]),
             "raw_depth": np.stack([f.raw_depth_m for f in frames]),

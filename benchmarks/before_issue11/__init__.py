@@ -15,6 +15,18 @@ from typing import Iterator
 from . import floor, gravity, normals, reference, scan, velodyne, writer
 
 
+class _PointsBefore:
+    """geometry.gravity.LevelPoints as it was: every pixel back-projected, as an (H, W, 3)
+    array, or the valid ones as an (N, 3) array."""
+
+    @staticmethod
+    def from_depth(depth_m, pixels, camera, R_level_cam):
+        import numpy as np
+
+        points = gravity.back_project_level(depth_m, camera, R_level_cam)
+        return points if pixels is None else np.compress(np.asarray(pixels).ravel(), points.reshape(-1, 3), axis=0)
+
+
 @contextmanager
 def patched() -> Iterator[None]:
     import laserline.datasets.kitti as dk
@@ -23,15 +35,16 @@ def patched() -> Iterator[None]:
     import laserline.geometry.scan as s
     import laserline.prep.kitti as k
     import laserline.prep.nyu_sample as ns
-    import laserline.records.writer as w
+    import laserline.prep.job as j
 
     swaps = [
         (ns, "gupta_normals", normals.gupta_normals),
         (ns, "estimate_gravity", gravity.estimate_gravity),
-        (ns, "back_project_level", gravity.back_project_level),
+        (ns, "LevelPoints", _PointsBefore),
         (ns, "estimate_floor", floor.estimate_floor),
         (ns, "refine_up_with_floor", floor.refine_up_with_floor),
         (g, "back_project_level", gravity.back_project_level),
+        (g, "LevelPoints", _PointsBefore),  # as reference.simulate_lasers imports it
         (r, "_render_off_axis", reference._render_off_axis),
         (r, "_level_rays_xy", reference._level_rays_xy),
         (s, "scan_from_segments", scan.scan_from_segments),
@@ -41,7 +54,7 @@ def patched() -> Iterator[None]:
         (k, "recover_rings", velodyne.recover_rings),
         (k, "ring_nearest_polar", velodyne.ring_nearest_polar),
         (k, "scan_from_ring", velodyne.scan_from_ring),
-        (w, "_hdf5_image", writer._hdf5_image),
+        (j, "write_shard", writer.write_shard),  # deflate, built in a BytesIO, through the page cache
     ]
     swaps = [(mod, name, new) for mod, name, new in swaps if hasattr(mod, name)]  # a name since moved: not swapped
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in swaps]

@@ -9,9 +9,23 @@ import os
 import h5py
 import numpy as np
 
-from laserline.records.manifest import write_bytes_atomic
 
 __all__ = ["write_shard"]
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """records.manifest.write_bytes_atomic before issue 11: through the page cache, synced."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def write_shard(

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from ..quality import Flag, FloorRule
+from .gravity import LevelPoints
 
 __all__ = ["FloorEstimate", "estimate_floor", "GUPTA_FALLBACK_HEIGHT_M"]
 
@@ -44,7 +45,7 @@ def _fit_plane_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 def estimate_floor(
-    points_level: np.ndarray,
+    points_level: np.ndarray | LevelPoints,
     normals_up: np.ndarray,
     camera_height_m: float | None = None,
     horizontal_deg: float = 15.0,
@@ -57,7 +58,8 @@ def estimate_floor(
 ) -> FloorEstimate:
     """Find the floor from points and normals in the level frame.
 
-    points_level: (N, 3) level-frame points of valid pixels (camera at 0, +z up).
+    points_level: (N, 3) level-frame points of valid pixels (camera at 0, +z up), or their
+    LevelPoints (only the heights of all, and the points of the chosen peak, are computed).
     normals_up: (N,) level-frame z component of each point's unit normal (NaN = none).
     camera_height_m: if given, it is used as is (rule "given", confidence 1).
 
@@ -77,21 +79,16 @@ def estimate_floor(
         if not np.isfinite(camera_height_m) or camera_height_m <= 0:
             raise ValueError(f"camera_height_m must be positive, got {camera_height_m}")
         return FloorEstimate(float(camera_height_m), FloorRule.GIVEN, 1.0, 0)
-    P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
-    nz = np.asarray(normals_up, dtype=np.float64).reshape(-1)
-    if len(P) != len(nz):
-        raise ValueError(f"points_level ({len(P)}) and normals_up ({len(nz)}) must have the same length")
-    if not np.isfinite(P).all():  # (the rows' test and the copy only where some are not)
-        finite = np.isfinite(P).all(axis=1)
-        P, nz = np.compress(finite, P, axis=0), nz[finite]
-    h = np.ascontiguousarray(P[:, 2])
+    cloud, nz = _level_points(points_level, normals_up)
+    h = cloud.heights_m
     if len(h) == 0:
         return FloorEstimate(GUPTA_FALLBACK_HEIGHT_M, FloorRule.GUPTA_DEFAULT, 0.0, 0, (Flag.NO_FLOOR_DEPTH,))
 
     with np.errstate(invalid="ignore"):
         horizontal = np.abs(nz) > np.cos(np.radians(horizontal_deg))  # NaN (no normal): False
     in_range = horizontal & (h < -min_drop_m) & (h > -max_drop_m)
-    cand, cand_pts = h[in_range], np.compress(in_range, P, axis=0)  # = P[in_range], faster
+    cand_idx = np.flatnonzero(in_range)
+    cand = h[cand_idx]
     edges = np.arange(-max_drop_m, -min_drop_m + bin_m / 2, bin_m)
     counts, _ = np.histogram(cand, bins=edges)
     smooth = uniform_filter1d(counts.astype(float) * 3, size=3, mode="constant")  # 3-bin sums
@@ -113,7 +110,7 @@ def estimate_floor(
             k = weak[0]
             flags = (Flag.WEAK_FLOOR,)
         centre = 0.5 * (edges[k] + edges[k + 1])
-        near = np.compress(np.abs(cand - centre) <= 3 * bin_m, cand_pts, axis=0)  # = cand_pts[...], faster
+        near = cloud.points(cand_idx[np.abs(cand - centre) <= 3 * bin_m])
         height = None
         if len(near) >= 10:  # a plane fit absorbs a small gravity error; keep it only if level
             dist, normal = _fit_plane_distance(near)
@@ -134,6 +131,25 @@ def estimate_floor(
     return _gupta_fallback(lowest(), (Flag.NO_FLOOR_PLANE,))
 
 
+def _level_points(points_level: np.ndarray | LevelPoints, normals_up: np.ndarray) -> tuple[LevelPoints, np.ndarray]:
+    """(LevelPoints of the finite points, float64 (N,) normals_up of the same points)."""
+    nz = np.asarray(normals_up, dtype=np.float64).reshape(-1)
+    if isinstance(points_level, LevelPoints):
+        cloud = points_level
+        if len(cloud) == len(nz) and not np.isfinite(cloud.heights_m).all():  # (a finite height: a finite point)
+            finite = np.isfinite(cloud.heights_m)
+            cloud, nz = cloud.subset(finite), nz[finite]
+    else:
+        P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
+        if len(P) == len(nz) and not np.isfinite(P).all():  # (the rows' test and the copy only where some are not)
+            finite = np.isfinite(P).all(axis=1)
+            P, nz = np.compress(finite, P, axis=0), nz[finite]
+        cloud = LevelPoints.from_points(P)
+    if len(cloud) != len(nz):
+        raise ValueError(f"points_level ({len(cloud)}) and normals_up ({len(nz)}) must have the same length")
+    return cloud, nz
+
+
 def _gupta_fallback(lowest_m: float, flags: tuple[str, ...]) -> FloorEstimate:
     """Gupta's rule: the lowest point (2nd percentile) if at least 0.90 m down, else 1.30 m."""
     if lowest_m >= GUPTA_MIN_DROP_M:
@@ -142,7 +158,7 @@ def _gupta_fallback(lowest_m: float, flags: tuple[str, ...]) -> FloorEstimate:
 
 
 def refine_up_with_floor(
-    points_level: np.ndarray,
+    points_level: np.ndarray | LevelPoints,
     normals_up: np.ndarray,
     camera_height_m: float,
     band_m: float = 0.03,
@@ -159,16 +175,17 @@ def refine_up_with_floor(
     of vertical; the fit is kept only if it tilts the vertical by less than ``max_change_deg``
     (an agreement check) and rests on at least ``min_points`` points.
 
-    points_level: (N, 3) valid points; normals_up: (N,) their normals' level z component.
+    points_level: (N, 3) valid points or their LevelPoints; normals_up: (N,) their normals'
+    level z component.
     """
-    P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
+    cloud, nz = _level_points(points_level, normals_up)
     with np.errstate(invalid="ignore"):
-        flat = np.abs(np.asarray(normals_up, dtype=np.float64)) > np.cos(np.radians(horizontal_deg))
-    sel = flat & (np.abs(P[:, 2] + camera_height_m) < band_m)
+        flat = np.abs(nz) > np.cos(np.radians(horizontal_deg))
+    sel = flat & (np.abs(cloud.heights_m + camera_height_m) < band_m)
     count = int(np.count_nonzero(sel))
     if count < min_points:
         return None
-    dist, normal = _fit_plane_distance(np.compress(sel, P, axis=0))
+    dist, normal = _fit_plane_distance(cloud.points(sel))
     if normal[2] < 0:
         normal = -normal
     if np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))) > max_change_deg:

@@ -21,6 +21,7 @@ __all__ = [
     "R_level_cam_from_gravity",
     "angle_between_deg",
     "back_project_level",
+    "LevelPoints",
     "up_along_rays",
     "T_level_sensor",
     "gravity_from_roll_pitch",
@@ -34,7 +35,12 @@ GUPTA_ITERATIONS = (5, 5)
 def _valid_normals(normals: np.ndarray) -> np.ndarray:
     """(3, N) contiguous float32 rows x, y, z of the finite normals (fast dot products per axis;
     float32 sums over 3e5 unit vectors are good to ~1e-6, far below a hundredth of a degree)."""
-    nt = np.asarray(normals).reshape(-1, 3).T.astype(np.float32, order="C")  # one pass: cast, transpose
+    normals = np.asarray(normals)
+    planes = normals.transpose(2, 0, 1) if normals.ndim == 3 else None
+    if planes is not None and planes.flags.c_contiguous:  # gupta_normals' planes: a cast, no transpose
+        nt = planes.reshape(3, -1).astype(np.float32)
+    else:
+        nt = normals.reshape(-1, 3).T.astype(np.float32, order="C")  # one pass: cast, transpose
     keep = np.isfinite(nt[0])
     return nt if keep.all() else np.compress(keep, nt, axis=1)
 
@@ -147,9 +153,15 @@ class GravityEstimate:
     gupta_gravity_cam: np.ndarray | None = None
 
 
+def _abs_cos(nn: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(N,) float64 |g . n| of unit g (3,) float64 and normals nn (3, N) float32 (einsum casts in
+    blocks: 3x faster than ``g @ nn``, which first copies every normal to float64)."""
+    return np.abs(np.einsum("i,ij->j", g, nn, dtype=np.float64))
+
+
 def _support(nn: np.ndarray, g: np.ndarray, threshold_deg: float = 15.0) -> tuple[float, float]:
     """(share parallel, share perpendicular) of normals (3, N) to g within threshold."""
-    sim = np.abs(g @ nn)
+    sim = _abs_cos(nn, g)
     par = float(np.mean(sim > np.cos(np.radians(threshold_deg))))
     perp = float(np.mean(sim < np.sin(np.radians(threshold_deg))))
     return par, perp
@@ -191,7 +203,7 @@ def estimate_gravity(
         if par >= min_parallel_support:
             return True, par + perp
         # Without horizontal surfaces, walls fix gravity only if they face two directions.
-        walls = nn[:, np.abs(g @ nn) < np.sin(np.radians(15.0))]
+        walls = nn[:, _abs_cos(nn, g) < np.sin(np.radians(15.0))]
         if walls.shape[1] < 100:
             return False, par + perp
         ev = np.linalg.eigvalsh(walls @ walls.T / walls.shape[1])
@@ -253,6 +265,78 @@ def back_project_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: 
     out = np.matmul(camera.pixel_rays().reshape(-1, 3), np.asarray(R_level_cam, np.float64).T)
     out *= depth.reshape(-1, 1)  # in place: one (H, W, 3) array, not three
     return out.reshape(camera.height, camera.width, 3)
+
+
+@dataclass(frozen=True)
+class LevelPoints:
+    """Level-frame points of a set of pixels, with every point's height at hand and the full
+    coordinates computed only for the subsets asked for (a floor search needs the heights of
+    all, the (x, y, z) of a few).
+
+    heights_m: (N,) float64 level-frame z of each point (camera centre at 0, +z up).
+    grid_shape: (H, W) where the points are every pixel of a depth map in row-major order
+    (heights_m.reshape(grid_shape) is then the height map), else None.
+    Build with ``from_depth`` (pixels of a depth map) or ``from_points`` ((N, 3) points).
+    """
+
+    heights_m: np.ndarray
+    grid_shape: tuple[int, int] | None = None
+    _points: np.ndarray | None = None  # (N, 3) where built from points
+    _depth: np.ndarray | None = None  # (N,) depth of each point, where built from a depth map
+    _rays: np.ndarray | None = None  # (H*W, 3) camera rays, z = 1
+    _pixels: np.ndarray | None = None  # (N,) flat pixel index of each point; None: every pixel
+    _R_level_cam: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.heights_m)
+
+    @classmethod
+    def from_points(cls, points_level: np.ndarray) -> "LevelPoints":
+        """From (N, 3) level-frame points (finite)."""
+        P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
+        return cls(np.ascontiguousarray(P[:, 2]), _points=P)
+
+    @classmethod
+    def from_depth(cls, depth_m: np.ndarray, pixels: np.ndarray | None, camera: PinholeCamera,
+                   R_level_cam: np.ndarray) -> "LevelPoints":
+        """The points of depth (H, W) metres at pixels (H, W) bool, or at every pixel (None:
+        grid_shape (H, W)), as back_project_level's to round-off: a pixel's height is
+        depth * (ray . up), its point depth * (R ray)."""
+        depth = np.asarray(depth_m, dtype=np.float64)
+        if depth.shape != (camera.height, camera.width) or (pixels is not None and np.shape(pixels) != depth.shape):
+            raise ValueError(f"depth_m and pixels must be ({camera.height}, {camera.width})")
+        R = np.asarray(R_level_cam, np.float64)
+        x, y = camera.normalized_coordinates()
+        up_per_depth = (y * R[2, 1] + R[2, 2])[:, None] + x * R[2, 0]  # (H, W): ray . up, separable in u, v
+        rays = camera.pixel_rays().reshape(-1, 3)
+        if pixels is None:
+            up_per_depth *= depth
+            return cls(up_per_depth.ravel(), depth.shape, _depth=depth.ravel(), _rays=rays, _R_level_cam=R)
+        keep = np.asarray(pixels, dtype=bool).ravel()
+        d = np.compress(keep, depth.ravel())
+        heights = np.compress(keep, up_per_depth.ravel())
+        heights *= d
+        return cls(heights, _depth=d, _rays=rays, _pixels=np.flatnonzero(keep), _R_level_cam=R)
+
+    def subset(self, select: np.ndarray) -> "LevelPoints":
+        """The LevelPoints of the selected ones (select: (N,) bool), in their order."""
+        select = np.asarray(select, dtype=bool)
+        if self._points is not None:
+            return LevelPoints.from_points(self._points[select])
+        pixels = np.flatnonzero(select) if self._pixels is None else self._pixels[select]
+        return LevelPoints(self.heights_m[select], None, _depth=self._depth[select], _rays=self._rays, _pixels=pixels,
+                           _R_level_cam=self._R_level_cam)
+
+    def points(self, select: np.ndarray) -> np.ndarray:
+        """(M, 3) float64 level-frame points of the selected ones (select: (N,) bool, or (M,)
+        indices)."""
+        select = np.asarray(select)
+        idx = np.flatnonzero(select) if select.dtype == bool else select
+        if self._points is not None:
+            return self._points[idx]
+        P = self._rays[idx if self._pixels is None else self._pixels[idx]] @ self._R_level_cam.T
+        P *= self._depth[idx, None]
+        return P
 
 
 def up_along_rays(camera: PinholeCamera, gravity_cam: np.ndarray) -> np.ndarray:

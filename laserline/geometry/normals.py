@@ -72,7 +72,7 @@ def _window_sums(keep: np.ndarray, inv_z: np.ndarray, du: np.ndarray, dv: np.nda
 
 
 def _solve(sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: float, fy: float, out: np.ndarray) -> None:
-    """Unit normals into out (h, W, 3) from one block of rows of the window sums."""
+    """Unit normals into out (3, h, W) (x, y, z planes) from one block of rows of the window sums."""
     k, s_u, s_v, s_uu, s_vv, s_uv, s_z, t0, t1 = sums
     f64 = np.float64
     mul = np.multiply
@@ -121,9 +121,9 @@ def _solve(sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: f
     flip = (facing < 0) | (~(facing > 0) & (nz < 0))
     np.negative(scale, out=scale, where=flip)
     np.copyto(scale, np.nan, where=det <= 0)
-    mul(nx, scale, out=out[..., 0])
-    mul(ny, scale, out=out[..., 1])
-    mul(nz, scale, out=out[..., 2])
+    mul(nx, scale, out=out[0])
+    mul(ny, scale, out=out[1])
+    mul(nz, scale, out=out[2])
 
 
 def gupta_normals(
@@ -133,7 +133,9 @@ def gupta_normals(
     radius: int = 10,
 ) -> np.ndarray:
     """Per-pixel unit normals, (H, W, 3) in the camera frame, NaN where no plane can be fitted
-    (the window's valid pixels are collinear in the image, or there are none).
+    (the window's valid pixels are collinear in the image, or there are none). Stored as three
+    planes: the result is a view of a C-contiguous (3, H, W) array (``normals.transpose(2, 0, 1)``
+    gives the x, y and z planes without a copy).
 
     depth_m: (H, W) metres (NYU's filled ``depths``); 0 or non-finite counts as missing.
     missing: (H, W) bool, pixels to leave out of the fits (NYU: ``rawDepths == 0``), or None.
@@ -157,9 +159,9 @@ def gupta_normals(
     np.divide(1.0, depth, out=inv_z, where=keep)
     sums = _window_sums(keep, inv_z, du, dv, radius)
 
-    out = np.empty(depth.shape + (3,))
+    planes = np.empty((3,) + depth.shape)
     rows = max(1, _BLOCK_PIXELS // camera.width)
     for r0 in range(0, camera.height, rows):
         block = slice(r0, r0 + rows)
-        _solve(tuple(s[block] for s in sums), du, dv[block], depth[block], camera.fx, camera.fy, out[block])
-    return out
+        _solve(tuple(s[block] for s in sums), du, dv[block], depth[block], camera.fx, camera.fy, planes[:, block])
+    return planes.transpose(1, 2, 0)

@@ -107,16 +107,17 @@ class ReferenceSpec:
         ``timings_s``, the seconds spent are added to its "scan" and "render" entries."""
         import time
 
-        from .gravity import R_level_cam_from_gravity, back_project_level
+        from .gravity import LevelPoints, R_level_cam_from_gravity
         from .scan import NoReturnsError
 
         depth = np.asarray(depth_m, np.float32)
         cam = camera.as_float32()
         R = R_level_cam_from_gravity(np.asarray(gravity_cam, np.float32).astype(np.float64))
         height = float(np.float32(camera_height_m))
-        points = back_project_level(depth, cam, R)
+        t_points = time.perf_counter()
+        points = LevelPoints.from_depth(depth, None, cam, R)  # heights of all pixels, points where the plane cuts
         out: list[ReferenceMaps | None] = []
-        spent = {"scan": 0.0, "render": 0.0}
+        spent = {"scan": time.perf_counter() - t_points, "render": 0.0}
         for h in heights_m:
             t0 = time.perf_counter()
             scan = self.simulate(points, depth > 0, height, float(h), frame_id)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import LaserlineError
+from .gravity import LevelPoints
 
 __all__ = [
     "SensorModel",
@@ -134,15 +135,32 @@ def plane_crossings(
     triangles, except those seen at more than ``max_grazing_deg`` from their normal, which are
     occlusion edges (a foreground and a background pixel joined), not surfaces.
 
-    points_level: (H, W, 3) metres, level frame; valid: (H, W) bool.
+    points_level: (H, W, 3) metres, level frame, or the LevelPoints of every pixel (grid_shape
+    (H, W): only the heights of all and the points of the cells that straddle the plane are
+    computed); valid: (H, W) bool.
     Returns (S, 2, 2): each segment's two end points (x, y) in the level frame.
     """
-    P = np.asarray(points_level, dtype=np.float64)
-    finite = np.isfinite(P)
-    ok = np.asarray(valid, bool) & finite[..., 0]
-    ok &= finite[..., 1]
-    ok &= finite[..., 2]
-    dz = P[..., 2] - plane_z_m  # height over the plane; counted only where ok
+    if isinstance(points_level, LevelPoints):
+        if points_level.grid_shape is None:
+            raise ValueError("plane_crossings needs the LevelPoints of every pixel (from_depth with pixels None)")
+        z = points_level.heights_m.reshape(points_level.grid_shape)
+        ok = np.asarray(valid, bool) & np.isfinite(z)  # (a finite height: a finite depth, so a finite point)
+        corners = points_level.points
+    else:
+        P = np.asarray(points_level, dtype=np.float64)
+        finite = np.isfinite(P)
+        ok = np.asarray(valid, bool) & finite[..., 0]
+        ok &= finite[..., 1]
+        ok &= finite[..., 2]
+        z = P[..., 2]
+        flat = P.reshape(-1, 3)
+
+        def corners(i: np.ndarray) -> np.ndarray:
+            return flat[i]
+    if ok.shape != z.shape:
+        raise ValueError(f"valid must be {z.shape}, got {ok.shape}")
+    width = z.shape[1]
+    dz = z - plane_z_m  # height over the plane; counted only where ok
     # A 2x2 cell straddles the plane when one of its valid corners lies below (dz < 0) and one
     # on or above it (dz >= 0). Byte-wide ORs over the corners.
     with np.errstate(invalid="ignore"):  # (NaN where not ok)
@@ -157,20 +175,18 @@ def plane_crossings(
     vs, us = np.nonzero(straddle)
     if len(vs) == 0:
         return np.zeros((0, 2, 2))
-    a = (vs, us)
-    b = (vs, us + 1)
-    c = (vs + 1, us)
-    d = (vs + 1, us + 1)
-    tris = [(a, b, c), (b, d, c)]
-
-    def s(i: tuple) -> np.ndarray:  # dz at pixels i, NaN where not ok
-        return np.where(ok[i], dz[i], np.nan)
+    a = vs * width + us  # the cells' corners as flat pixel indices: a b / c d
+    c = a + width
+    cell = {"a": a, "b": a + 1, "c": c, "d": c + 1}
+    ok_flat, dz_flat = ok.ravel(), dz.ravel()
+    corner_points = {k: corners(i) for k, i in cell.items()}  # (T, 3) each
+    corner_dz = {k: np.where(ok_flat[i], dz_flat[i], np.nan) for k, i in cell.items()}  # NaN where not ok
 
     out = []
     cos_max = np.cos(np.radians(max_grazing_deg))
-    for i0, i1, i2 in tris:
-        p = np.stack([P[i0], P[i1], P[i2]], axis=1)  # (T, 3, 3)
-        z = np.stack([s(i0), s(i1), s(i2)], axis=1)  # (T, 3), NaN at invalid pixels
+    for tri in ("abc", "bdc"):
+        p = np.stack([corner_points[k] for k in tri], axis=1)  # (T, 3, 3)
+        z = np.stack([corner_dz[k] for k in tri], axis=1)  # (T, 3), NaN at invalid pixels
         good = np.isfinite(z).all(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):  # (unusable corners: inf or NaN)
             n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
@@ -267,7 +283,8 @@ def simulate_scan_from_depth(
 ) -> LaserScan:
     """A horizontal scan at laser_height_m above the floor, its origin on the camera's vertical axis.
 
-    points_level: (H, W, 3) level-frame points of the depth map; valid: (H, W) bool.
+    points_level: (H, W, 3) level-frame points of the depth map, or their LevelPoints (every
+    pixel); valid: (H, W) bool.
     The laser sees the depth map's surface only: where it sits below the camera it can look under
     tables the camera sees from above, and those beams come back empty (NaN) here; the filter's
     interpolation fills them.

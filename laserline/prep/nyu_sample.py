@@ -19,7 +19,7 @@ from ..errors import FrameError
 from ..geometry.camera import PinholeCamera, Size
 from ..geometry.combine import combined_reference
 from ..geometry.floor import FloorEstimate, estimate_floor, refine_up_with_floor
-from ..geometry.gravity import GravityEstimate, R_level_cam_from_gravity, angle_between_deg, back_project_level, estimate_gravity
+from ..geometry.gravity import GravityEstimate, LevelPoints, R_level_cam_from_gravity, angle_between_deg, estimate_gravity
 from ..geometry.normals import gupta_normals
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import beam_angles
@@ -67,8 +67,7 @@ def frame_geometry(
     t2 = time.perf_counter()
     valid_raw = ~missing
     R = R_level_cam_from_gravity(gravity.gravity_cam)
-    points = back_project_level(depth_m, camera, R).reshape(-1, 3)
-    valid_points = np.compress(valid_raw.ravel(), points, axis=0)  # = points[valid_raw], 4x faster
+    valid_points = LevelPoints.from_depth(depth_m, valid_raw, camera, R)  # heights of all, points where asked
     normals_up = (normals @ R[2])[valid_raw]  # a dot per pixel, then the valid ones: no (N, 3) copy
     floor = estimate_floor(valid_points, normals_up, camera_height_m)
     if refine_with_floor and floor.rule == FloorRule.DOMINANT_PLANE:

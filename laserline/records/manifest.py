@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputFileError
+from .direct_write import MemoryFile, write_new_file_synced
 from .schema import SCHEMA_VERSION
 
 __all__ = ["Manifest", "MANIFEST_NAME", "PARTIAL_NAME", "SCHEMA_VERSION", "file_sha256", "fingerprint", "write_json_atomic",
@@ -31,17 +32,14 @@ def fingerprint(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary name unique to this process, synced and
-    renamed when complete; nothing is left behind on failure, and an OSError (a full disk, say)
+def write_bytes_atomic(path: str | os.PathLike, data: bytes | MemoryFile) -> None:
+    """Write ``data`` to ``path`` through a temporary name unique to this process, synced (large
+    files with O_DIRECT where allowed: records.direct_write) and renamed when complete; nothing is left behind on failure, and an OSError (a full disk, say)
     names ``path``."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        write_new_file_synced(tmp, data)  # large files past the page cache (records.direct_write)
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)

@@ -10,6 +10,7 @@ import h5py
 import hdf5plugin  # registers the Blosc and Zstandard filters with HDF5 (readers need the same import)
 import numpy as np
 
+from .direct_write import memory_file
 from .manifest import write_bytes_atomic
 
 __all__ = ["write_shard", "CODECS", "DEFAULT_CODEC", "codec_of"]
@@ -63,14 +64,21 @@ def write_shard(
     or a file-size limit is an OSError naming the file, and no temporary file is left (HDF5
     writing to a full disk itself crashed the process, after leaving a partial file).
     """
-    image = _hdf5_image(arrays, shared, attrs)
-    write_bytes_atomic(path, image)
-    return hashlib.sha256(image).hexdigest()  # the bytes that were written, as renamed
+    with memory_file() as image:  # this process's reused page-aligned buffer (records.direct_write)
+        _write_hdf5(image, arrays, shared, attrs)
+        write_bytes_atomic(path, image)
+        return hashlib.sha256(image.getbuffer()).hexdigest()  # the bytes that were written, as renamed
 
 
 def _hdf5_image(arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: dict | None) -> bytes:
-    """The bytes of the shard's HDF5 file (see write_shard)."""
+    """The bytes of the shard's HDF5 file (see write_shard), as a bytes object."""
     buffer = io.BytesIO()
+    _write_hdf5(buffer, arrays, shared, attrs)
+    return buffer.getvalue()
+
+
+def _write_hdf5(buffer, arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: dict | None) -> None:
+    """Build the shard's HDF5 file in ``buffer`` (an empty binary file object)."""
     # fs_strategy "none": every allocation at the end of the file, in the order written. With
     # HDF5's default free-space managers the same calls gave two layouts (one dataset placed
     # before rgb instead of after it: 1 shard in 12 written by Dask workers under load).
@@ -84,7 +92,6 @@ def _hdf5_image(arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: d
             ds.id.close()
         for key, val in sorted((attrs or {}).items()):
             f.attrs[key] = val
-    return buffer.getvalue()
 
 
 def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
