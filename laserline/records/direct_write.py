@@ -5,7 +5,8 @@ the writer CPU (measured on the 2-core VM: 74-470 ms of kernel time to write 34 
 cache, 1-3 ms with O_DIRECT, ``python benchmarks/direct_write.py``) and evicts the user's other
 cached files. Large files are therefore written with O_DIRECT from a page-aligned buffer (the
 last block padded, then the file truncated to its true length); where the file system or the
-platform has no O_DIRECT (tmpfs, macOS, Windows), or refuses it, the same bytes are written
+platform has no O_DIRECT (macOS, Windows), or refuses it (EINVAL or EOPNOTSUPP at the open or
+the first write: some FUSE and network file systems, older tmpfs), the same bytes are written
 through the page cache. Either way the file holds exactly ``data`` and is fsynced before the
 call returns.
 """
@@ -26,6 +27,17 @@ __all__ = ["write_new_file_synced", "DIRECT_MIN_BYTES", "MemoryFile", "memory_fi
 DIRECT_MIN_BYTES = 1 << 20  # smaller files (manifests, CSVs) go through the page cache
 _ALIGN = 1 << 12  # O_DIRECT's alignment of buffer, offset and length: 4096 covers 512-byte and 4K sectors
 _buffer: mmap.mmap | None = None  # one page-aligned buffer per process, grown to the largest file
+# A refusal of O_DIRECT: at open (EINVAL on Linux), or at the first write of an alignment or a
+# file system it does not support.
+_REFUSED = {errno.EINVAL, getattr(errno, "EOPNOTSUPP", errno.EINVAL), getattr(errno, "ENOTSUP", errno.EINVAL)}
+
+
+def _anonymous_map(size: int) -> mmap.mmap:
+    """A page-aligned anonymous map of size bytes, private to this process (a forked child gets
+    a copy-on-write copy, never the same pages)."""
+    if hasattr(mmap, "MAP_PRIVATE"):
+        return mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | getattr(mmap, "MAP_ANONYMOUS", 0))
+    return mmap.mmap(-1, size)
 _buffer_lock = threading.Lock()
 
 
@@ -37,7 +49,7 @@ class MemoryFile(io.RawIOBase):
 
     def __init__(self, capacity: int = 1 << 24) -> None:
         super().__init__()
-        self._map = mmap.mmap(-1, max(_ALIGN, -(-capacity // _ALIGN) * _ALIGN))  # anonymous maps are page-aligned
+        self._map = _anonymous_map(max(_ALIGN, -(-capacity // _ALIGN) * _ALIGN))
         self._size = 0
         self._pos = 0
 
@@ -101,10 +113,10 @@ class MemoryFile(io.RawIOBase):
         """Room for ``size`` bytes and the zero padding of the last O_DIRECT block."""
         need = -(-size // _ALIGN) * _ALIGN
         if need > len(self._map):
-            grown = mmap.mmap(-1, max(need, len(self._map) * 2))
-            grown[:self._size] = self._map[:self._size]
-            self._map.close()
-            self._map = grown
+            grown = _anonymous_map(max(need, len(self._map) * 2))
+            with memoryview(self._map) as old:
+                grown[:self._size] = old[:self._size]
+            self._map = grown  # the old map is unmapped when nothing refers to it (no close: a view may live on)
 
     def close(self) -> None:  # the map is kept for reuse: see memory_file
         super().close()
@@ -112,6 +124,16 @@ class MemoryFile(io.RawIOBase):
 
 _spare: list[MemoryFile] = []  # this process's MemoryFiles not in use
 _spare_lock = threading.Lock()
+
+
+def _forget_in_child() -> None:
+    """A forked child starts with no spare MemoryFile of its own (not its parent's, in use or not)."""
+    global _spare, _spare_lock, _buffer, _buffer_lock
+    _spare, _spare_lock, _buffer, _buffer_lock = [], threading.Lock(), None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_in_child)
 
 
 @contextmanager
@@ -137,12 +159,10 @@ def write_new_file_synced(path: str | os.PathLike, data: bytes | bytearray | mem
     path = Path(path)
     if len(data) >= DIRECT_MIN_BYTES and hasattr(os, "O_DIRECT") and _write_direct(path, data):
         return
-    if isinstance(data, MemoryFile):
-        data = data.getbuffer()
-    with open(path, "wb") as fh:
-        written = fh.write(data)
-        if written != len(data):  # a buffered write raises rather than writing less; checked all the same
-            raise OSError(errno.EIO, f"wrote {written} of {len(data)} bytes", str(path))
+    with data.getbuffer() if isinstance(data, MemoryFile) else memoryview(data) as view, open(path, "wb") as fh:
+        written = fh.write(view)
+        if written != len(view):  # a buffered write raises rather than writing less; checked all the same
+            raise OSError(errno.EIO, f"wrote {written} of {len(view)} bytes", str(path))
         fh.flush()
         os.fsync(fh.fileno())
 
@@ -152,7 +172,7 @@ def _write_direct(path: Path, data) -> bool:
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_DIRECT | getattr(os, "O_CLOEXEC", 0), 0o666)
     except OSError as exc:
-        if exc.errno == errno.EINVAL:  # no O_DIRECT on this file system (tmpfs, some FUSE)
+        if exc.errno in _REFUSED:  # no O_DIRECT on this file system (some FUSE and network ones)
             return False
         raise
     n = len(data)
@@ -170,14 +190,15 @@ def _write_direct(path: Path, data) -> bool:
             try:
                 while offset < n:
                     if offset % _ALIGN:  # a short write left an unaligned offset: the rest buffered
-                        _write_rest(view[offset:n], offset, path)
+                        with view[offset:n] as rest:
+                            _write_rest(rest, offset, path)
                         break
                     written = os.write(fd, view[offset:])
                     if written <= 0:
                         raise OSError(errno.EIO, f"short write at byte {offset} of {n}", str(path))
                     offset += written
             except OSError as exc:
-                if exc.errno == errno.EINVAL and offset == 0:  # alignment this device does not accept
+                if exc.errno in _REFUSED and offset == 0:  # an alignment or a file system that refuses it
                     return False
                 raise
             finally:
@@ -193,13 +214,15 @@ def _write_rest(rest: memoryview, offset: int, path: Path) -> None:
     """Write ``rest`` at ``offset`` of the file at ``path`` through a second, buffered descriptor
     (O_DIRECT cannot continue from an unaligned offset); a retry that fails raises its error
     (a full disk: ENOSPC, a file-size limit: EFBIG)."""
+    done = 0
     with open(path, "r+b") as fh:
         fh.seek(offset)
-        while rest:
-            written = fh.write(rest)
+        while done < len(rest):
+            with rest[done:] as left:
+                written = fh.write(left)
             if not written:
-                raise OSError(errno.EIO, f"short write at byte {offset}", str(path))
-            rest, offset = rest[written:], offset + written
+                raise OSError(errno.EIO, f"short write at byte {offset + done}", str(path))
+            done += written
         fh.flush()
 
 
@@ -208,7 +231,5 @@ def _aligned_buffer(size: int) -> mmap.mmap:
     not faulted in again for every file)."""
     global _buffer
     if _buffer is None or len(_buffer) < size:
-        if _buffer is not None:
-            _buffer.close()
-        _buffer = mmap.mmap(-1, max(size + size // 4, 1 << 24))  # anonymous maps are page-aligned
+        _buffer = _anonymous_map(max(size + size // 4, 1 << 24))  # (the old one unmapped when unreferenced)
     return _buffer

@@ -34,7 +34,7 @@ from ..geometry.scan import LaserScan
 
 __all__ = [
     "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
-    "pack_columns", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
+    "pack_columns", "SampleStack", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
 ]
 
 SCHEMA_VERSION = 2  # 2: ReferenceSpec in the manifest, noise seeded by frame id, relative overlay base paths
@@ -245,10 +245,34 @@ def scan_from_columns(row: Mapping[str, Any], filtered: bool = False) -> LaserSc
                      bool(row["scan_full_circle"]))
 
 
+class SampleStack:
+    """The samples of one image column, (N,) + shape of dtype, kept as the N separate arrays:
+    what ``np.stack`` would give (``np.asarray`` makes it), without the copy. The shard writer
+    writes it sample by sample, one chunk each (the same bytes as from the stacked array)."""
+
+    def __init__(self, samples: list[np.ndarray], dtype: np.dtype, shape: tuple[int, ...]) -> None:
+        self.samples, self.dtype, self.shape = samples, np.dtype(dtype), (len(samples),) + tuple(shape)
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self.samples[i]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        stacked = np.stack(self.samples) if self.samples else np.zeros(self.shape, self.dtype)
+        return stacked if dtype is None else stacked.astype(dtype, copy=False)
+
+
 def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Stack rows (name -> one sample's value) into a shard's arrays, each cast to its schema
     dtype and checked against its per-sample shape; ``shared`` columns are stored once. Every
-    row must hold the same columns. ValueError names the column at fault."""
+    row must hold the same columns. ValueError names the column at fault. Images (two or more
+    dimensions per sample) come as SampleStack: the samples' own arrays, not a stacked copy."""
     arrays: dict[str, Any] = {}
     names = sorted(rows[0]) if rows else []
     for row in rows[1:]:
@@ -260,12 +284,17 @@ def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | Non
         if col.dtype == "str":
             arrays[name] = [str(v) for v in values]
             continue
-        stacked = np.stack([np.asarray(v, dtype=col.dtype) for v in values])
-        if stacked.ndim - 1 != len(col.shape) or any(
-            isinstance(want, int) and got != want for want, got in zip(col.shape, stacked.shape[1:])
-        ):
-            raise ValueError(f"column {name!r}: per-sample shape {stacked.shape[1:]}, schema says {col.shape}")
-        arrays[name] = stacked
+        cast = [np.asarray(v, dtype=col.dtype) for v in values]
+        shapes = {v.shape for v in cast}
+        if len(shapes) > 1:
+            raise ValueError(f"column {name!r}: the samples' shapes differ ({', '.join(map(str, sorted(shapes)))})")
+        shape = cast[0].shape if cast else tuple(w if isinstance(w, int) else 0 for w in col.shape)
+        if len(shape) != len(col.shape) or any(isinstance(want, int) and got != want for want, got in zip(col.shape, shape)):
+            raise ValueError(f"column {name!r}: per-sample shape {shape}, schema says {col.shape}")
+        if len(shape) >= 2:
+            arrays[name] = SampleStack([np.ascontiguousarray(v) for v in cast], col.dtype, shape)
+        else:
+            arrays[name] = np.stack(cast) if cast else np.zeros((0,) + shape, col.dtype)
     for name, value in (shared or {}).items():
         col, _ = split_column_name(name)
         if not col.shared:

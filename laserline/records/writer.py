@@ -12,6 +12,7 @@ import numpy as np
 
 from .direct_write import memory_file
 from .manifest import write_bytes_atomic
+from .schema import SampleStack
 
 __all__ = ["write_shard", "CODECS", "DEFAULT_CODEC", "codec_of"]
 
@@ -47,7 +48,8 @@ def codec_of(name: str) -> str:
 def write_shard(
     path: str | os.PathLike, arrays: dict[str, np.ndarray], shared: tuple[str, ...] = (), attrs: dict | None = None
 ) -> str:
-    """Write arrays (name -> array stacked on axis 0, or str list) to path; return its sha256.
+    """Write arrays (name -> array stacked on axis 0, a records.schema.SampleStack, or str list)
+    to path; return its sha256.
 
     Arrays named in ``shared`` hold one value for every sample (e.g. ``scan_angles``) and are
     marked so (attribute ``shared``); the rest have a per-sample first axis. Those of two or more
@@ -101,6 +103,12 @@ def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
         encoded = [str(v).encode("utf-8") for v in value]
         data = np.array(encoded, dtype=h5py.string_dtype("utf-8", max([1, *map(len, encoded)])))
         return f.create_dataset(name, data=data, track_times=False)
+    if isinstance(value, SampleStack) and len(value) > 0:  # written sample by sample: no stacked copy, the same bytes
+        ds = f.create_dataset(name, shape=value.shape, dtype=value.dtype, chunks=(1,) + value.shape[1:],
+                              track_times=False, **CODECS[codec_of(name)])
+        for i, sample in enumerate(value.samples):
+            ds[i] = sample
+        return ds
     value = np.ascontiguousarray(value) if np.ndim(value) else np.asarray(value)  # 0-d stays 0-d
     if shared:
         ds = f.create_dataset(name, data=value, track_times=False)

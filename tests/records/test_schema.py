@@ -9,7 +9,7 @@ from laserline.geometry.camera import PinholeCamera, Size
 from laserline.geometry.reference import ReferenceSpec
 from laserline.geometry.scan import SENSOR_PRESETS, LaserScan
 from laserline.records.schema import (
-    COLUMNS, SCHEMA_VERSION, Layer, LaserPart, Sample, build_manifest, column_name, pack_columns, scan_columns,
+    COLUMNS, SCHEMA_VERSION, Layer, LaserPart, Sample, SampleStack, build_manifest, column_name, pack_columns, scan_columns,
     scan_from_columns, split_column_name,
 )
 
@@ -98,6 +98,23 @@ class TestPackColumns:
         row["gravity_cam"] = np.zeros(4)
         with pytest.raises(ValueError, match="column 'gravity_cam'"):
             pack_columns([row])
+
+    def test_images_stay_the_samples_own_arrays_and_stack_on_demand(self):
+        s, _ = sample()
+        a, b = s.columns(0, ()), s.columns(0, ())
+        b["depth"] = b["depth"] + 1.0
+        arrays = pack_columns([a, b])
+        depth = arrays["depth"]
+        assert isinstance(depth, SampleStack) and depth.shape == (2, 48, 64) and depth.dtype == np.float32
+        np.testing.assert_array_equal(np.asarray(depth), np.stack([a["depth"], b["depth"]]).astype(np.float32))
+        assert isinstance(arrays["gravity_cam"], np.ndarray) and arrays["camera_height_m"].shape == (2,)
+
+    def test_samples_of_different_sizes_are_named(self):
+        s, _ = sample()
+        a, b = s.columns(0, ()), s.columns(0, ())
+        b["depth"] = np.zeros((40, 64), np.float32)
+        with pytest.raises(ValueError, match="column 'depth': the samples' shapes differ"):
+            pack_columns([a, b])
 
     def test_rows_must_agree(self):
         s, _ = sample()
