@@ -267,7 +267,7 @@ def back_project_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: 
     return out.reshape(camera.height, camera.width, 3)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # (arrays: compared by identity)
 class LevelPoints:
     """Level-frame points of a set of pixels, with every point's height at hand and the full
     coordinates computed only for the subsets asked for (a floor search needs the heights of

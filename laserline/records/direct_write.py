@@ -1,9 +1,9 @@
 """Write a new file's bytes to disk, synced, past the page cache where the file system allows.
 
 A shard is written once and read much later: copying it into the page cache first only costs
-the writer CPU (measured on the 2-core VM: 74-470 ms of kernel time to write 34 MB into the page
-cache, 1-3 ms with O_DIRECT, ``python benchmarks/direct_write.py``) and evicts the user's other
-cached files. Large files are therefore written with O_DIRECT from a page-aligned buffer (the
+the writer CPU (measured on the 2-core VM with ``python benchmarks/direct_write.py``: 355-457 ms
+of CPU per 34 MB file through the page cache once memory had filled with earlier files, 8-9 ms
+with O_DIRECT, fsync included) and evicts the user's other cached files. Large files are therefore written with O_DIRECT from a page-aligned buffer (the
 last block padded, then the file truncated to its true length); where the file system or the
 platform has no O_DIRECT (macOS, Windows), or refuses it (EINVAL or EOPNOTSUPP at the open or
 the first write: some FUSE and network file systems, older tmpfs), the same bytes are written
@@ -19,14 +19,15 @@ import mmap
 import os
 import threading
 from contextlib import contextmanager
-from typing import Iterator
 from pathlib import Path
+from typing import Iterator
 
 __all__ = ["write_new_file_synced", "DIRECT_MIN_BYTES", "MemoryFile", "memory_file"]
 
 DIRECT_MIN_BYTES = 1 << 20  # smaller files (manifests, CSVs) go through the page cache
 _ALIGN = 1 << 12  # O_DIRECT's alignment of buffer, offset and length: 4096 covers 512-byte and 4K sectors
 _buffer: mmap.mmap | None = None  # one page-aligned buffer per process, grown to the largest file
+_buffer_lock = threading.Lock()
 # A refusal of O_DIRECT: at open (EINVAL on Linux), or at the first write of an alignment or a
 # file system it does not support.
 _REFUSED = {errno.EINVAL, getattr(errno, "EOPNOTSUPP", errno.EINVAL), getattr(errno, "ENOTSUP", errno.EINVAL)}
@@ -38,7 +39,6 @@ def _anonymous_map(size: int) -> mmap.mmap:
     if hasattr(mmap, "MAP_PRIVATE"):
         return mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | getattr(mmap, "MAP_ANONYMOUS", 0))
     return mmap.mmap(-1, size)
-_buffer_lock = threading.Lock()
 
 
 class MemoryFile(io.RawIOBase):
