@@ -100,7 +100,14 @@ class NyuLabeled:
         if self._file is None or self._pid != os.getpid():
             self._file = h5py.File(self.path, "r")
             self._pid = os.getpid()
+            self._cached = {}  # datasets and cell references looked up once per open file
         return self._file
+
+    def _dataset(self, key: str) -> h5py.Dataset:
+        f = self._h5()
+        if key not in self._cached:
+            self._cached[key] = f[key]
+        return self._cached[key]
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -118,6 +125,7 @@ class NyuLabeled:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_file"] = None
+        state["_cached"] = {}
         return state
 
     def scene(self, i: int) -> str:
@@ -140,7 +148,10 @@ class NyuLabeled:
         f = self._h5()
         if key not in f:
             return ""
-        ref = f[key][()].reshape(-1)[i]
+        refs_key = f"{key}:refs"
+        if refs_key not in self._cached:
+            self._cached[refs_key] = f[key][()].reshape(-1)  # every frame's reference, read once
+        ref = self._cached[refs_key][i]
         chars = np.asarray(f[ref][()]).reshape(-1)
         return "".join(map(chr, chars.astype(np.int64)))
 
@@ -153,9 +164,9 @@ class NyuLabeled:
         k = int(self.indices[i])
         f = self._h5()
         try:
-            rgb = np.ascontiguousarray(f["images"][k].T)  # (H, W, 3)
-            depth = np.ascontiguousarray(f["depths"][k].T)
-            raw = np.ascontiguousarray(f["rawDepths"][k].T) if self.has_raw else depth
+            rgb = np.ascontiguousarray(self._dataset("images")[k].T)  # (H, W, 3)
+            depth = np.ascontiguousarray(self._dataset("depths")[k].T)
+            raw = np.ascontiguousarray(self._dataset("rawDepths")[k].T) if self.has_raw else depth
         except (OSError, KeyError) as exc:
             raise InputFileError(self.path, f"cannot read frame {k}: {exc}") from exc
         if rgb.dtype != np.uint8:
