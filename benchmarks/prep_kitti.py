@@ -24,6 +24,7 @@ from _compare import bytes_per_sample, compare_answers, interleaved, median_stag
 from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import synth_kitti
 from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
+from laserline.records.schema import SampleStack
 from laserline.prep import job  # job.write_shard: the writer prep uses, which before_issue11 swaps
 
 
@@ -34,7 +35,8 @@ def io_only(raw: Path, frames: list, out: Path) -> float:
     t0 = time.perf_counter()
     for k in range(0, len(frames), 16):
         fs = [f for _, _, f in frames[k : k + 16]]
-        rgb = np.stack([drive.image(f) for f in fs])
+        images = [drive.image(f) for f in fs]
+        rgb = SampleStack(images, images[0].dtype, images[0].shape)  # as prep hands them to the writer: no stacked copy
         velo = [drive.velo(f) for f in fs]
         z = np.zeros((len(fs),) + rgb.shape[1:3], np.float32)
         job.write_shard(out / f"io-{k}.h5", {"rgb": rgb, "depth": z, "raw_depth": z, "reference": z + len(velo)})

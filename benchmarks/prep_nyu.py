@@ -26,7 +26,12 @@ from _compare import bytes_per_sample, compare_answers, interleaved, median_stag
 from laserline.datasets.nyu import NyuLabeled
 from laserline.datasets.synthetic import synth_nyu
 from laserline.prep.nyu import NyuPrepOptions, prep_nyu
+from laserline.records.schema import SampleStack
 from laserline.prep import job  # job.write_shard: the writer prep uses, which before_issue11 swaps
+
+
+def _stack(arrays: list[np.ndarray]) -> SampleStack:
+    return SampleStack(arrays, arrays[0].dtype, arrays[0].shape)
 
 
 def io_only(mat: Path, out: Path, shard_size: int) -> float:
@@ -36,11 +41,11 @@ def io_only(mat: Path, out: Path, shard_size: int) -> float:
     t0 = time.perf_counter()
     for k, start in enumerate(range(0, len(reader), shard_size)):
         frames = [reader.frame(i) for i in range(start, min(len(reader), start + shard_size))]
-        job.write_shard(out / f"shard-{k:05d}.h5", {
-            "rgb": np.stack([f.rgb for f in frames]),
-            "depth": np.stack([f.depth_m for f in frames]),
-            "raw_depth": np.stack([f.raw_depth_m for f in frames]),
-            "reference": np.stack([f.depth_m for f in frames]),
+        job.write_shard(out / f"shard-{k:05d}.h5", {  # as prep hands them to the writer: no stacked copies
+            "rgb": _stack([f.rgb for f in frames]),
+            "depth": _stack([f.depth_m for f in frames]),
+            "raw_depth": _stack([f.raw_depth_m for f in frames]),
+            "reference": _stack([f.depth_m for f in frames]),
         })
     return time.perf_counter() - t0
 
