@@ -34,8 +34,8 @@ def fingerprint(obj: Any) -> str:
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes | MemoryFile) -> None:
     """Write ``data`` to ``path`` through a temporary name unique to this process, synced (large
-    files with O_DIRECT where allowed: records.direct_write) and renamed when complete; nothing is left behind on failure, and an OSError (a full disk, say)
-    names ``path``."""
+    files with O_DIRECT where allowed: records.direct_write) and renamed when complete; nothing is
+    left behind on failure, and an OSError (a full disk, say) names ``path``."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # unique per process: two writers never share one
     try:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 
 import h5py
@@ -70,13 +69,6 @@ def write_shard(
         _write_hdf5(image, arrays, shared, attrs)
         write_bytes_atomic(path, image)
         return hashlib.sha256(image.getbuffer()).hexdigest()  # the bytes that were written, as renamed
-
-
-def _hdf5_image(arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: dict | None) -> bytes:
-    """The bytes of the shard's HDF5 file (see write_shard), as a bytes object."""
-    buffer = io.BytesIO()
-    _write_hdf5(buffer, arrays, shared, attrs)
-    return buffer.getvalue()
 
 
 def _write_hdf5(buffer, arrays: dict[str, np.ndarray], shared: tuple[str, ...], attrs: dict | None) -> None:
