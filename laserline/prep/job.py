@@ -152,7 +152,8 @@ def check_shard_memory(image_size: tuple[int, int], sizes: Sequence[Size], laser
                        option: str = "--size") -> None:
     """Refuse a job whose shard would not fit in half this machine's memory: a shard's samples
     are held until it is written (rgb 3 + depth 4 + raw depth 4 bytes a pixel, + 4 per laser's
-    reference, at full resolution and at each size; twice, while stacking)."""
+    reference, at full resolution and at each size; twice: the samples, and the shard built in
+    memory from them, which compression keeps smaller)."""
     pixels = image_size[0] * image_size[1] + sum(s.width * s.height for s in sizes)
     need = 2 * shard_size * pixels * (11 + 4 * lasers)
     try:
