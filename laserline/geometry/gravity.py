@@ -56,7 +56,8 @@ def _weighted_scatter(nt: np.ndarray, w: np.ndarray, buf: np.ndarray | None = No
     return np.array([[wx @ x, a_xy, a_xz], [a_xy, wy @ y, a_yz], [a_xz, a_yz, wz @ z]], dtype=np.float64)
 
 
-def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, iterations: int) -> np.ndarray:
+def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, iterations: int,
+                      steps: dict | None = None) -> np.ndarray:
     """getYDirHelper: hard-assign floor-like and wall-like normals, take the smallest eigenvector
     of sum(wall n n^T) - sum(floor n n^T). nt: (3, N) C-contiguous normals as rows.
 
@@ -68,7 +69,12 @@ def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, itera
     laser plane, so the reference by up to 7e-3 mm (benchmarks/prep_nyu.py): too near the
     0.01 mm that prep's answers may move. (Exact float64 sums from per-normal products, carried
     across the stages and restarts, moved gravity by ~4e-4 deg and the reference by 0.055 mm on
-    4 synthetic frames, a few normals changing side near a threshold, and were no faster.)"""
+    4 synthetic frames, a few normals changing side near a threshold, and were no faster.)
+
+    steps: optional memo of this function's step y -> next y for these normals (keyed by the
+    threshold and y's bytes), shared by the restarts of one frame: a step is a function of y
+    alone, so a restart that reaches a y another one passed through follows it without
+    recomputing (bit for bit the same answer; 30 % of the steps of raw-scene restarts)."""
     cos_t, sin_t = np.cos(np.radians(threshold_deg)), np.sin(np.radians(threshold_deg))
     # The same tests in float32 (sim is float32): sim < sin_t <=> sim < the least float32 >= sin_t,
     # sim > cos_t <=> sim > the greatest float32 <= cos_t (no cast of sim to float64).
@@ -82,16 +88,28 @@ def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, itera
     sim = np.empty(nt.shape[1], np.float32)
     w = np.empty(nt.shape[1], np.float32)
     for _ in range(iterations):
+        key = (threshold_deg, y.tobytes())
+        if steps is not None and key in steps:  # a step another restart has taken
+            new_y = steps[key]
+            if np.array_equal(new_y, y):
+                break  # a fixed point
+            y, previous = new_y, None
+            continue
         np.abs(np.matmul(y.astype(np.float32), nt, out=sim), out=sim)
         wall, flat = sim < sin32, sim > cos32  # weights +1 (wall-like), -1 (floor-like), else 0
         if previous is not None and np.array_equal(wall, previous[0]) and np.array_equal(flat, previous[1]):
-            break  # the same assignment as the last iteration: a fixed point
+            if steps is not None:
+                steps[key] = y  # the same assignment as the last iteration: a fixed point
+            break
         previous = (wall, flat)
         np.subtract(wall, flat, out=w, dtype=np.float32)
         _, vecs = np.linalg.eigh(_weighted_scatter(nt, w, buf))  # ascending eigenvalues, as MATLAB's eig
         new_y = vecs[:, 0]
         s = np.sign(y @ new_y)
-        y = new_y * (s if s != 0 else 1.0)
+        new_y = new_y * (s if s != 0 else 1.0)
+        if steps is not None:
+            steps[key] = new_y
+        y = new_y
     return y
 
 
@@ -110,11 +128,11 @@ def gupta_gravity(
     return _gupta(nn, y0, thresholds_deg, iterations)
 
 
-def _gupta(nn, y0, thresholds_deg=GUPTA_THRESHOLDS_DEG, iterations=GUPTA_ITERATIONS) -> np.ndarray:
+def _gupta(nn, y0, thresholds_deg=GUPTA_THRESHOLDS_DEG, iterations=GUPTA_ITERATIONS, steps: dict | None = None) -> np.ndarray:
     y = np.asarray(y0, dtype=np.float64)
     y = y / np.linalg.norm(y)
     for threshold, count in zip(thresholds_deg, iterations):
-        y = _gupta_iterations(nn, y, threshold, count)
+        y = _gupta_iterations(nn, y, threshold, count, steps)
     return y / np.linalg.norm(y)
 
 
@@ -209,7 +227,8 @@ def estimate_gravity(
         ev = np.linalg.eigvalsh(walls @ walls.T / walls.shape[1])
         return bool(ev[1] / ev[2] >= min_wall_spread), par + perp
 
-    g0 = _gupta(nn, GUPTA_Y0)
+    steps: dict = {}  # Gupta's steps on these normals, shared by the restarts (see _gupta_iterations)
+    g0 = _gupta(nn, GUPTA_Y0, steps=steps)
     sound, support = check(g0)
     if sound:
         return GravityEstimate(g0, GravityRule.GUPTA, support, angle_between_deg(g0, down))
@@ -220,7 +239,7 @@ def estimate_gravity(
             if pitch_deg == 0.0 and roll_deg == 0.0:
                 continue
             R = _rotation_about([1, 0, 0], np.radians(pitch_deg)) @ _rotation_about([0, 0, 1], np.radians(roll_deg))
-            g = _gupta(nn, R @ down)
+            g = _gupta(nn, R @ down, steps=steps)
             ok, _ = check(g)
             if ok:
                 par, _ = _support(nn, g)

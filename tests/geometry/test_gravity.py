@@ -93,3 +93,26 @@ class TestLevelFrame:
     def test_looking_straight_down_is_defined(self):
         R = R_level_cam_from_gravity(np.array([0.0, 0.0, 1.0]))
         assert R @ R.T == pytest.approx(np.eye(3), abs=1e-12)
+
+
+def test_restarts_sharing_their_steps_give_bit_for_bit_the_answers_of_independent_runs():
+    """estimate_gravity's restarts share a memo of Gupta's steps (y -> next y on one frame's
+    normals): each restart must end exactly where it would alone, and the memo must be used."""
+    from laserline.geometry import gravity as gv
+
+    depth, _ = room_view(-25, 8)
+    depth[:, : CAM.width // 3] = 0.0  # less of the room: the restarts wander more
+    nn = gv._valid_normals(gupta_normals(depth, None, CAM, radius=10))
+    starts = [gv.GUPTA_Y0] + [gv._rotation_about([1, 0, 0], np.radians(p)) @ gv._rotation_about([0, 0, 1], np.radians(r))
+                              @ np.array(gv.GUPTA_Y0) for p in (-40.0, -20.0, 0.0, 20.0) for r in (-20.0, 0.0, 20.0)]
+    steps: dict = {}
+    shared = [gv._gupta(nn, y0, steps=steps) for y0 in starts]
+    alone = [gv._gupta(nn, y0) for y0 in starts]
+    for a, b in zip(shared, alone):
+        np.testing.assert_array_equal(a, b)
+    total = 0  # the steps the restarts take between them, each on a memo of its own
+    for y0 in starts:
+        own: dict = {}
+        gv._gupta(nn, y0, steps=own)
+        total += len(own)
+    assert len(steps) < total  # some restart followed steps another had already taken
