@@ -213,23 +213,33 @@ def estimate_gravity(
         raise ValueError(f"gravity needs at least 100 valid normals, got {nn.shape[1]}")
     down = np.array(GUPTA_Y0)
 
-    def check(g: np.ndarray) -> tuple[bool, float]:
+    checked: dict[bytes, tuple[bool, float, float]] = {}  # restarts often end at the same answer
+
+    def check(g: np.ndarray) -> tuple[bool, float, float]:
+        """(sound, share parallel, share perpendicular) of an answer g."""
+        key = g.tobytes()
+        if key not in checked:
+            checked[key] = _check(g)
+        return checked[key]
+
+    def _check(g: np.ndarray) -> tuple[bool, float, float]:
         tilt = angle_between_deg(g, down)
         par, perp = _support(nn, g)
         if tilt > max_tilt_deg:
-            return False, par + perp
+            return False, par, perp
         if par >= min_parallel_support:
-            return True, par + perp
+            return True, par, perp
         # Without horizontal surfaces, walls fix gravity only if they face two directions.
         walls = nn[:, _abs_cos(nn, g) < np.sin(np.radians(15.0))]
         if walls.shape[1] < 100:
-            return False, par + perp
+            return False, par, perp
         ev = np.linalg.eigvalsh(walls @ walls.T / walls.shape[1])
-        return bool(ev[1] / ev[2] >= min_wall_spread), par + perp
+        return bool(ev[1] / ev[2] >= min_wall_spread), par, perp
 
     steps: dict = {}  # Gupta's steps on these normals, shared by the restarts (see _gupta_iterations)
     g0 = _gupta(nn, GUPTA_Y0, steps=steps)
-    sound, support = check(g0)
+    sound, par0, perp0 = check(g0)
+    support = par0 + perp0
     if sound:
         return GravityEstimate(g0, GravityRule.GUPTA, support, angle_between_deg(g0, down))
 
@@ -240,14 +250,13 @@ def estimate_gravity(
                 continue
             R = _rotation_about([1, 0, 0], np.radians(pitch_deg)) @ _rotation_about([0, 0, 1], np.radians(roll_deg))
             g = _gupta(nn, R @ down, steps=steps)
-            ok, _ = check(g)
-            if ok:
-                par, _ = _support(nn, g)
-                if best is None or par > best[0]:
-                    best = (par, g)
+            ok, par, _ = check(g)
+            if ok and (best is None or par > best[0]):
+                best = (par, g)
     if best is not None:
         g = best[1]
-        _, support = check(g)
+        _, par, perp = check(g)
+        support = par + perp
         return GravityEstimate(g, GravityRule.GUPTA_RESTART, support, angle_between_deg(g, down), (Flag.GRAVITY_RECOVERED,))
     # Under-determined (one wall, say): gravity lies in the plane perpendicular to the dominant
     # normal; take the direction there closest to the camera's own down axis.
