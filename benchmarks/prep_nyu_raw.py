@@ -12,7 +12,8 @@ on the same frames, is reading the raw files alone; ratios are printed against i
 The projection for 50,000 frames (the paper's training scale) divides the per-frame time of one
 core by the cores: this machine's --workers, and --cluster-workers (default 16) Dask workers of
 one core each with the scenes and the output on a shared filesystem (their reads and writes
-assumed not to contend: about 16 x 2 MB written and 16 x 1.5 MB read per second per 16 workers).
+assumed not to contend; the bandwidth that takes is printed: bytes written and read per frame times
+the cluster's frame rate).
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def main() -> None:
         if args.dask:
             dask = prep_nyu_raw(root, mat, tmp / "dask", opts, NyuRawOptions(), splits, workers=args.workers,
                                 progress=False, executor="dask")
+        written_mb = sum(p.stat().st_size for p in (tmp / "one").rglob("*.h5")) / 1e6 / max(1, one.samples_written)
+        read_mb = sum(p.stat().st_size for p in root.rglob("*") if p.is_file() and p.suffix != ".mat") / 1e6 / n
     done = one.samples_written
     stages = {"read": 1000 * t_read / n, "register": 1000 * t_reg / n}
     for k, v in one.timings_s.items():
@@ -88,6 +91,9 @@ def main() -> None:
     print(f"50,000 frames: {50000 / fps_many / 3600:.1f} h on this machine ({args.workers} workers, measured rate); "
           f"{h:.1f} core-hours; {h / args.cluster_workers:.2f} h on {args.cluster_workers} Dask workers of one core each "
           f"(storage shared and not contended)")
+    rate = args.cluster_workers * 1000 / total_ms  # frames/s of the cluster
+    print(f"storage that assumes: {written_mb:.2f} MB written and {read_mb:.2f} MB of raw files read per frame, so "
+          f"{written_mb * rate:.0f} MB/s out and {read_mb * rate:.0f} MB/s in for {args.cluster_workers} workers")
 
 
 if __name__ == "__main__":
