@@ -7,7 +7,7 @@ import statistics
 import time
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, NamedTuple
 
 import h5py
 import hdf5plugin  # noqa: F401  (the shards' codec)
@@ -75,6 +75,35 @@ def compare_answers(a: Path, b: Path) -> dict[str, float]:
                 elif k != "quality" and not np.array_equal(x, y, equal_nan=x.dtype.kind == "f"):
                     worst["other_arrays_identical"] = 0.0
     return worst
+
+
+class BeforeAfter(NamedTuple):
+    """Medians of the interleaved runs: per-stage seconds and wall (CPU) seconds of prep before and
+    after, the I/O-only seconds before and after, how far the answers moved, bytes per sample."""
+
+    before: dict[str, float]
+    after: dict[str, float]
+    wall_before: float
+    wall_after: float
+    io_before: float
+    io_after: float
+    answers: dict[str, float]
+    bytes_before: float
+    bytes_after: float
+
+
+def before_and_after(repeats: int, prep: Callable[[Path, bool], dict], io: Callable[[Path, bool], dict], tmp: Path,
+                     clock_kind: str, samples: dict[bool, int]) -> BeforeAfter:
+    """Prep (fn(out, before) -> stages with "(wall)") and the I/O alone (-> {"io": s}), each before
+    and after, interleaved ``repeats`` times; ``samples`` (before -> samples written) is filled by
+    ``prep`` as it runs."""
+    res = interleaved(repeats, {"prep:before": prep, "prep:after": prep, "io:before": io, "io:after": io}, tmp, clock_kind)
+    before, after = median_stages(res["prep:before"]), median_stages(res["prep:after"])
+    wall_b, wall_a = before.pop("(wall)"), after.pop("(wall)")
+    return BeforeAfter(before, after, wall_b, wall_a, median_stages(res["io:before"])["io"],
+                       median_stages(res["io:after"])["io"], compare_answers(tmp / "prep-before-0", tmp / "prep-after-0"),
+                       bytes_per_sample(tmp / "prep-before-0", samples[True]),
+                       bytes_per_sample(tmp / "prep-after-0", samples[False]))
 
 
 def stage_table(before: dict[str, float], after: dict[str, float], frames: int) -> list[str]:

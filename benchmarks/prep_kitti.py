@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _compare import bytes_per_sample, compare_answers, interleaved, median_stages, stage_table
+from _compare import before_and_after, stage_table
 from laserline.datasets.kitti import KittiDrive
 from laserline.datasets.synthetic_streets import synth_kitti
 from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
@@ -74,13 +74,8 @@ def main() -> None:
         def io(out: Path, before: bool) -> dict:
             return {"io": io_only(tmp / "raw", frames, out)}
 
-        res = interleaved(args.repeats, {"prep:before": prep, "prep:after": prep, "io:before": io, "io:after": io}, tmp, args.clock)
-        before, after = median_stages(res["prep:before"]), median_stages(res["prep:after"])
-        wall_b, wall_a = before.pop("(wall)"), after.pop("(wall)")
-        io_b, io_a = median_stages(res["io:before"])["io"], median_stages(res["io:after"])["io"]
-        answers = compare_answers(tmp / "prep-before-0", tmp / "prep-after-0")
-        size_b = bytes_per_sample(tmp / "prep-before-0", done[True])
-        size_a = bytes_per_sample(tmp / "prep-after-0", done[False])
+        before, after, wall_b, wall_a, io_b, io_a, answers, size_b, size_a = before_and_after(
+            args.repeats, prep, io, tmp, args.clock, done)
         many = prep_kitti(tmp / "raw", tmp / "many", frames, opts, workers=args.workers, progress=False)
     print(f"{n} synthetic street frames at 1242x375, ring collapse, 0.2 deg bins, {os.cpu_count()} cores, "
           f"{args.repeats} interleaved repeats, {args.clock} time")
