@@ -55,7 +55,7 @@ def main() -> None:
         within_1cm = within_step = both_n = true_n = 0
         g_accel, g_rec, between, flagged = [], [], [], 0
         for k in range(len(rs)):
-            s = rs.sample(k, ["frame_id", "depth", "gravity_cam", "gravity_accel_cam", "gravity_accel_angle_deg", "quality"])
+            s = rs.row(k, ["frame_id", "depth", "gravity_cam", "gravity_accel_cam", "gravity_accel_angle_deg", "quality"])
             fid = str(s["frame_id"])
             i = gt.index[fid]
             z = gt.depth_true(fid)

@@ -10,6 +10,7 @@ on where a function lives in either tree) on the same inputs:
 - synthetic KITTI street frames;
 - synthetic NYU raw scenes;
 - a synthetic robot's bags (ROS1, ROS2 sqlite3, MCAP) with a depth topic;
+- the height sweep of the NYU set, with the laser mounted at each height;
 - the real KITTI fixture drive under ../shared, where that folder is present.
 
 The inputs are written once, by the older tree. It compares every shard's sha256. It prints the
@@ -72,6 +73,7 @@ topics = ["--image-topic", "/camera/color/image_raw", "--scan-topic", "/scan", "
           "/camera/depth/image_rect_raw", "--floor-frame", "base_link", "--shard-size", 8]
 for name in ("robot.bag", "robot_ros2", "robot_mcap"):
     run("prep-bag", data / "bag" / name, *topics, "--out", out / ("bag-" + name.replace(".", "-")))
+run("sweep", "--records", out / "nyu", "--out", out / "nyu-sweep", "--heights", "0.2:1.0:0.4", "--mount-laser")
 fixture = shared / "fixtures" / "kitti" / "raw"
 if fixture.exists():
     run("prep-kitti", "--base", fixture, "--date", "2011_09_26", "--drive", "0001", "--out", out / "kitti-fixture",

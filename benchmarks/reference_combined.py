@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from laserline.evaluation.sweep import height_above_floor
+from laserline.geometry.gravity import height_above_floor
 from laserline.geometry.camera import PinholeCamera
 from laserline.geometry.gravity import R_level_cam_from_gravity, ray_rise
 from laserline.records import RecordSet
@@ -81,15 +81,15 @@ def main() -> None:
         count = np.zeros(len(BANDS_M) - 1, np.int64)
         empty = 0
         for i in range(len(base)):
-            s = base.sample(i, ["depth", "intrinsics", "reference", "reference_combined", "frame_id", "gravity_cam",
+            s = base.row(i, ["depth", "intrinsics", "reference", "reference_combined", "frame_id", "gravity_cam",
                                 "camera_height_m"])
             j = int(s["frame_id"]) - 1  # NYU frame ids are 1-based
             depth = s["depth"].astype(np.float64)
             valid = (depth > 0) & (depth <= MAX_DEPTH_M)
             true_h = height_above_floor(s["depth"], s["intrinsics"], truth.data["gravity_cam"][j],
                                         float(truth.data["camera_height_m"][j]))
-            lasers = [(s["reference"], True)] + [(o.sample(i, ["reference"])["reference"],
-                                                  bool(o.sample(i, ["laser_valid"])["laser_valid"])) for o in overlays]
+            lasers = [(s["reference"], True)] + [(o.row(i, ["reference"])["reference"],
+                                                  bool(o.row(i, ["laser_valid"])["laser_valid"])) for o in overlays]
             empty += sum(not ok for _, ok in lasers)
             singles = np.stack([r.astype(np.float64) for r, _ in lasers])
             # the records' own gravity and camera height place each single reference's hit point

@@ -51,7 +51,7 @@ def main() -> None:
             size = sum(p.stat().st_size for p in ref[3].rglob("*.h5")) / ref[2]
             print(f"{name}: {ref[2]} samples, {len(ref[0])} shard files (overlays included); identical bytes and "
                   f"manifests across {', '.join(sets)}: {same}; {size / 1e6:.3f} MB per sample")
-            print(f"  codecs: {m['codecs']}")
+            print(f"  codecs: {dict(m.codecs)}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ from pathlib import Path
 import click
 
 from . import main
+from laserline.records.manifest import PER_SHARD_IMAGE_SIZE, Manifest
+
 from .options import parse_number_list
 
 
@@ -18,32 +20,35 @@ def _parse_samples(text: str, n: int) -> list[int]:
     return out
 
 
-def manifest_lines(manifest: dict) -> list[str]:
+def manifest_lines(manifest: Manifest) -> list[str]:
     """A readable summary of a manifest."""
-    p = manifest.get("params", {})
+    m = manifest
+    p = dict(m.params or {})
+    image = PER_SHARD_IMAGE_SIZE if m.image_size_per_shard else (None if m.image_size is None else list(m.image_size))
+    sizes = [str(s) for s in m.sizes or ()]
     lines = [
-        f"dataset {manifest.get('dataset')}  split {manifest.get('split')}  kind {manifest.get('kind')}  "
-        f"schema {manifest.get('schema_version')}  laserline {manifest.get('laserline_version')}",
-        f"samples {manifest.get('samples')} in {len(manifest.get('shards', []))} shard(s); image {manifest.get('image_size')}; "
-        f"resized copies {manifest.get('sizes') or 'none'}",
-        f"laser height {manifest.get('laser_height_m')} m; overlays {manifest.get('overlays') or 'none'}",
+        f"dataset {m.dataset}  split {m.split}  kind {m.kind}  schema {m.schema_version}  laserline {m.laserline_version}",
+        f"samples {m.samples} in {len(m.shards)} shard(s); image {image}; resized copies {sizes or 'none'}",
+        f"laser height {m.laser_height_m} m; overlays {list(m.overlays or ()) or 'none'}",
     ]
     sensor = p.get("sensor")
     if sensor:
         lines.append(
             f"sensor {sensor['name']}: fov {sensor['fov_deg']} deg, {sensor['resolution_deg']} deg/beam, "
-            f"{sensor['min_range_m']}-{sensor['max_range_m']} m, noise {sensor['range_noise_m']} m, dropout {sensor['dropout']}"
+            f"{sensor['min_range_m']}-{sensor['max_range_m']} m, noise {sensor['range_noise_m']} m, "
+            f"dropout {sensor['dropout']}"
         )
     other = {k: v for k, v in p.items() if k not in ("sensor",)}
     lines.append("params: " + ", ".join(f"{k}={v}" for k, v in sorted(other.items())))
-    lines.append(f"fingerprint {manifest.get('fingerprint')}")
-    skipped = [s for e in manifest.get("shards", []) for s in e.get("skipped", [])]
-    for e in manifest.get("shards", []):
-        lines.append(f"  {e['file']}: {e['samples']} samples, sha256 {e['sha256'][:16]}...")
+    lines.append(f"fingerprint {m.fingerprint}")
+    for e in m.shards:
+        if e is not None:
+            lines.append(f"  {e.file}: {e.samples} samples, sha256 {e.sha256[:16]}...")
+    skipped = m.skipped
     if skipped:
         lines.append(f"skipped frames: {len(skipped)}")
         for s in skipped[:10]:
-            lines.append(f"  {s['frame_id']}: {s['reason']}: {s['problem']}")
+            lines.append(f"  {s.frame_id}: {s.reason}: {s.problem}")
     return lines
 
 
@@ -95,9 +100,9 @@ def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | No
         return
     out = out or records / "previews"
     make_output_dir(out)
-    max_depth = float(rs.manifest.get("params", {}).get("max_depth_m", 10.0))
+    max_depth = float((rs.manifest.params or {}).get("max_depth_m", 10.0))
     for i in chosen:
-        panel = sample_preview(rs.sample(i), max_depth)
+        panel = sample_preview(rs.row(i), max_depth)
         path = out / f"sample-{i:05d}{'-' + overlay if overlay else ''}.png"
         write_image(path, panel[..., ::-1])
         click.echo(f"wrote {path}")

@@ -1,5 +1,6 @@
 """``laserline train``, ``evaluate``, ``predict`` (records, an image, robot bags) and ``sweep``; all but
-sweep need the [train] extra (torch). Each calls one function of laserline.model or laserline.tasks."""
+sweep need the [train] extra (torch). ``train`` calls laserline.model.train, the others one function
+of laserline.tasks (predict, predict_bag, evaluate, sweep)."""
 
 from __future__ import annotations
 
@@ -198,7 +199,7 @@ def sweep_cmd(records, out, heights, band_m, mount_laser) -> None:
     """The evaluation sets of the paper's Figure 6: pixels in a thin band at each height above
     the floor, and (--mount-laser) the laser mounted at each height. Score them with
     `laserline evaluate --sweep OUT`."""
-    from laserline.evaluation.sweep import make_sweep
+    from laserline.tasks.sweep import make_sweep
 
     hs = parse_heights(heights)
     if not 0 < band_m <= 1:

@@ -1,4 +1,5 @@
-"""``laserline synth nyu``: synthetic rooms written as a real NYU labeled set."""
+"""``laserline synth nyu | nyu-raw | kitti | bag``: synthetic data with exact truth, written in the real formats
+(NYU labeled .mat, NYU raw scene folders, KITTI raw drives, robot bags: ROS1, ROS2 sqlite3, MCAP)."""
 
 from __future__ import annotations
 

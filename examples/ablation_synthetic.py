@@ -49,7 +49,7 @@ def reference_alone(records: Path) -> dict:
     rs = RecordSet(records)
     rows = []
     for i in range(len(rs)):
-        s = rs.sample(i, ["depth", "reference"])
+        s = rs.row(i, ["depth", "reference"])
         m = image_metrics(s["reference"], s["depth"], NYU_PROTOCOL)
         if m is not None:
             rows.append(m)

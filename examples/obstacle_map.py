@@ -1,7 +1,7 @@
 """The paper's Figure 7, measured on synthetic rooms with exact truth: which obstacles a 2D laser at
 20 cm and at 80 cm misses, and how much an rgb-only and an rgb+ref prediction recover.
 
-    python examples/obstacle_map.py --out /tmp/obstacle-map --iters 1200     # the README's table
+    python examples/obstacle_map.py --out /tmp/obstacle-map --iters 1200     # docs/obstacles.md's table
     python examples/obstacle_map.py --out /tmp/obstacle-map --reuse          # re-score what is there
 
 (On 2 shared cores: a 300-iteration training takes about 3 min, 1200 about 10; the scoring of the
@@ -17,7 +17,7 @@ tiny-config trainings (input rgb; input rgb+ref) -> `laserline obstacles` on the
 
 Then every bearing where the truth has an obstacle is traced back to the furniture primitive its
 nearest point lies on (ray-cast in the scene), and each laser's unsafe misses are counted per kind
-of furniture (datasets/synthetic_rooms.py builds them: boxes 0.3-1.2 m high, tables with a top at
+of furniture (synth/rooms.py builds them: boxes 0.3-1.2 m high, tables with a top at
 0.68-0.78 m on four legs and clutter on top, shelves, floor clutter 0.15-0.6 m). Writes
 OUT/table.md and the two obstacle outputs OUT/obstacles-simulated/, OUT/obstacles-exact/.
 """
@@ -100,7 +100,7 @@ class SyntheticTruth:
         """The laser at height_m above the true floor, its beams horizontal in the records' level
         frame (their gravity estimate), its origin on the camera's vertical axis; ranges from it."""
         k = self._frame(frame_id)
-        s = self.rs.sample(i, ["gravity_cam", "camera_height_m", "scan_angles"])
+        s = self.rs.row(i, ["gravity_cam", "camera_height_m", "scan_angles"])
         view = self.gt.view(k)
         R_world_level = view.R_world_cam @ R_level_cam_from_gravity(s["gravity_cam"].astype(np.float64)).T
         theta = s["scan_angles"].astype(np.float64)

@@ -3,7 +3,7 @@
 A flag is raised on a sample that is written (it lands in the sample's ``quality`` JSON and
 the summary's counts); a skip reason names why a frame was not written (the manifest's
 ``skipped`` lists). Each member's value is the string stored in the records, so the names
-read the same in Python, in the JSON and in the README's list.
+read the same in Python, in the JSON and in docs/records.md's list.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ class Flag(str, Enum):
     NO_FLOOR_PLANE = "no_floor_plane"  # no well-supported horizontal plane below the camera
     NO_FLOOR_IN_VIEW = "no_floor_in_view"  # fell back to Gupta's 1.30 m
     NO_FLOOR_DEPTH = "no_floor_depth"  # no valid point to look for the floor in
-    # input (datasets/)
+    # input (sources/)
     DEPTH_NOT_FINITE = "depth_not_finite"  # NaN, inf or negative depth read as missing (0)
     RGB_OFFSET = "rgb_offset"  # NYU raw: colour image further off in time than --max-offset-s
     ACCEL_OFFSET = "accel_offset"  # NYU raw: accelerometer record further off in time

@@ -22,6 +22,7 @@ import numpy as np
 from ..geometry.camera import PinholeCamera
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.laser_pixels import scan_pixel_mask
+from ..records.manifest import Manifest
 from ..records.schema import scan_from_columns
 from ..sources.registry import by_dataset
 
@@ -38,13 +39,13 @@ def input_pixel_keys(available: list[str]) -> list[str]:
     return [k for k in INPUT_PIXEL_KEYS if k in available]
 
 
-def _elevation_rad(manifest: Mapping[str, Any]) -> float:
-    if by_dataset(manifest.get("dataset")).name == "kitti":  # its band's centre elevation
-        return float(np.radians(90.0 - float(manifest.get("params", {}).get("polar_deg", 88.0))))
+def _elevation_rad(manifest: Manifest) -> float:
+    if by_dataset(manifest.dataset).name == "kitti":  # its band's centre elevation
+        return float(np.radians(90.0 - float((manifest.params or {}).get("polar_deg", 88.0))))
     return 0.0
 
 
-def input_pixel_rule(manifest: Mapping[str, Any], available: list[str]) -> str:
+def input_pixel_rule(manifest: Manifest, available: list[str]) -> str:
     """One line saying which rule ``input_laser_pixels`` follows for these records."""
     if "laser_pixels" in available:
         return "stored by prep: the input laser's own points projected as the ground truth is"
@@ -54,7 +55,7 @@ def input_pixel_rule(manifest: Mapping[str, Any], available: list[str]) -> str:
     return "the scan's returns drawn on the laser's plane"
 
 
-def input_laser_pixels(row: Mapping[str, Any], shape: tuple[int, int], manifest: Mapping[str, Any]) -> np.ndarray:
+def input_laser_pixels(row: Mapping[str, Any], shape: tuple[int, int], manifest: Manifest) -> np.ndarray:
     """(H, W) bool: the input laser's own pixels of one record row (see the module doc); shape
     is the ground truth's (H, W) at full resolution."""
     if "laser_pixels" in row:

@@ -1,13 +1,7 @@
-"""Height sweeps (the paper's Figure 6): metrics over the pixels whose ground-truth 3D point lies
-in a thin band at each height above the floor.
-
-The sweep set is an overlay of a test record set: per sample ``height_above_floor_m`` (H, W)
-float32 (NaN where there is no ground truth), from the depth, the intrinsics, ``gravity_cam``
-and ``camera_height_m``; its manifest's ``sweep`` lists the heights and the band's half-width.
-
-As an option (``mount_laser``) the overlay also holds new reference maps with the laser mounted
-at each height; a model is then scored on the whole image at each mounting height (the "mounted"
-set), beside the band of pixels at each height under the records' own laser (the "band" set).
+"""Height sweeps (the paper's Figure 6), scored: metrics over the pixels whose ground-truth 3D
+point lies in a thin band at each height above the floor (the "band" set, under the records' own
+laser), and over the whole image with the laser mounted at each height (the "mounted" set); the
+CSV and the plots. The sweep set itself is made by tasks.sweep.
 """
 
 from __future__ import annotations
@@ -18,102 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, LaserlineError, OutputDirectoryError
-from ..geometry.camera import PinholeCamera, Size
-from ..geometry.gravity import R_level_cam_from_gravity, ray_rise
-from ..geometry.reference import ReferenceSpec
-from ..outputs import make_output_dir, removed_if_failed
-from ..records import RecordSet
-from ..records.lock import output_lock
-from ..records.manifest import Manifest, fingerprint
-from ..records.schema import Layer, build_manifest, column_name, pack_columns
-from ..records.writer import write_shard
 from .metrics import METRIC_NAMES, EvalProtocol, image_metrics, mean_metrics
 
-__all__ = ["height_above_floor", "mounted_references", "make_sweep", "read_sweep", "SweepScores", "write_sweep_csv",
-           "write_sweep_report", "plot_sweep"]
-
-
-def height_above_floor(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, camera_height_m: float) -> np.ndarray:
-    """(H, W) height of each pixel's 3D point above the floor plane; NaN where depth is 0."""
-    h, w = depth_m.shape
-    z = ray_rise(PinholeCamera.from_matrix(K, w, h), R_level_cam_from_gravity(np.asarray(gravity_cam, np.float64))) * depth_m
-    return np.where(depth_m > 0, camera_height_m + z, np.nan).astype(np.float32)
-
-
-def mounted_references(sample: dict, spec: ReferenceSpec, heights_m: list[float], sizes: list[Size | None]
-                       ) -> tuple[dict[Size | None, np.ndarray], np.ndarray]:
-    """Reference maps with the laser mounted at each height above the floor, replayed from the
-    sample's stored depth, intrinsics, gravity, camera height and frame id through the records'
-    own ReferenceSpec - so at the records' own laser height they equal the stored reference bit
-    for bit: ({size (None = full): (n_heights, h, w)}, laser_valid (n_heights,) uint8: 0 where the
-    laser plane meets nothing, its maps 0)."""
-    depth = np.asarray(sample["depth"], np.float32)
-    h, w = depth.shape
-    cam = PinholeCamera.from_matrix(sample["intrinsics"], w, h)
-    resized = tuple(s for s in sizes if s is not None)
-    lasers = spec.simulate_lasers(depth, cam, sample["gravity_cam"], float(sample["camera_height_m"]),
-                                  str(sample["frame_id"]), tuple(heights_m), resized, full=None in sizes)
-    maps = {s: np.zeros((len(heights_m),) + ((h, w) if s is None else (s.height, s.width)), np.float32) for s in sizes}
-    valid = np.zeros(len(heights_m), np.uint8)
-    for k, laser in enumerate(lasers):
-        if laser is None:
-            continue
-        valid[k] = 1
-        for s in sizes:
-            maps[s][k] = laser.full if s is None else laser.resized[s]
-    return maps, valid
-
-
-def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: list[float], band_half_width_m: float = 0.05,
-               mount_laser: bool = False, progress: bool = True) -> Path:
-    """Write the sweep overlay of a record set (one shard per base shard, its manifest last).
-
-    With ``mount_laser`` the overlay also holds, per sample, new reference maps with the laser at
-    each height (``mounted_reference[_<size>]``, (n_heights, H, W), at every size the records
-    have, or at full resolution where they have none), made by the records' own ReferenceSpec
-    (NYU records only: a KITTI Velodyne cannot be re-mounted after the fact)."""
-    from tqdm import tqdm
-
-    rs = RecordSet(records, verify=True)
-    m = rs.manifest
-    out = Path(out)
-    if m.get("kind") != "base":
-        raise LaserlineError(f"{records}: an overlay set ({m.get('layer')}); give the base record set it belongs to")
-    if out.exists() and any(out.iterdir()):
-        if out.resolve() == Path(records).resolve():
-            raise OutputDirectoryError(f"{out}: is the record set itself; give the sweep its own --out")
-        if not (out / "manifest.json").exists() or Manifest.load(out).get("layer") != Layer.SWEEP.value:
-            raise OutputDirectoryError(f"{out}: not empty and not a sweep set; choose another --out")
-    spec = rs.reference_spec
-    if mount_laser and (spec is None or spec.sensor is None):
-        raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
-                             f"these are {m.get('dataset')!r}")
-    sizes: list[Size | None] = [Size.parse(x) for x in m.get("sizes") or []] or [None]
-    created = make_output_dir(out)
-    with removed_if_failed(out, created), output_lock(out):
-        columns_by_shard: list[list[dict]] = [[] for _ in rs.shards]
-        for i in tqdm(range(len(rs)), desc="sweep", unit="sample", disable=not progress):
-            # samples in order, so each shard's maps come in its own order
-            s = rs.sample(i, ["depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
-            row = {"height_above_floor_m": height_above_floor(s["depth"], s["intrinsics"], s["gravity_cam"],
-                                                              float(s["camera_height_m"]))}
-            if mount_laser:
-                maps, valid = mounted_references(s, spec, heights_m, sizes)
-                row.update({column_name("mounted_reference", size): stack for size, stack in maps.items()})
-                row["mounted_laser_valid"] = valid
-            columns_by_shard[rs.locate(i)[0]].append(row)
-        shards = []
-        for entry, rows in zip(rs.shards, columns_by_shard):
-            sha = write_shard(out / entry["file"], pack_columns(rows))
-            shards.append({"file": entry["file"], "samples": entry["samples"], "sha256": sha})
-        sweep = {"heights_m": [float(h) for h in heights_m], "band_half_width_m": float(band_half_width_m), "mounted": bool(mount_laser)}
-        fields = {k: m.get(k) for k in ("dataset", "split", "image_size", "sizes")}
-        base = {"fingerprint": m["fingerprint"], "path": os.path.relpath(Path(records).resolve(), out.resolve())}
-        columns = sorted({c for rows in columns_by_shard for r in rows for c in r})
-        Manifest(build_manifest(Layer.SWEEP, {**fields, "sweep": sweep}, fingerprint({"base": m["fingerprint"], **sweep}),
-                                shards, columns, spec, base)).save(out)
-    return out
+__all__ = ["SWEEP_SETS", "SweepScores", "write_sweep_csv", "write_sweep_report", "plot_sweep"]
 
 
 SWEEP_SETS = ("band", "mounted")
@@ -159,15 +60,6 @@ class SweepScores:
                 out.append({"model": model, "set": kind, "height_m": h, "pixels": self.pixels[kind, h],
                             **{n: m[n] for n in METRIC_NAMES}})
         return out
-
-
-def read_sweep(directory: str | os.PathLike) -> tuple[RecordSet, dict]:
-    """(records with the sweep overlay, sweep spec: heights_m, band_half_width_m, mounted)."""
-    d = Path(directory)
-    overlay = Manifest.load(d)
-    if overlay.get("layer") != Layer.SWEEP.value:
-        raise InputFileError(d / "manifest.json", "not a sweep set (make one with laserline sweep)")
-    return RecordSet((d / overlay["base"]["path"]).resolve(), overlay=d), overlay["sweep"]
 
 
 def write_sweep_csv(path: str | os.PathLike, rows: list[dict]) -> None:

@@ -19,6 +19,7 @@ __all__ = [
     "estimate_gravity",
     "GravityEstimate",
     "R_level_cam_from_gravity",
+    "height_above_floor",
     "angle_between_deg",
     "back_project_level",
     "LevelPoints",
@@ -389,6 +390,16 @@ def ray_rise(camera: PinholeCamera, R_level_cam: np.ndarray) -> np.ndarray:
     """(H, W) level height gained per metre of camera depth along each pixel's ray: the level z
     of the ray (x, y, 1), i.e. up · ray with up = R_level_cam[2] in the camera frame."""
     return camera.pixel_rays() @ np.asarray(R_level_cam, np.float64)[2]
+
+
+def height_above_floor(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, camera_height_m: float
+                       ) -> np.ndarray:
+    """(H, W) float32 height (metres) of each pixel's 3D point above the floor plane, for depth
+    (H, W) metres, intrinsics K (3, 3), gravity (3,) in the camera frame and the camera's height
+    above the floor; NaN where depth is 0."""
+    h, w = depth_m.shape
+    rise = ray_rise(PinholeCamera.from_matrix(K, w, h), R_level_cam_from_gravity(np.asarray(gravity_cam, np.float64)))
+    return np.where(depth_m > 0, camera_height_m + rise * depth_m, np.nan).astype(np.float32)
 
 
 def T_level_sensor(R_level_cam: np.ndarray, T_cam_sensor: np.ndarray) -> np.ndarray:

@@ -168,21 +168,21 @@ def check_records_match(meta: CheckpointMeta, records: RecordSet, allow_other_la
     expect = meta.records_expect
     m = records.manifest
     problems = []
-    if expect.dataset and m.get("dataset") != expect.dataset:
-        problems.append(f"dataset {m.get('dataset')!r}, the checkpoint was trained on {expect.dataset!r}")
-    if expect.size and expect.size not in (m.get("sizes") or []):
-        problems.append(f"no {expect.size} copies (has {m.get('sizes') or 'none'}); prepare them with --size "
-                        f"{expect.size}")
-    if not allow_other_laser and expect.laser_height_m is not None and m.get("laser_height_m") != expect.laser_height_m:
-        problems.append(f"laser at {m.get('laser_height_m')} m, the checkpoint's at {expect.laser_height_m} m")
+    sizes = [str(s) for s in m.sizes or ()]
+    if expect.dataset and m.dataset != expect.dataset:
+        problems.append(f"dataset {m.dataset!r}, the checkpoint was trained on {expect.dataset!r}")
+    if expect.size and str(expect.size) not in sizes:
+        problems.append(f"no {expect.size} copies (has {sizes or 'none'}); prepare them with --size {expect.size}")
+    if not allow_other_laser and expect.laser_height_m is not None and m.laser_height_m != expect.laser_height_m:
+        problems.append(f"laser at {m.laser_height_m} m, the checkpoint's at {expect.laser_height_m} m")
     if expect.combined_heights_m is not None:
-        combined = m.get("reference_combined")
+        combined = m.reference_combined
         here = combined.get("laser_heights_m") if isinstance(combined, dict) else None
         if here is None:
             problems.append("no combined reference (the checkpoint takes one; prepare with prep-nyu --combine-lasers)")
         elif list(here) != list(expect.combined_heights_m) and not allow_other_laser:
             problems.append(f"lasers combined at {here} m, the checkpoint's at {list(expect.combined_heights_m)} m")
-    here = m.get("reference")
+    here = None if m.reference is None else m.reference.to_dict()
     # (a checkpoint before record schema 2 kept only its filter's parameters: nothing to compare)
     if meta.reference_spec is not None and LEGACY_REFERENCE_PARAMS not in meta.stored and here is not None:
         trained = meta.reference_spec.to_dict()
@@ -202,7 +202,7 @@ def combined_heights(directories: Sequence[str | os.PathLike]) -> list[float]:
     must agree (LaserlineError naming the set that holds none or differs)."""
     heights = []
     for d in directories:
-        combined = RecordSet(d).manifest.get("reference_combined")
+        combined = RecordSet(d).manifest.reference_combined
         if not isinstance(combined, dict):
             raise LaserlineError(f"{d}: holds no combined reference; prepare it with prep-nyu --combine-lasers "
                                  f"(or train with --reference laser)")
@@ -216,15 +216,16 @@ def combined_heights(directories: Sequence[str | os.PathLike]) -> list[float]:
 def _reference_spec(directories: Sequence[str | os.PathLike]) -> ReferenceSpec | None:
     """How the training records made their reference maps (their ReferenceSpec), so predict and
     sweeps can make the same; the records must agree on it."""
-    specs = [RecordSet(d).manifest.get("reference") for d in directories]
-    for d, sp in zip(directories[1:], specs[1:]):
-        if sp != specs[0]:
-            a, b = sp or {}, specs[0] or {}
+    specs = [RecordSet(d).manifest.reference for d in directories]
+    dicts = [None if sp is None else sp.to_dict() for sp in specs]
+    for d, sp in zip(directories[1:], dicts[1:]):
+        if sp != dicts[0]:
+            a, b = sp or {}, dicts[0] or {}
             differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             raise LaserlineError(f"{d}: made its references differently from {directories[0]} ({', '.join(differ)} "
                                  f"differ); train on records prepared with the same sensor, filter, depth limits and "
                                  f"seed")
-    return None if specs[0] is None else ReferenceSpec.from_dict(specs[0])
+    return specs[0]
 
 
 def training_meta(records: Sequence[str | os.PathLike], val_records: Sequence[str | os.PathLike],
@@ -237,7 +238,7 @@ def training_meta(records: Sequence[str | os.PathLike], val_records: Sequence[st
     heights = tuple(combined_heights(records)) if reference == "combined" else None
     return CheckpointMeta(config.net, config, 0, tuple(str(r) for r in records),
                           tuple(RecordSet(r).manifest.hash for r in records),
-                          RecordsExpectation(m.get("dataset"), m.get("laser_height_m"), config.size, heights),
+                          RecordsExpectation(m.dataset, m.laser_height_m, config.size, heights),
                           _reference_spec(records), reference, iterations_planned, tuple(str(r) for r in val_records))
 
 

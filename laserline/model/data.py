@@ -89,7 +89,7 @@ class RecordsDataset(Dataset):
         for rs in self.sets:
             if len(rs) and not set(keys) <= set(rs.keys()):
                 raise ValueError(f"{rs.directory}: no {size or 'full-resolution'} arrays {keys} "
-                                 f"(sizes: {rs.manifest.get('sizes')})")
+                                 f"(sizes: {[str(s) for s in rs.manifest.sizes or ()]})")
         self.keys = keys
 
     def __len__(self) -> int:
@@ -97,7 +97,7 @@ class RecordsDataset(Dataset):
 
     def __getitem__(self, j: int) -> dict[str, torch.Tensor]:
         k, i = self.index[j]
-        s = self.sets[k].sample(i, self.keys)
+        s = self.sets[k].row(i, self.keys)
         rgb, ref, depth = s[self.keys[0]], s[self.keys[1]].astype(np.float32), s[self.keys[2]].astype(np.float32)
         if self.augmentation is not None:
             rng = np.random.default_rng([self.seed, self.epoch, j])
@@ -111,7 +111,7 @@ class RecordsDataset(Dataset):
         step = max(1, len(self) // max_samples)
         for j in range(0, len(self), step):
             k, i = self.index[j]
-            s = self.sets[k].sample(i, self.keys[1:])
+            s = self.sets[k].row(i, self.keys[1:])
             d, r = s[self.keys[2]], s[self.keys[1]]
             vals.append((d - r)[d > 0])
         v = np.concatenate(vals) if vals else np.zeros(1)

@@ -99,14 +99,14 @@ class Predictor:
         keys = [column_name(k, Size.parse(size) if size else None) for k in ("rgb", self.reference_column)]
         if len(records) and not set(keys) <= set(records.keys()):
             raise LaserlineError(f"{records.directory}: no {size or 'full-resolution'} arrays {keys} "
-                                 f"(sizes: {records.manifest.get('sizes')})")
+                                 f"(sizes: {[str(s) for s in records.manifest.sizes or ()]})")
 
     def record_inputs(self, records: RecordSet, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sample i's network input: rgb (h, w, 3) uint8 and its reference (h, w) float32 metres,
         the copies at the checkpoint's input size, of the reference column it takes."""
         size = self.meta.records_expect.size
         rgb_key, ref_key = (column_name(k, Size.parse(size) if size else None) for k in ("rgb", self.reference_column))
-        s = records.sample(i, [rgb_key, ref_key])
+        s = records.row(i, [rgb_key, ref_key])
         return s[rgb_key], s[ref_key].astype(np.float32)
 
     def predict(self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int],

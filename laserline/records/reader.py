@@ -11,14 +11,15 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..geometry.reference import ReferenceSpec
-from .manifest import Manifest, file_sha256
-from .schema import split_column_name
+from .manifest import Manifest, ShardEntry, file_sha256
+from .schema import Sample, split_column_name
 
 __all__ = ["RecordSet"]
 
 
 class RecordSet:
-    """A record set on disk. ``len()`` samples; ``sample(i)`` a dict of arrays; ``verify()``
+    """A record set on disk. ``len()`` samples; ``sample(i)`` a typed Sample, ``row(i, keys)`` some
+    of its columns as a dict of arrays; ``manifest`` the typed Manifest; ``verify()``
     checks every shard's sha256 against the manifest. Shard files are opened on first use in
     each process (safe to hand to DataLoader workers), and an overlay set (another laser height)
     can be layered over its base with ``RecordSet(base, overlay=dir)``."""
@@ -26,16 +27,18 @@ class RecordSet:
     def __init__(self, directory: str | os.PathLike, verify: bool = False, overlay: str | os.PathLike | None = None):
         self.directory = Path(directory)
         self.manifest = Manifest.load(self.directory)
-        self.shards = self.manifest.get("shards")
+        if any(s is None for s in self.manifest.shards):
+            raise InputFileError(self.directory / "manifest.json", "lists a shard not yet written: an unfinished set")
+        self.shards: tuple[ShardEntry, ...] = tuple(s for s in self.manifest.shards if s is not None)
         self._check_listing()
-        counts = [s["samples"] for s in self.shards]
+        counts = [s.samples for s in self.shards]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._handles: dict[int, h5py.File] = {}
         self._pid = os.getpid()
         self.overlay = RecordSet(overlay) if overlay is not None else None
         if self.overlay is not None:
-            base = self.overlay.manifest.get("base", {})
-            if base.get("fingerprint") != self.manifest["fingerprint"]:
+            base = self.overlay.manifest.base
+            if base is None or base.fingerprint != self.manifest.fingerprint:
                 raise InputFileError(self.overlay.directory, "overlay was not made from this base record set")
         if verify:
             self.verify()
@@ -46,13 +49,7 @@ class RecordSet:
     @property
     def reference_spec(self) -> ReferenceSpec | None:
         """How these records made their reference maps (None for sets with no laser layer)."""
-        d = self.manifest.get("reference")
-        if d is None:
-            return None
-        try:
-            return ReferenceSpec.from_dict(d)
-        except ValueError as exc:
-            raise InputFileError(self.directory / "manifest.json", f"bad reference spec: {exc}") from None
+        return self.manifest.reference
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -65,7 +62,7 @@ class RecordSet:
         file present with its sha256, each holding as many samples as listed, and the total the
         sum. InputFileError naming the file and the problem."""
         mpath = self.directory / "manifest.json"
-        names = {s["file"] for s in self.shards}
+        names = {s.file for s in self.shards}
         unlisted = sorted(p.name for p in self.directory.glob("shard-*.h5") if p.name not in names)
         if unlisted:
             raise InputFileError(mpath, f"does not list {', '.join(unlisted[:5])}, which lie beside it: a shortened manifest")
@@ -79,14 +76,14 @@ class RecordSet:
         manifest: present, its sha256 as listed, as many samples as listed; InputFileError naming
         the file. Cheap enough to run on every shard a command reads (verify_samples)."""
         s = self.shards[k]
-        p = self.directory / s["file"]
+        p = self.directory / s.file
         if not p.exists():
             raise InputFileError(p, "shard listed in the manifest is missing")
-        if file_sha256(p) != s["sha256"]:
+        if file_sha256(p) != s.sha256:
             raise InputFileError(p, "sha256 does not match the manifest: the shard is corrupt or was changed")
         rows = self._rows(p)
-        if rows != int(s["samples"]):
-            raise InputFileError(p, f"holds {rows} samples, the manifest says {s['samples']}")
+        if rows != s.samples:
+            raise InputFileError(p, f"holds {rows} samples, the manifest says {s.samples}")
         if with_overlay and self.overlay is not None:
             self.overlay.verify_shard(k)
 
@@ -97,26 +94,22 @@ class RecordSet:
         for k in ks:
             self.verify_shard(k)
         sets = [self] + ([self.overlay] if self.overlay is not None else [])
-        return [rs.directory / rs.shards[k]["file"] for rs in sets for k in ks]
+        return [rs.directory / rs.shards[k].file for rs in sets for k in ks]
 
     def _check_listing(self) -> None:
         """What a manifest must say of its shards before any is read (cheap: no file opened)."""
         mpath = self.directory / "manifest.json"
-        if not isinstance(self.shards, list) or not all(isinstance(s, dict) for s in self.shards):
-            raise InputFileError(mpath, "'shards' is not a list of shard entries")
-        names = [s.get("file") for s in self.shards]
+        names = [s.file for s in self.shards]
         expected = [f"shard-{k:05d}.h5" for k in range(len(names))]
         if names != expected:
             raise InputFileError(mpath, f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
                                         f"shard-00000.h5, shard-00001.h5, ... each once, in order")
         for s in self.shards:
-            if not isinstance(s.get("samples"), int) or isinstance(s["samples"], bool) or s["samples"] < 0:
-                raise InputFileError(mpath, f"{s['file']}: 'samples' is {s.get('samples')!r}, not a count")
-            if not (self.directory / s["file"]).is_file():
-                raise InputFileError(self.directory / s["file"], "shard listed in the manifest is missing")
-        total = sum(s["samples"] for s in self.shards)
-        if self.manifest.get("samples") != total:
-            raise InputFileError(mpath, f"says {self.manifest.get('samples')} samples, its shards list {total}")
+            if not (self.directory / s.file).is_file():
+                raise InputFileError(self.directory / s.file, "shard listed in the manifest is missing")
+        total = sum(s.samples for s in self.shards)
+        if self.manifest.samples != total:
+            raise InputFileError(mpath, f"says {self.manifest.samples} samples, its shards list {total}")
 
     @staticmethod
     def _rows(path: Path) -> int:
@@ -134,7 +127,7 @@ class RecordSet:
         if self._pid != os.getpid():
             self._handles, self._pid = {}, os.getpid()
         if k not in self._handles:
-            p = self.directory / self.shards[k]["file"]
+            p = self.directory / self.shards[k].file
             try:
                 self._handles[k] = h5py.File(p, "r")
             except OSError as exc:
@@ -148,14 +141,19 @@ class RecordSet:
         return k, i - int(self._starts[k])
 
     def keys(self) -> list[str]:
-        k = next((j for j, s in enumerate(self.shards) if s["samples"] > 0), 0)
+        k = next((j for j, s in enumerate(self.shards) if s.samples > 0), 0)
         names = sorted(self._shard(k).keys())
         if self.overlay is not None:
             names = sorted(set(names) | set(self.overlay.keys()))
         return names
 
-    def sample(self, i: int, keys: list[str] | None = None) -> dict[str, np.ndarray | str]:
-        """Sample i as {name: array (or str)}; keys restricts what is read."""
+    def sample(self, i: int) -> Sample:
+        """Sample i, typed (records.schema.Sample, with its resized copies at the set's sizes)."""
+        return Sample.from_row(self.row(i), tuple(self.manifest.sizes or ()))
+
+    def row(self, i: int, keys: list[str] | None = None) -> dict[str, np.ndarray | str]:
+        """Sample i's stored columns as {name: array (or str)}, the shard's shared ones included;
+        keys restricts what is read (the loaders' path: only the columns they use)."""
         k, j = self.locate(i)
         f = self._shard(k)
         over = self.overlay._shard(k) if self.overlay is not None else None

@@ -20,23 +20,21 @@ whenever a column changes meaning; a reader refuses other versions with the reas
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from enum import Enum
 from typing import Any, Mapping
 
 import numpy as np
 
-from .. import __version__
 from ..geometry.camera import PinholeCamera, Size
-from ..geometry.reference import ReferenceMaps, ReferenceSpec
+from ..geometry.reference import ReferenceMaps
 from ..geometry.scan import LaserScan
 
 __all__ = [
     "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
     "ColumnSet", "RawSyncColumns", "AccelGravityColumns", "BagSyncColumns", "BagGravityColumns", "LaserPixelColumns",
-    "CombinedReferenceColumns",
-    "pack_columns", "SampleStack", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
+    "CombinedReferenceColumns", "COLUMN_SETS",
+    "pack_columns", "SampleStack", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
 ]
 
 SCHEMA_VERSION = 2  # 2: ReferenceSpec in the manifest, noise seeded by frame id, relative overlay base paths
@@ -177,6 +175,15 @@ class ColumnSet:
             raise KeyError(f"{type(self).__name__}: {unknown} are not columns of record schema {SCHEMA_VERSION}")
         return out
 
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any], sizes: tuple[Size, ...] = ()) -> ColumnSet | None:
+        """The set's values in a stored row (None where the row lacks a column the set needs)."""
+        names = [f.name for f in fields(cls)]
+        needed = [f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING]
+        if not all(n in row for n in needed) or not any(n in row for n in names):
+            return None
+        return cls(**{n: row[n] for n in names if n in row})
+
 
 @dataclass(frozen=True)
 class RawSyncColumns(ColumnSet):
@@ -236,6 +243,12 @@ class CombinedReferenceColumns(ColumnSet):
     def columns(self, sizes: tuple[Size, ...] = ()) -> dict[str, Any]:
         return {"reference_combined": self.full, **{column_name("reference_combined", s): self.resized[s] for s in sizes}}
 
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any], sizes: tuple[Size, ...] = ()) -> CombinedReferenceColumns | None:
+        if "reference_combined" not in row:
+            return None
+        return cls(row["reference_combined"], {s: row[column_name("reference_combined", s)] for s in sizes})
+
 
 @dataclass(frozen=True)
 class LaserPart:
@@ -261,6 +274,16 @@ class LaserPart:
         row["laser_origin_level"] = self.origin_level
         row["laser_height_m"] = np.float32(self.height_m)
         return row
+
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any], sizes: tuple[Size, ...] = ()) -> LaserPart:
+        """The laser of a stored row (its scans, with the shard's shared scan columns)."""
+        maps = None
+        if int(row["laser_valid"]):
+            maps = ReferenceMaps(scan_from_columns(row), scan_from_columns(row, filtered=True), row["reference"],
+                                 {s: row[column_name("reference", s)] for s in sizes})
+        return cls(float(row["laser_height_m"]), np.asarray(row["laser_origin_level"], np.float64),
+                   len(row["scan_ranges"]), maps)
 
 
 @dataclass(frozen=True)
@@ -303,6 +326,23 @@ class Sample:
             row.update(cs.columns(sizes))
         row.update(laser)
         return row
+
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any], sizes: tuple[Size, ...] = ()) -> Sample:
+        """The sample of a stored row (every column of one sample, records.reader.RecordSet.row,
+        the shard's shared scan columns included; its resized copies at ``sizes``):
+        ``Sample.from_row(row, sizes).columns(0, sizes)`` packs to the row's own bytes. Its one
+        laser is the row's (an overlay's, where the row was read through one)."""
+        depth = np.asarray(row["depth"], np.float32)
+        camera = PinholeCamera.from_matrix(np.asarray(row["intrinsics"], np.float64), depth.shape[1], depth.shape[0])
+        sets = tuple(cs for cls_ in COLUMN_SETS if (cs := cls_.from_row(row, sizes)) is not None)
+        return cls(str(row["frame_id"]), str(row["scene"]), np.asarray(row["rgb"]), depth,
+                   np.asarray(row["raw_depth"], np.float32), camera, np.asarray(row["gravity_cam"], np.float64),
+                   float(row["camera_height_m"]), json.loads(row["quality"]), (LaserPart.from_row(row, sizes),), sets)
+
+
+COLUMN_SETS: tuple[type[ColumnSet], ...] = (RawSyncColumns, AccelGravityColumns, BagSyncColumns, BagGravityColumns,
+                                            LaserPixelColumns, CombinedReferenceColumns)
 
 
 def scan_columns(angle_min_rad: float, angle_increment_rad: float, count: int, full_circle: bool) -> dict[str, Any]:
@@ -378,44 +418,3 @@ def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | Non
             raise ValueError(f"column {name!r} is per sample, not shared")
         arrays[name] = np.asarray(value, dtype=col.dtype)
     return arrays
-
-
-def build_manifest(kind: Layer, fields: Mapping[str, Any], job_fingerprint: str, shards: list[dict],
-                   columns: list[str], reference: ReferenceSpec | None = None,
-                   base: Mapping[str, Any] | None = None) -> dict:
-    """The manifest of a base set (kind BASE) or an overlay set (LASER, SWEEP): schema version,
-    laserline version, what made it (``fields``: dataset, split, image_size, sizes, params,
-    source, ...), the job's fingerprint, the columns it holds, the reference recipe, the shards
-    and their sample total. An overlay's ``base`` is {"fingerprint", "path"} with the path
-    relative to the overlay's own directory. Strict JSON: NaN or infinity anywhere is refused."""
-    if kind != Layer.BASE and base is None:
-        raise ValueError("an overlay manifest names its base set")
-    m = {
-        "schema_version": SCHEMA_VERSION,
-        "kind": "base" if kind == Layer.BASE else "overlay",
-        "layer": kind.value,
-        "laserline_version": __version__,
-        **fields,
-        "fingerprint": job_fingerprint,
-        "columns": sorted(columns),
-        "codecs": {c: split_column_name(c)[0].stored_codec for c in sorted(columns)},  # h5py + import hdf5plugin
-        "shards": shards,
-        "samples": sum(int(s["samples"]) for s in shards if s is not None),
-    }
-    if reference is not None:
-        m["reference"] = reference.to_dict()
-    if base is not None:
-        m["base"] = dict(base)
-    _refuse_non_finite(m, "manifest")
-    return m
-
-
-def _refuse_non_finite(obj: Any, where: str) -> None:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        raise ValueError(f"{where}: {obj} is not valid JSON (NaN or infinity)")
-    if isinstance(obj, Mapping):
-        for k, v in obj.items():
-            _refuse_non_finite(v, f"{where}.{k}")
-    elif isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            _refuse_non_finite(v, f"{where}[{i}]")

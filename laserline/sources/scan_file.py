@@ -121,7 +121,7 @@ def read_scan_file(path: str | os.PathLike, sensor: SensorModel | None = None) -
         raise InputFileError(path, "a scan file holds one JSON object")
     missing = [k for k in ("angle_min_rad", "angle_increment_rad", "ranges_m", "gravity_cam") if k not in obj]
     if missing:
-        raise InputFileError(path, f"missing {', '.join(missing)} (see laserline.datasets.scan_file for the format)")
+        raise InputFileError(path, f"missing {', '.join(missing)} (see laserline.sources.scan_file for the format)")
     try:
         ranges = np.array([np.nan if r is None else float(r) for r in obj["ranges_m"]], dtype=np.float64)
         a0, inc = float(obj["angle_min_rad"]), float(obj["angle_increment_rad"])

@@ -2,7 +2,7 @@
 
 ``synth_nyu(out_dir, frames, seed)`` writes
 
-- ``nyu_depth_v2_labeled.mat``: MATLAB v7.3, laid out as the official file (see datasets.nyu);
+- ``nyu_depth_v2_labeled.mat``: MATLAB v7.3, laid out as the official file (see sources.nyu.reader);
   ``depths`` is the exact ray-cast depth (standing for NYU's filled maps), ``rawDepths`` the same
   with Kinect-like noise and holes (0 = no return);
 - ``splits.mat``: 1-based ``trainNdxs``/``testNdxs``, split by room as NYU splits by scene;

@@ -1,4 +1,4 @@
-"""Synthetic indoor rooms with exact ground truth (the scene side; file writing is in synthetic.py).
+"""Synthetic indoor rooms with exact ground truth (the scene side; file writing is in synth/nyu.py and synth/nyu_raw.py).
 
 World frame: z up, floor at z = 0. A room is floor, four walls and a ceiling, with furniture
 boxes, tables, shelves and clutter that is not axis-aligned. A scene is a list of primitives

@@ -48,7 +48,7 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
     grav, height, flagged, hard = [], [], [], []
     paths = []
     for i in range(len(rs)):
-        s = rs.sample(i)
+        s = rs.row(i)
         k = int(s["frame_id"]) - 1
         grav.append(angle_between_deg(s["gravity_cam"], gt.data["gravity_cam"][k]))
         height.append(abs(float(s["camera_height_m"]) - gt.data["camera_height_m"][k]))
@@ -84,9 +84,10 @@ def _train_evaluate_sweep(out: Path, records: Path, iters: int, echo) -> tuple[l
         return ["  model: skipped (torch is not installed: pip install -e '.[train]')",
                 *_obstacle_step(out, records, [])], None
     from ..evaluation.report import format_table
-    from ..evaluation.sweep import make_sweep, write_sweep_report
+    from ..evaluation.sweep import write_sweep_report
     from ..model.train import CONFIGS, train
     from .evaluate import evaluate_checkpoint, evaluate_sweep
+    from .sweep import make_sweep
 
     echo(f"[4/5] training the tiny model for {iters} iterations, evaluating, height sweep, obstacle maps")
     # overwrite: a demo re-runs
@@ -139,7 +140,7 @@ def _bag_step(out: Path, checkpoint: Path | None, workers: int, echo) -> list[st
         stamps, g_true = f["image_stamp_ns"][()], f["gravity_cam"][()]
     errors = []
     for i in range(len(rs)):
-        s = rs.sample(i, ["frame_id", "gravity_cam"])
+        s = rs.row(i, ["frame_id", "gravity_cam"])
         k = int(np.flatnonzero(stamps == int(str(s["frame_id"]).rsplit("/", 1)[1]))[0])
         errors.append(angle_between_deg(s["gravity_cam"], g_true[k]))
     lines = [f"  robot bag:           {bag} (ROS1; ROS2 and MCAP: laserline synth bag --out D)",

@@ -18,11 +18,13 @@ from ..evaluation.metrics import (
     protocol_for,
     scored_mask,
 )
-from ..evaluation.sweep import SWEEP_SETS, SweepScores, read_sweep
+from ..evaluation.sweep import SWEEP_SETS, SweepScores
 from ..geometry.camera import Size
 from ..model.predictor import Predictor
 from ..records import RecordSet
+from ..records.manifest import Manifest
 from ..records.schema import column_name
+from .sweep import read_sweep
 
 __all__ = ["evaluate_sweep", "evaluate_checkpoint", "skipped_frames", "INPUT_PIXEL_CHOICES"]
 
@@ -30,9 +32,9 @@ __all__ = ["evaluate_sweep", "evaluate_checkpoint", "skipped_frames", "INPUT_PIX
 INPUT_PIXEL_CHOICES = ("both", "exclude", "include")
 
 
-def skipped_frames(manifest: dict) -> list[dict]:
+def skipped_frames(manifest: Manifest) -> list[dict]:
     """The frames prep left out ({frame_id, reason, problem}), in shard order."""
-    return [s for e in manifest.get("shards", []) for s in e.get("skipped", [])]
+    return [s.to_json() for s in manifest.skipped]
 
 
 def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: bool = True,
@@ -52,7 +54,7 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
     rs = RecordSet(records, verify=True)
     predictor.check_records(rs, allow_other_laser)
     if protocol is None:
-        protocol = protocol_for(rs.manifest.get("dataset"))
+        protocol = protocol_for(rs.manifest.dataset)
     sets = [k for k, on in (("all", input_pixels != "exclude"), ("without_input", input_pixels != "include")) if on]
     available = rs.keys()
     pixel_keys = input_pixel_keys(available) if "without_input" in sets or input_pixels == "both" else []
@@ -60,7 +62,7 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
     per_kitti = {k: [] for k in sets}
     input_scored = 0
     for i in range(len(rs)):
-        row = rs.sample(i, ["depth"] + pixel_keys)
+        row = rs.row(i, ["depth"] + pixel_keys)
         gt = row["depth"].astype(np.float64)
         rgb, reference = predictor.record_inputs(rs, i)
         pred = predictor.predict(rgb[None], reference[None], gt.shape, refine)[0]
@@ -80,9 +82,10 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
     if pixel_keys:
         result["input_pixels"] = {"rule": input_pixel_rule(rs.manifest, available), "pixels": input_scored}
     skipped = skipped_frames(rs.manifest)
-    result["frames"] = {"requested": int(rs.manifest.get("frames_requested", len(rs) + len(skipped))),
+    requested = rs.manifest.frames_requested
+    result["frames"] = {"requested": len(rs) + len(skipped) if requested is None else requested,
                         "scored": result["images"], "samples": len(rs), "skipped": skipped,
-                        "gt": rs.manifest.get("params", {}).get("gt")}
+                        "gt": (rs.manifest.params or {}).get("gt")}
     return result
 
 
@@ -91,8 +94,8 @@ def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine:
     """Metrics of each checkpoint at every height of a sweep set (evaluation.sweep.SweepScores):
     rows for CSV and plot, the "band" set and, for sweeps made with mount_laser, the "mounted" set."""
     rs, spec = read_sweep(sweep_dir)
-    protocol = protocol_for(rs.manifest.get("dataset"))
-    mounted = bool(spec.get("mounted"))
+    protocol = protocol_for(rs.manifest.dataset)
+    mounted = spec.mounted
     rows = []
     for ck in checkpoints:
         predictor = Predictor.load(ck, device)
@@ -104,10 +107,10 @@ def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine:
                                  f"mounted references are one laser's each: make the sweep without --mount-laser")
         if mounted and mounted_key not in rs.keys():
             raise LaserlineError(f"{sweep_dir}: no mounted references at {size or 'full resolution'} for {ck}")
-        scores = SweepScores(spec["heights_m"], spec["band_half_width_m"], protocol)
+        scores = SweepScores(list(spec.heights_m), spec.band_half_width_m, protocol)
         keys = ["depth", "height_above_floor_m"] + ([mounted_key, "mounted_laser_valid"] if mounted else [])
         for i in range(len(rs)):
-            s = rs.sample(i, keys)
+            s = rs.row(i, keys)
             gt = s["depth"].astype(np.float64)
             rgb, reference = predictor.record_inputs(rs, i)
             scores.add_band(predictor.predict(rgb[None], reference[None], gt.shape, refine)[0], gt,

@@ -3,7 +3,7 @@
 Per sample, ``out/<index>_<frame id>/``: ``ground_truth.ply``, ``prediction.ply`` (with a
 checkpoint, made as ``evaluate`` makes it: model.predictor.Predictor), ``scan.ply``,
 ``reference_surface.ply`` and ``.glb`` and ``sample.json`` (what was written, the counts, the
-frame); viz/export.py says what each file holds and makes and writes them.
+frame); viz/export.py says what each file holds and writes them; geometry/surface.py computes them.
 """
 
 from __future__ import annotations
@@ -17,23 +17,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import LaserlineError, OutputDirectoryError
-from ..geometry.camera import PinholeCamera
 from ..geometry.gravity import R_level_cam_from_gravity
+from ..geometry.surface import depth_cloud_level, extruded_surface, scan_points
 from ..optional import import_open3d
 from ..outputs import OutputFolder, check_output_folder, output_folder
 from ..records import RecordSet
-from ..records.schema import scan_from_columns
-from ..viz.export import (
-    LEVEL_FRAME,
-    SCAN_COLOUR,
-    check_picture_path,
-    depth_cloud_level,
-    extruded_surface,
-    render_preview,
-    scan_points,
-    write_point_cloud,
-    write_surface_mesh,
-)
+from ..viz.export import LEVEL_FRAME, SCAN_COLOUR, check_picture_path, render_preview, write_point_cloud, write_surface_mesh
 
 if TYPE_CHECKING:  # torch is imported only with a checkpoint
     from ..model.predictor import Predictor
@@ -102,32 +91,28 @@ def _export_sample(o3d, rs: RecordSet, i: int, out: Path, written: OutputFolder,
                    ) -> ExportedSample:
     """Sample i's files into ``out/<index>_<frame id>/`` (the prediction's cloud with a predictor)."""
     s = rs.sample(i)
-    gt = np.asarray(s["depth"], np.float64)
-    H, W = gt.shape
-    camera = PinholeCamera.from_matrix(np.asarray(s["intrinsics"], np.float64), W, H)
-    R = R_level_cam_from_gravity(np.asarray(s["gravity_cam"], np.float64))
-    cam_h = float(s["camera_height_m"])
-    sub = f"{i:05d}_{str(s['frame_id']).replace('/', '_')}"
+    gt = np.asarray(s.depth_m, np.float64)
+    camera, R, cam_h = s.camera, R_level_cam_from_gravity(s.gravity_cam), s.camera_height_m
+    sub = f"{i:05d}_{s.frame_id.replace('/', '_')}"
     files, counts = {}, {}
-    pts, col = depth_cloud_level(gt, camera, R, s["rgb"], stride)
+    pts, col = depth_cloud_level(gt, camera, R, s.rgb, stride)
     files["ground_truth"] = written.add(f"{sub}/ground_truth.ply")
     write_point_cloud(o3d, files["ground_truth"], pts, col)
     counts["ground_truth_points"] = len(pts)
     if predictor is not None:
         rgb_in, reference = predictor.record_inputs(rs, i)
         prediction_m = predictor.predict(rgb_in[None], reference[None], gt.shape, refine)[0]
-        pts, col = depth_cloud_level(prediction_m, camera, R, s["rgb"], stride)
+        pts, col = depth_cloud_level(prediction_m, camera, R, s.rgb, stride)
         files["prediction"] = written.add(f"{sub}/prediction.ply")
         write_point_cloud(o3d, files["prediction"], pts, col)
         counts["prediction_points"] = len(pts)
-    valid_laser = int(s.get("laser_valid", 1)) == 1
-    scan = scan_from_columns(s)
-    sp = scan_points(scan) if valid_laser else np.zeros((0, 3))
+    laser = s.lasers[0]
+    sp = scan_points(laser.maps.scan) if laser.maps is not None else np.zeros((0, 3))
     files["scan"] = written.add(f"{sub}/scan.ply")
     write_point_cloud(o3d, files["scan"], sp, np.tile(SCAN_COLOUR, (len(sp), 1)))
     counts["scan_points"] = len(sp)
-    if valid_laser:
-        verts, faces = extruded_surface(scan_from_columns(s, filtered=True), camera, R, cam_h, max_height_m)
+    if laser.maps is not None:
+        verts, faces = extruded_surface(laser.maps.scan_filtered, camera, R, cam_h, max_height_m)
     else:
         verts, faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     if len(faces):
@@ -135,9 +120,9 @@ def _export_sample(o3d, rs: RecordSet, i: int, out: Path, written: OutputFolder,
         files["reference_surface_glb"] = written.add(f"{sub}/reference_surface.glb")
         write_surface_mesh(files["reference_surface"], files["reference_surface_glb"], verts, faces)
     counts["surface_vertices"], counts["surface_faces"] = len(verts), len(faces)
-    info = {"frame_id": str(s["frame_id"]), "sample": i, "frame": LEVEL_FRAME, "camera_height_m": cam_h,
-            "laser_origin_level": [float(v) for v in s["laser_origin_level"]], "stride": stride,
+    info = {"frame_id": s.frame_id, "sample": i, "frame": LEVEL_FRAME, "camera_height_m": cam_h,
+            "laser_origin_level": [float(v) for v in laser.origin_level], "stride": stride,
             "checkpoint": None if checkpoint is None else str(checkpoint), "counts": counts,
             "files": {k: p.name for k, p in files.items()}}
     written.add(f"{sub}/sample.json").write_text(json.dumps(info, indent=2) + "\n")
-    return ExportedSample(i, str(s["frame_id"]), out / sub, files, counts)
+    return ExportedSample(i, s.frame_id, out / sub, files, counts)

@@ -118,8 +118,8 @@ class _Models:
 def _chosen_samples(rs: RecordSet, records: Path, samples: list[int] | None) -> list[int]:
     """The 0-based samples to map (all where None), each once; LaserlineError for a set that cannot be mapped."""
     m = rs.manifest
-    if m.get("kind") != "base":
-        raise LaserlineError(f"{records}: an overlay set ({m.get('layer')}); give the base record set it belongs to")
+    if not m.is_base:
+        raise LaserlineError(f"{records}: an overlay set ({m.layer}); give the base record set it belongs to")
     if len(rs) == 0:
         raise LaserlineError(f"{records}: holds no sample")
     chosen = list(range(len(rs))) if samples is None else list(dict.fromkeys(samples))
@@ -139,14 +139,14 @@ def _laser_heights(rs: RecordSet, records: Path, laser_heights_m, simulated_else
     heights = [float(h) for h in dict.fromkeys(round(float(h), 6) for h in laser_heights_m)]
     if heights and not simulated_elsewhere and (spec is None or spec.sensor is None):
         raise LaserlineError(f"{records}: --laser-height-m needs records whose laser was simulated from depth "
-                             f"(prep-nyu); these are {rs.manifest.get('dataset')!r}")
+                             f"(prep-nyu); these are {rs.manifest.dataset!r}")
     return heights
 
 
 def _bearing_bins(rs: RecordSet, records: Path, chosen: list[int]) -> tuple[BearingBins, BearingBins, list]:
     """(the records' laser bins, those inside any chosen frame's camera view, each frame's view (lo, hi) rad)."""
     try:
-        angles = rs.sample(chosen[0], ["scan_angles"])["scan_angles"]
+        angles = rs.row(chosen[0], ["scan_angles"])["scan_angles"]
     except KeyError:
         raise InputFileError(records, "holds no scan_angles: the laser's bearings make the bins") from None
     try:
@@ -155,7 +155,7 @@ def _bearing_bins(rs: RecordSet, records: Path, chosen: list[int]) -> tuple[Bear
         raise InputFileError(records, f"scan_angles: {exc}") from None
     views = []
     for i in chosen:
-        s = rs.sample(i, ["depth", "intrinsics", "gravity_cam"])
+        s = rs.row(i, ["depth", "intrinsics", "gravity_cam"])
         h, w = s["depth"].shape
         views.append(camera_bearing_span(PinholeCamera.from_matrix(s["intrinsics"], w, h), s["gravity_cam"]))
     lo, hi = min(v[0] for v in views), max(v[1] for v in views)
@@ -274,7 +274,7 @@ def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: l
     figure_inputs = []
     c = bins.angles_rad
     for row, i in enumerate(tqdm(chosen, desc="obstacles", unit="sample", disable=not progress)):
-        s = rs.sample(i, ["rgb", "depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
+        s = rs.row(i, ["rgb", "depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id"])
         depth = np.asarray(s["depth"], np.float32)
         cam = PinholeCamera.from_matrix(s["intrinsics"], depth.shape[1], depth.shape[0])
         g, ch = np.asarray(s["gravity_cam"], np.float64), float(s["camera_height_m"])

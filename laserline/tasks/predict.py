@@ -45,7 +45,7 @@ def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path
     paths = []
     with output_folder(out, RECORDS_COMMAND) as folder:
         for i in range(len(rs) if limit is None else min(limit, len(rs))):
-            s = rs.sample(i, ["frame_id", "depth"])
+            s = rs.row(i, ["frame_id", "depth"])
             rgb, reference = predictor.record_inputs(rs, i)
             d = predictor.predict(rgb[None], reference[None], s["depth"].shape, refine)[0]
             paths.append(write_depth_png(f"{str(s['frame_id']).replace('/', '_')}.png", d, folder))

@@ -30,7 +30,7 @@ from ..errors import FrameError, LaserlineError
 from ..geometry.camera import Size, resize_image
 from ..model.predictor import Predictor
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_bytes_replacing
-from ..prep.job import Timings
+from ..prep.summary import Timings
 from ..records.schema import BagSyncColumns
 from ..sources.bag.frames import BagFrameSource
 from ..sources.bag.index import index_bag

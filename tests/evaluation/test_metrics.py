@@ -61,7 +61,7 @@ def test_crops():
 
 
 def test_height_above_floor_known_answer():
-    from laserline.evaluation.sweep import height_above_floor
+    from laserline.geometry.gravity import height_above_floor
     from laserline.geometry.camera import PinholeCamera
 
     cam = PinholeCamera(100.0, 100.0, 49.5, 39.5, 100, 80)

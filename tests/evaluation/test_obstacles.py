@@ -125,7 +125,7 @@ def test_obstacles_command_on_tiny_records(tiny_records, tmp_path):
     with h5py.File(out / "obstacles.h5", "r") as f:
         bearings = f["bearings_rad"][()]
         B = len(bearings)
-        assert f["frame_id"].asstr()[()].tolist() == [rs.sample(i, ["frame_id"])["frame_id"] for i in (0, 1)]
+        assert f["frame_id"].asstr()[()].tolist() == [rs.row(i, ["frame_id"])["frame_id"] for i in (0, 1)]
         assert set(f) >= {"ground_truth", "laser_0.20m", "laser_0.80m", "model_tiny-rgbref", "in_view"}
         for src in ("ground_truth", "laser_0.20m", "laser_0.80m", "model_tiny-rgbref"):
             assert f[src]["ranges_m"].shape == (2, B)
@@ -134,7 +134,7 @@ def test_obstacles_command_on_tiny_records(tiny_records, tmp_path):
             np.testing.assert_allclose(g.attrs["origin_level_xy"], [0.0, -10.0])
         # the laser simulated at the records' own height is their stored scan, bin for bin
         for row in (0, 1):
-            s = rs.sample(row, ["scan_ranges", "scan_angles"])
+            s = rs.row(row, ["scan_ranges", "scan_angles"])
             k = np.abs(s["scan_angles"].astype(np.float64)[None, :] - bearings[:, None]).argmin(axis=1)
             stored = s["scan_ranges"][k].astype(np.float64)
             view = f["in_view"][row].astype(bool)

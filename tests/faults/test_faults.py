@@ -61,7 +61,7 @@ def test_a_second_prep_on_the_same_output_is_refused_naming_the_first(mat, tmp_p
     assert first.wait(timeout=300) == 0
     cli("inspect", out, "--verify", check_rc=0)
     rs = RecordSet(out, verify=True)
-    assert all(float(rs.sample(i, ["camera_height_m"])["camera_height_m"]) > 0.5 for i in range(len(rs)))
+    assert all(float(rs.row(i, ["camera_height_m"])["camera_height_m"]) > 0.5 for i in range(len(rs)))
 
 
 # -- 2. a killed parent ---------------------------------------------------------------------------
@@ -108,7 +108,7 @@ def test_predict_says_so_when_it_cannot_write_and_leaves_none_of_its_pngs(checkp
     """Issue 18, item 9: a failed predict removes the PNGs it wrote before the failure."""
     out = tmp_path / "p"
     cli("predict", "--checkpoint", checkpoint, "--records", small_records, "--out", out, "--limit", "1", check_rc=0)
-    second = RecordSet(small_records).sample(1, ["frame_id"])["frame_id"]
+    second = RecordSet(small_records).row(1, ["frame_id"])["frame_id"]
     (out / f"{second}.png").mkdir()  # a folder where the second frame's depth PNG must go
     r = cli("predict", "--checkpoint", checkpoint, "--records", small_records, "--out", out, "--limit", "2")
     line = one_error_line(r)
@@ -154,7 +154,7 @@ def test_nan_inf_and_negative_depth_are_stored_as_missing_and_train(synth_set, t
     cli("prep-nyu", "--mat", path, "--size", "64x48", "--out", tmp_path / "r", check_rc=0)
     rs = RecordSet(tmp_path / "r", verify=True)
     for i in range(len(rs)):
-        s = rs.sample(i, ["depth", "raw_depth", "depth_64x48", "quality"])
+        s = rs.row(i, ["depth", "raw_depth", "depth_64x48", "quality"])
         assert all(np.isfinite(s[k]).all() and (s[k] >= 0).all() for k in ("depth", "raw_depth", "depth_64x48"))
         assert (s["depth"][100:110, 200:300] == 0).all() and "depth_not_finite" in json.loads(s["quality"])["flags"]
     cli("train", "--records", tmp_path / "r", "--iters", "2", "--out", tmp_path / "m", check_rc=0)
@@ -188,7 +188,7 @@ def test_a_corrupt_shard_is_named(small_records, tmp_path):
     shutil.copytree(small_records, copy)
     (copy / "shard-00001.h5").write_bytes(b"not hdf5 at all")
     assert "shard-00001.h5: sha256 does not match" in one_error_line(cli("inspect", copy, "--verify"))
-    first_in_shard_1 = RecordSet(small_records).shards[0]["samples"]
+    first_in_shard_1 = RecordSet(small_records).shards[0].samples
     assert "shard-00001.h5" in one_error_line(cli("inspect", copy, "--samples", first_in_shard_1))
 
 
@@ -240,7 +240,7 @@ def test_train_on_records_without_the_configs_size_leaves_nothing(mat, tmp_path)
 def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, small_records, tmp_path):
     import cv2
 
-    s = RecordSet(small_records).sample(0)
+    s = RecordSet(small_records).row(0)
     image = tmp_path / "f.png"
     assert cv2.imwrite(str(image), s["rgb"][..., ::-1])
     turns = tmp_path / "turns.json"
@@ -302,7 +302,7 @@ def test_predict_never_writes_over_its_inputs(checkpoint, small_records, tmp_pat
     import cv2
 
     image = tmp_path / "f.png"
-    assert cv2.imwrite(str(image), RecordSet(small_records).sample(0)["rgb"][..., ::-1])
+    assert cv2.imwrite(str(image), RecordSet(small_records).row(0)["rgb"][..., ::-1])
     before = image.read_bytes()
     scan = tmp_path / "s.json"
     scan.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": [2.0] * 301,
@@ -499,7 +499,7 @@ def test_sentinel_ranges_are_no_return_without_a_warning(checkpoint, small_recor
     """Item 6: a scan file of 1e30 ranges gave an overflow warning and a 10 m reference with exit 0."""
     import cv2
 
-    s = RecordSet(small_records).sample(0)
+    s = RecordSet(small_records).row(0)
     image = tmp_path / "f.png"
     assert cv2.imwrite(str(image), s["rgb"][..., ::-1])
     ranges = [2.0 + 0.002 * k for k in range(301)]

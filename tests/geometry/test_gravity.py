@@ -116,3 +116,16 @@ def test_restarts_sharing_their_steps_give_bit_for_bit_the_answers_of_independen
         gv._gupta(nn, y0, steps=own)
         total += len(own)
     assert len(steps) < total  # some restart followed steps another had already taken
+
+
+def test_height_above_floor_of_a_level_camera():
+    from laserline.geometry.camera import NYU_COLOR_CAMERA
+    from laserline.geometry.gravity import height_above_floor
+
+    depth = np.full((480, 640), 2.0, np.float32)
+    h = height_above_floor(depth, NYU_COLOR_CAMERA.K, np.array([0.0, 1.0, 0.0]), 1.5)
+    v = np.arange(480)
+    expect = 1.5 - 2.0 * (v - NYU_COLOR_CAMERA.cy) / NYU_COLOR_CAMERA.fy  # y down in the image is down in the room
+    assert np.allclose(h[:, 100], expect, atol=1e-5)
+    depth[0, 0] = 0
+    assert np.isnan(height_above_floor(depth, NYU_COLOR_CAMERA.K, np.array([0.0, 1.0, 0.0]), 1.5)[0, 0])

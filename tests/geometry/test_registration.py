@@ -1,5 +1,5 @@
 """laserline.geometry.registration on small synthetic cameras (the NYU Kinect's own parameters
-are tested in tests/datasets/test_nyu_raw.py)."""
+are tested in tests/sources/nyu_raw/)."""
 
 from __future__ import annotations
 

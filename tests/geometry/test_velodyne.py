@@ -1,5 +1,5 @@
 """laserline.geometry.velodyne on synthetic sweeps with exact rings (the real fixture frame is
-tested in tests/datasets/test_kitti.py)."""
+tested in tests/sources/kitti/test_reader.py)."""
 
 from __future__ import annotations
 

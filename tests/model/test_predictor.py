@@ -27,7 +27,7 @@ def _by_predict_depth(predictor, records, refine):
     """Each sample's depth as the tasks made it before the Predictor: RecordsDataset items into predict_depth."""
     rs = RecordSet(records)
     data = RecordsDataset([records], "64x48", None, verify=False, reference_column=predictor.reference_column)
-    return [predict_depth(predictor.net, data[i], rs.sample(i, ["depth"])["depth"].shape, refine, "cpu")
+    return [predict_depth(predictor.net, data[i], rs.row(i, ["depth"])["depth"].shape, refine, "cpu")
             for i in range(len(rs))]
 
 
@@ -44,7 +44,7 @@ def test_metadata_input_size_and_reference(predictor, tiny_records):
     assert predictor.reference_spec == rs.reference_spec
     predictor.check_records(rs)
     rgb, ref = predictor.record_inputs(rs, 1)
-    s = rs.sample(1, ["rgb_64x48", "reference_64x48"])
+    s = rs.row(1, ["rgb_64x48", "reference_64x48"])
     assert rgb.dtype == np.uint8 and rgb.shape == (48, 64, 3) and np.array_equal(rgb, s["rgb_64x48"])
     assert ref.dtype == np.float32 and np.array_equal(ref, s["reference_64x48"])
 
@@ -101,6 +101,6 @@ def test_predict_writes_the_pngs_and_evaluate_the_numbers_of_predict_depth(check
         other = write_depth_png(tmp_path / "q" / path.name, want[i])
         assert path.read_bytes() == other.read_bytes()
     result = evaluate_checkpoint(checkpoint, tiny_records, input_pixels="include")
-    gts = [rs.sample(i, ["depth"])["depth"].astype(np.float64) for i in range(len(rs))]
+    gts = [rs.row(i, ["depth"])["depth"].astype(np.float64) for i in range(len(rs))]
     expected = mean_metrics([image_metrics(want[i], gts[i], NYU_PROTOCOL) for i in range(len(rs))])
     assert {k: result[k] for k in expected} == expected

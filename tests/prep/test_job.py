@@ -10,7 +10,8 @@ from laserline.geometry.camera import PinholeCamera, Size
 from laserline.geometry.gravity import R_level_cam_from_gravity
 from laserline.geometry.reference import ReferenceSpec
 from laserline.geometry.scan import LaserScan
-from laserline.prep.job import PrepSummary, Timings, plan_shards, run_prep
+from laserline.prep.job import plan_shards, run_prep
+from laserline.prep.summary import PrepSummary, Timings
 from laserline.records import RecordSet
 from laserline.records.schema import LaserPart, Sample, scan_from_columns
 from laserline.sources.frame import Frame
@@ -71,15 +72,15 @@ def test_a_new_source_is_a_reader_plus_a_sample_maker(tmp_path):
     source = ListSource(["a", "bb", "bad", "dddd", "eeeee"])
     manifest, stats = run_prep(tmp_path / "r", source, plan_shards(len(source), 2), WallMaker(), fields(), progress=False)
     summary = PrepSummary.from_run(tmp_path / "r", len(source), manifest, stats)
-    assert summary.samples_written == 4 and [s["frame_id"] for s in summary.skipped] == ["bad"]
+    assert summary.samples_written == 4 and [s.frame_id for s in summary.skipped] == ["bad"]
     rs = RecordSet(tmp_path / "r", verify=True)
-    assert [rs.sample(i, ["frame_id"])["frame_id"] for i in range(len(rs))] == ["a", "bb", "dddd", "eeeee"]
-    s = rs.sample(2)
+    assert [rs.row(i, ["frame_id"])["frame_id"] for i in range(len(rs))] == ["a", "bb", "dddd", "eeeee"]
+    s = rs.row(2)
     # the stored scan replays to the stored reference: a wall at 5 m straight ahead (the
     # renderer works per pixel in float32: within 1 mm, as tests/geometry/test_reference.py holds it)
     assert np.array_equal(WallMaker().spec.make(scan_from_columns(s), CAM, R_level_cam_from_gravity([0, 1, 0])).full, s["reference"])
     assert np.allclose(s["reference"], 5.0, atol=1e-3) and s["reference_24x16"].shape == (16, 24)
-    assert rs.reference_spec == WallMaker().spec and manifest["columns"] and "render" in summary.timings_s
+    assert rs.reference_spec == WallMaker().spec and manifest.columns and "render" in summary.timings_s
 
 
 def test_plan_shards_never_mixes_groups():
@@ -144,4 +145,4 @@ def test_a_killed_runs_temporaries_are_removed_on_resume(tmp_path):
         p.write_bytes(b"half")
     (tmp_path / "r" / "shard-00001.h5").unlink()
     _, stats = run_prep(tmp_path / "r", source, plan_shards(2, 1), WallMaker(), fields(), progress=False)
-    assert stats["reused_shards"] == 1 and not any(p.exists() for p in stale)
+    assert stats.reused_shards == 1 and not any(p.exists() for p in stale)

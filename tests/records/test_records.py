@@ -3,7 +3,8 @@ import pytest
 
 from laserline.errors import InputFileError
 from laserline.records import Manifest, RecordSet, file_sha256, write_shard
-from laserline.records.schema import Layer, build_manifest
+from laserline.records.manifest import ShardEntry
+from laserline.records.schema import Layer
 
 
 def arrays(n=3, seed=0):
@@ -26,8 +27,8 @@ def make_set(tmp_path, shards=2):
     entries = []
     for k in range(shards):
         sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k), shared=("scan_angles",))
-        entries.append({"file": f"shard-{k:05d}.h5", "samples": 3, "sha256": sha})
-    Manifest(build_manifest(Layer.BASE, {"dataset": "test"}, "x", entries, ["rgb", "depth", "frame_id", "scan_angles"])).save(tmp_path)
+        entries.append(ShardEntry(f"shard-{k:05d}.h5", 3, sha))
+    Manifest.build(Layer.BASE, {"dataset": "test"}, "x", entries, ["rgb", "depth", "frame_id", "scan_angles"]).save(tmp_path)
     return tmp_path
 
 
@@ -80,16 +81,16 @@ class TestRecordSet:
     def test_samples_across_shards(self, tmp_path):
         rs = RecordSet(make_set(tmp_path), verify=True)
         assert len(rs) == 6
-        s = rs.sample(4)
+        s = rs.row(4)
         assert np.array_equal(s["rgb"], arrays(3, 1)["rgb"][1])
         assert s["frame_id"] == "00001"
         assert s["scan_angles"].shape == (7,)
         with pytest.raises(IndexError):
-            rs.sample(6)
+            rs.row(6)
 
     def test_manifest_states_each_columns_codec(self, tmp_path):
         rs = RecordSet(make_set(tmp_path))
-        assert rs.manifest["codecs"] == {"depth": "blosc-lz4+shuffle", "frame_id": "none", "rgb": "zstd1",
+        assert rs.manifest.codecs == {"depth": "blosc-lz4+shuffle", "frame_id": "none", "rgb": "zstd1",
                                          "scan_angles": "none"}
 
     def test_verify_finds_a_changed_shard(self, tmp_path):
@@ -122,7 +123,33 @@ class TestRecordSet:
         import pickle
 
         rs = RecordSet(make_set(tmp_path))
-        rs.sample(0)
+        rs.row(0)
         clone = pickle.loads(pickle.dumps(rs))  # what a DataLoader worker receives
         assert clone._handles == {}
-        assert np.array_equal(clone.sample(0)["depth"], rs.sample(0)["depth"])
+        assert np.array_equal(clone.row(0)["depth"], rs.row(0)["depth"])
+
+
+SHARED_SCAN_COLUMNS = {"scan_angles", "scan_angle_min_rad", "scan_angle_increment_rad", "scan_full_circle"}
+
+
+def assert_samples_round_trip(rs: RecordSet) -> None:
+    """Each stored row, read as a typed Sample and turned back into columns, packs to the same values."""
+    from laserline.records.schema import pack_columns
+
+    sizes = tuple(rs.manifest.sizes or ())
+    for i in range(len(rs)):
+        row, sample = rs.row(i), rs.sample(i)
+        cols = sample.columns(0, sizes)
+        assert set(cols) == set(row) - SHARED_SCAN_COLUMNS
+        a = pack_columns([cols])
+        b = pack_columns([{k: v for k, v in row.items() if k in cols}])
+        for k in cols:
+            assert np.array_equal(np.asarray(a[k]), np.asarray(b[k]), equal_nan=k.startswith("scan_ranges")), k
+
+
+def test_typed_samples_of_a_nyu_set(noisy_records):
+    rs = RecordSet(noisy_records)
+    assert_samples_round_trip(rs)
+    s = rs.sample(0)
+    assert s.camera.width == s.rgb.shape[1] and s.lasers[0].height_m == pytest.approx(0.8)
+    assert_samples_round_trip(RecordSet(noisy_records, overlay=noisy_records / "laser-0.40m"))

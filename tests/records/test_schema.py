@@ -15,7 +15,6 @@ from laserline.records.schema import (
     Layer,
     Sample,
     SampleStack,
-    build_manifest,
     column_name,
     pack_columns,
     scan_columns,
@@ -142,18 +141,3 @@ def test_scan_from_columns_replays_the_reference_exactly():
     assert np.array_equal(spec.make(scan, CAM, R, (Size(32, 24),)).resized[Size(32, 24)], row["reference_32x24"])
 
 
-class TestBuildManifest:
-    def test_base_and_overlay(self):
-        shards = [{"file": "shard-00000.h5", "samples": 3, "sha256": "a"}, None]
-        spec = ReferenceSpec(SENSOR_PRESETS["hokuyo-utm30lx"], seed=3)
-        m = build_manifest(Layer.BASE, {"dataset": "nyu-labeled"}, "fp", shards, ["rgb", "depth"], spec)
-        assert m["schema_version"] == SCHEMA_VERSION and m["kind"] == "base" and m["samples"] == 3
-        assert ReferenceSpec.from_dict(m["reference"]) == spec
-        o = build_manifest(Layer.LASER, {}, "fp2", shards[:1], ["reference"], spec, base={"fingerprint": "fp", "path": ".."})
-        assert o["kind"] == "overlay" and o["base"] == {"fingerprint": "fp", "path": ".."}
-        with pytest.raises(ValueError, match="names its base"):
-            build_manifest(Layer.SWEEP, {}, "x", [], [])
-
-    def test_non_finite_values_are_refused(self):
-        with pytest.raises(ValueError, match="params.h"):
-            build_manifest(Layer.BASE, {"params": {"h": float("inf")}}, "fp", [], [])

@@ -1,4 +1,4 @@
-"""laserline.datasets.frame: the Frame every reader returns, the FrameSource protocol, clean_depth."""
+"""laserline.sources.frame: the Frame every reader returns, the FrameSource protocol, clean_depth."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""laserline.datasets.scan_file: the JSON scan file, written and read back, and every way a
+"""laserline.sources.scan_file: the JSON scan file, written and read back, and every way a
 file can be wrong (each an InputFileError naming the file and the problem)."""
 
 from __future__ import annotations

@@ -15,13 +15,13 @@ def test_sweep_bands_and_plot(tiny_records, tmp_path):
     from click.testing import CliRunner
     from laserline.cli import main
 
-    from laserline.evaluation.sweep import read_sweep
+    from laserline.tasks.sweep import read_sweep
 
     r = CliRunner().invoke(main, ["sweep", "--records", str(tiny_records), "--out", str(tmp_path / "s"), "--heights", "0.1:2.1:0.5"])
     assert r.exit_code == 0, r.output
     rs, spec = read_sweep(tmp_path / "s")
-    assert spec["heights_m"] == [0.1, 0.6, 1.1, 1.6, 2.1]
-    h = rs.sample(0)["height_above_floor_m"]
+    assert spec.heights_m == (0.1, 0.6, 1.1, 1.6, 2.1)
+    h = rs.row(0)["height_above_floor_m"]
     assert np.nanmin(h) > -0.3 and np.nanmax(h) < 3.5  # a room: floor to ceiling
     ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
     r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--sweep", str(tmp_path / "s")])

@@ -53,7 +53,7 @@ def test_laser_pixels_are_the_rings_own_points(bench_records):
     band = band_mask(pts)
     ring = ring_nearest_polar(pts, rings, 88.0, band)
     own = project_to_depth(pts[band & (rings == ring)], d.calib.P_image02_velo, *d.calib.image_size) > 0
-    s = RecordSet(rec).sample(0)
+    s = RecordSet(rec).row(0)
     assert np.array_equal(s["laser_pixels"].astype(bool), own) and own.sum() > 200
     # the scan's own points lie in the raw projected sweep, and the annotated map holds part of them
     assert (s["raw_depth"][own] > 0).all() and 0 < (s["depth"][own] > 0).sum() < own.sum()
@@ -65,7 +65,7 @@ def test_metrics_with_and_without_input_pixels(bench_records, tmp_path):
     _, rec, ck = bench_records
     r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--records", str(rec), "--json", str(tmp_path / "e.json")])
     assert r.exit_code == 0, r.output
-    s = RecordSet(rec).sample(0)
+    s = RecordSet(rec).row(0)
     scored = scored_mask(s["depth"], KITTI_PROTOCOL)
     own = int((scored & s["laser_pixels"].astype(bool)).sum())
     assert own > 0

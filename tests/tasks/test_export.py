@@ -33,7 +33,7 @@ def test_export_reads_back_in_the_level_frame(tiny_records, checkpoint, tmp_path
     folders = sorted(p for p in out.iterdir() if p.is_dir())
     assert len(folders) == 2 and (tmp_path / "p.png").stat().st_size > 1000
     for i, folder in enumerate(folders):
-        s = rs.sample(i)
+        s = rs.row(i)
         H, W = s["depth"].shape
         cam = PinholeCamera.from_matrix(s["intrinsics"].astype(np.float64), W, H)
         R = R_level_cam_from_gravity(s["gravity_cam"].astype(np.float64))

@@ -45,7 +45,7 @@ def test_a_records_scan_file_gives_the_records_reference_bit_for_bit(noisy_recor
     assert spec.sensor.name == "hokuyo-utm30lx" and spec.seed == 7
     rs = RecordSet(noisy_records)
     for i in range(len(rs)):
-        s = rs.sample(i)
+        s = rs.row(i)
         assert np.isnan(s["scan_ranges"]).any()  # the preset's dropout is on
         write_scan_file(tmp_path / "scan.json", _record_scan(s), s["gravity_cam"])
         scan, g = read_scan_file(tmp_path / "scan.json")
@@ -66,7 +66,7 @@ def test_predict_from_an_image_and_a_scan_file_equals_predict_from_records(noisy
     from laserline.sources.scan_file import write_scan_file
 
     ck = train([str(noisy_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    s = RecordSet(noisy_records).sample(0)
+    s = RecordSet(noisy_records).row(0)
     write_scan_file(tmp_path / "scan.json", _record_scan(s), s["gravity_cam"])
     assert cv2.imwrite(str(tmp_path / "frame.png"), s["rgb"][..., ::-1])
     fx, fy, cx, cy = (float(v) for v in s["intrinsics"][[0, 1, 0, 1], [0, 1, 2, 2]])
@@ -142,7 +142,7 @@ def test_predict_image_into_a_folder_gathers_predictions_and_refuses_a_foreign_f
     from laserline.records import RecordSet
     from laserline.sources.scan_file import write_scan_file
 
-    s = RecordSet(tiny_records).sample(0)
+    s = RecordSet(tiny_records).row(0)
     scan = write_scan_file(tmp_path / "s.json", _record_scan(s), s["gravity_cam"])
     for name in ("a.png", "b.png"):
         assert cv2.imwrite(str(tmp_path / name), s["rgb"][..., ::-1])

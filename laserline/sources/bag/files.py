@@ -1,4 +1,4 @@
-"""Which files a robot's recording is, and what a file is that rosbags cannot read (datasets/bag.py reads them).
+"""Which files a robot's recording is, and what a file is that rosbags cannot read (sources/bag/index.py reads them).
 
 A recording (``bag_path``) is a ROS1 ``.bag`` file, a ROS2 bag folder (``metadata.yaml``
 beside its ``.db3`` or ``.mcap`` files), a bare ``.mcap`` or ``.db3`` file, or a folder of one

@@ -22,7 +22,7 @@ from ...geometry.frame_geometry import frame_geometry
 from ...geometry.gravity import R_level_cam_from_gravity, T_level_sensor, angle_between_deg
 from ...geometry.reference import ReferenceSpec
 from ...geometry.scan import full_circle_bearings, scan_from_beams
-from ...prep.job import Timings
+from ...prep.summary import Timings
 from ...quality import Flag, FloorRule, SkipReason
 from ...records.schema import BagGravityColumns, BagSyncColumns, LaserPart, Sample
 from ..frame import Frame

@@ -13,7 +13,8 @@ from typing import Sequence
 
 from ...errors import LaserlineError
 from ...geometry.scan import full_circle_bearings
-from ...prep.job import PrepSummary, check_shard_memory, plan_shards, run_prep
+from ...prep.job import check_shard_memory, plan_shards, run_prep
+from ...prep.summary import PrepSummary
 from .. import registry
 from ..options import PrepOptions
 from .files import bag_path, recording_files
@@ -50,7 +51,7 @@ class BagPrepOptions(PrepOptions):
 
 
 def check_bag_names(bags: Sequence[str | os.PathLike]) -> list[Path]:
-    """The recordings' paths (datasets.bag_files.bag_path: a ROS2 .db3 / .mcap file as its
+    """The recordings' paths (sources.bag.files.bag_path: a ROS2 .db3 / .mcap file as its
     folder); LaserlineError where two are one recording under two names (a link, a part given
     beside its folder: the same files, links followed), or share a name (frame ids are
     <recording name>/<stamp>, they would clash)."""

@@ -17,7 +17,7 @@ from ...geometry.gravity import R_level_cam_from_gravity, T_level_sensor
 from ...geometry.reference import ReferenceSpec
 from ...geometry.scan import full_circle_bearings, scan_from_points
 from ...geometry.velodyne import band_mask, project_to_depth, recover_rings, ring_nearest_polar, scan_from_ring
-from ...prep.job import Timings
+from ...prep.summary import Timings
 from ...quality import FloorRule, SkipReason
 from ...records.schema import LaserPart, LaserPixelColumns, Sample
 from ..frame import Frame

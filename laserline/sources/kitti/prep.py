@@ -19,7 +19,9 @@ from ...geometry.scan import full_circle_bearings
 from ...geometry.velodyne import (
     COLLAPSE_RULES,
 )
-from ...prep.job import PrepSummary, Timings, check_shard_memory, plan_shards, run_prep
+from ...prep.job import check_shard_memory, plan_shards, run_prep
+from ...prep.summary import PrepSummary, Timings
+from ...records.manifest import PER_SHARD_IMAGE_SIZE
 from ...records.schema import Sample
 from .. import registry
 from ..options import PrepOptions
@@ -132,7 +134,7 @@ def prep_kitti(base: str | os.PathLike, out: str | os.PathLike, frames: list[tup
     fields = {
         "dataset": registry.source("kitti").dataset,
         "split": split_name,
-        "image_size": "per shard (differs by date)",
+        "image_size": PER_SHARD_IMAGE_SIZE,
         "sizes": [str(s) for s in options.sizes],
         "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
         "params": params,

@@ -20,7 +20,7 @@ from ...geometry.gravity import (
 )
 from ...geometry.reference import ReferenceSpec
 from ...geometry.scan import beam_angles
-from ...prep.job import Timings
+from ...prep.summary import Timings
 from ...quality import Flag, SkipReason
 from ...records.schema import AccelGravityColumns, CombinedReferenceColumns, LaserPart, Sample
 from ..frame import Frame

@@ -1,6 +1,6 @@
 """``laserline prep-nyu``: the labeled NYU Depth V2 set -> sharded training records.
 
-Per frame (prep.nyu_sample.NyuSampleMaker): Gupta normals and checked gravity, the floor (or a
+Per frame (sources.nyu.maker.NyuSampleMaker): Gupta normals and checked gravity, the floor (or a
 given camera height), one simulated horizontal laser scan per requested height, median filter +
 interpolation, and the exact reference depth at full resolution and at every ``--size``. The
 first height goes into the base record set; every further height into an overlay set
@@ -25,7 +25,8 @@ from ...errors import LaserlineError
 from ...geometry.combine import COMBINE_RULE, band_edges_z
 from ...geometry.reference import ReferenceSpec
 from ...geometry.scan import SENSOR_PRESETS, SensorModel
-from ...prep.job import PrepSummary, check_shard_memory, plan_shards, run_prep
+from ...prep.job import check_shard_memory, plan_shards, run_prep
+from ...prep.summary import PrepSummary
 from ...records.schema import overlay_dir_name
 from .. import registry
 from ..options import PrepOptions

@@ -2,7 +2,7 @@
 
 Scenes: the folders under the raw root whose name is the scene of labeled frames in the chosen
 split (a raw scene belongs to the split of the labeled frames taken from it); other folders are
-listed as not in the split. Each scene is synchronised (datasets.nyu_raw); scenes that cannot be
+listed as not in the split. Each scene is synchronised (sources.nyu_raw.reader); scenes that cannot be
 (empty, no accelerometer files, ...) are listed as skipped, not fatal.
 
 Sampling: ``sample`` frames spread evenly in time over the chosen scenes - the scenes' durations
@@ -10,7 +10,7 @@ laid end to end, one position per stratum of equal length, jittered within it by
 taking the depth frame nearest it (deterministic for a seed; the paper's setting is 50,000 from
 the training scenes). Without ``sample``, every synchronised frame.
 
-Per frame, the labeled pipeline (prep.nyu): Gupta gravity on the registered depth, the floor, the
+Per frame, the labeled pipeline (sources.nyu): Gupta gravity on the registered depth, the floor, the
 simulated laser and the reference. The accelerometer's gravity is recorded beside Gupta's with
 the angle between them; a frame over ``accel_disagree_deg`` is flagged ``accel_disagrees``.
 Missing depth stays 0 in the records (raw frames are not filled) and training masks it.
@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputFileError, LaserlineError
-from ...prep.job import PrepSummary, plan_shards, run_prep
+from ...prep.job import plan_shards, run_prep
+from ...prep.summary import PrepSummary
 from .. import registry
 from ..nyu.prep import NyuPrepOptions, nyu_input_files, nyu_manifest_fields, nyu_overlays
 from ..nyu.reader import NyuLabeled, read_nyu_splits

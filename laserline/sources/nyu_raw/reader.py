@@ -7,7 +7,7 @@ A scene folder (e.g. ``bedroom_0001/``) holds, with t the Unix time in seconds a
   big-endian, but the NYU toolbox byte-swaps what it reads: the payload is little-endian 11-bit
   values (2047 = no reading), which is how it is read (and written) here;
 - ``a-<t>-<n>.dump``: one accelerometer record, libfreenect's ``freenect_raw_tilt_state``
-  (see nyu_raw_params.ACCEL_DUMP_BYTES).
+  (see params.ACCEL_DUMP_BYTES).
 
 Synchronisation follows the toolbox's get_synched_frames: every depth frame is primary and
 takes the colour image and the accelerometer record nearest it in time (ties: the later one);
@@ -203,7 +203,7 @@ def write_ppm(path: str | os.PathLike, rgb: np.ndarray) -> None:
     Path(path).write_bytes(f"P6\n{w} {h}\n255\n".encode() + a.tobytes())
 
 
-_DUMP = struct.Struct("<hhhbxi")  # freenect_raw_tilt_state (nyu_raw_params.ACCEL_DUMP_BYTES)
+_DUMP = struct.Struct("<hhhbxi")  # freenect_raw_tilt_state (params.ACCEL_DUMP_BYTES)
 assert _DUMP.size == P.ACCEL_DUMP_BYTES
 
 

@@ -1,4 +1,4 @@
-"""ROS message decoding (datasets/ros_messages.py) on messages built from the ROS2 definitions:
+"""ROS message decoding (sources/bag/messages.py) on messages built from the ROS2 definitions:
 every encoding REP 118 and image_transport name, padded rows, big-endian pixels, REP 117 scans."""
 
 from __future__ import annotations

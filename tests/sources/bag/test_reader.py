@@ -1,4 +1,4 @@
-"""Robot bags (datasets/bag.py, prep/bag.py): read back against the synthetic bag's exact truth,
+"""Robot bags (sources/bag/): read back against the synthetic bag's exact truth,
 in all three storage formats, and bad bags refused with a clear message."""
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from laserline.sources.bag.frames import BagFrameSource
 from laserline.sources.bag.index import index_bag
 from laserline.sources.bag.options import BagOptions, BagTopics, sibling_camera_info
 from laserline.synth.bag import synth_bag
+from tests.records.test_manifest import assert_round_trip
+from tests.records.test_records import assert_samples_round_trip
 
 from .bag_rewrite import rewrite_bag
 
@@ -157,10 +159,12 @@ def test_reference_is_the_extruded_real_scan(bags, truth, tmp_path):
     summary = prep_bag([bags["ros2"]], tmp_path / "r", opts, progress=False)
     assert summary.samples_written >= 2
     rs = RecordSet(tmp_path / "r", verify=True)
+    assert_round_trip(tmp_path / "r")
+    assert_samples_round_trip(rs)  # the bag's column sets typed and back
     ix = index_bag(bags["ros2"], BagOptions(TOPICS, floor_frame="base_link", every=7))
     src = BagFrameSource([ix])
     for i in range(len(rs)):
-        s = rs.sample(i)
+        s = rs.row(i)
         fr = src.frame(i)
         assert str(s["frame_id"]) == fr.frame_id
         T = truth["T_world_camera"][_n_of(truth, fr)]
@@ -184,7 +188,7 @@ def test_formats_give_the_same_samples(bags, tmp_path):
         sets.append(RecordSet(tmp_path / fmt))
     assert len({len(r) for r in sets}) == 1
     for i in range(len(sets[0])):
-        a = [r.sample(i) for r in sets]
+        a = [r.row(i) for r in sets]
         for key in ("rgb", "depth", "reference", "scan_ranges", "gravity_cam", "laser_origin_level", "time_s"):
             for b in a[1:]:
                 np.testing.assert_array_equal(a[0][key], b[key])

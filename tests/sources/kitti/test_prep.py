@@ -9,6 +9,7 @@ from laserline.cli import main
 from laserline.errors import InputFileError
 from laserline.records import RecordSet
 from laserline.sources.kitti.prep import KittiPrepOptions, kitti_frames, prep_kitti
+from tests.records.test_manifest import assert_round_trip
 
 from ...conftest import shared_path
 
@@ -36,14 +37,15 @@ def test_real_frame_and_bad_frames_are_listed(kitti_base, tmp_path):
     assert [f for _, _, f in frames] == [5, 6, 7, 8]
     summary = prep_kitti(kitti_base, tmp_path / "rec", frames, KittiPrepOptions(sizes=((320, 96),)), progress=False)
     assert summary.samples_written == 1
-    reasons = {s["frame_id"].split("/")[-1]: (s["reason"], s["problem"]) for s in summary.skipped}
+    reasons = {s.frame_id.split("/")[-1]: (s.reason, s.problem) for s in summary.skipped}
     assert reasons["0000000006"][0] == "bad_file" and "image_02 frame not found" in reasons["0000000006"][1]
     assert reasons["0000000007"][0] == "bad_file" and "not a multiple of 16" in reasons["0000000007"][1]
     assert reasons["0000000008"][0] == "bad_file" and "empty file" in reasons["0000000008"][1]
     rs = RecordSet(tmp_path / "rec", verify=True)
-    s = rs.sample(0)
+    s = rs.row(0)
     assert s["rgb"].shape == (375, 1242, 3) and s["rgb_320x96"].shape == (96, 320, 3)
-    assert rs.manifest["shards"][0]["image_size"] == [1242, 375]
+    assert rs.manifest.shards[0].image_size == (1242, 375) and rs.manifest.image_size_per_shard
+    assert_round_trip(tmp_path / "rec")
     assert s["laser_origin_level"][0] == pytest.approx(-0.27, abs=0.01)  # the Velodyne is behind camera 2
     assert (s["reference"] > 0).all() and (s["depth"] > 0).sum() > 15000
     assert json.loads(s["quality"])["ring"] in (1, 2)
@@ -78,7 +80,7 @@ def test_benchmark_ground_truth_option(kitti_base, tmp_path):
     opts = KittiPrepOptions(gt="benchmark", benchmark_dir=str(tmp_path / "bench"))
     summary = prep_kitti(kitti_base, tmp_path / "rec", [("2011_09_26", "0001", 5), ("2011_09_26", "0001", 7)], opts, progress=False)
     assert summary.samples_written == 1
-    s = RecordSet(tmp_path / "rec").sample(0)
+    s = RecordSet(tmp_path / "rec").row(0)
     assert not np.array_equal(s["depth"] > 0, s["raw_depth"] > 0)  # annotated map, not the raw sweep
 
 

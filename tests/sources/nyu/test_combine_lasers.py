@@ -37,7 +37,7 @@ def combined_records(synth_set, tmp_path_factory):
 def _rows(records):
     base, over = RecordSet(records), RecordSet(records / "laser-0.40m")
     for i in range(len(base)):
-        yield base.sample(i), over.sample(i)
+        yield base.row(i), over.row(i)
 
 
 def test_prep_writes_the_column_and_its_manifest_says_so(combined_records):
@@ -68,7 +68,7 @@ def test_one_height_combined_is_that_lasers_reference(synth_set, tmp_path):
     out = tmp_path / "one"
     prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(frames=(3,), sizes=((64, 48),), combine_lasers=True),
              progress=False)
-    s = RecordSet(out).sample(0)
+    s = RecordSet(out).row(0)
     assert np.array_equal(s["reference_combined"], s["reference"])
     assert np.array_equal(s["reference_combined_64x48"], s["reference_64x48"])
 
@@ -76,7 +76,7 @@ def test_one_height_combined_is_that_lasers_reference(synth_set, tmp_path):
 def test_without_the_option_the_records_and_their_fingerprint_are_as_before(tiny_records):
     assert "combine_lasers" not in NyuPrepOptions().params()  # the job's fingerprint hashes params
     m = RecordSet(tiny_records).manifest
-    assert "reference_combined" not in m and not any(c.startswith("reference_combined") for c in m["columns"])
+    assert m.reference_combined is None and not any(c.startswith("reference_combined") for c in m.columns)
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def test_training_on_combined_references(combined_records, combined_checkpoint, 
     assert meta.reference_input == "combined" and reference_column(meta) == "reference_combined"
     assert meta.records_expect.combined_heights_m == (0.8, 0.4)
     item = RecordsDataset([combined_records], "64x48", reference_column=reference_column(meta))[1]
-    assert np.array_equal(item["reference"][0].numpy(), RecordSet(combined_records).sample(1)["reference_combined_64x48"])
+    assert np.array_equal(item["reference"][0].numpy(), RecordSet(combined_records).row(1)["reference_combined_64x48"])
     with pytest.raises(LaserlineError, match="no combined reference"):
         check_records_match(meta, RecordSet(tiny_records))
     with pytest.raises(LaserlineError, match="--combine-lasers"):
@@ -215,13 +215,13 @@ def test_export_predicts_from_the_reference_the_checkpoint_takes(combined_record
     from laserline.model.data import RecordsDataset
     from laserline.model.predictor import predict_depth
     from laserline.tasks.export import export_records
-    from laserline.viz.export import depth_cloud_level
+    from laserline.geometry.surface import depth_cloud_level
 
     done = export_records(combined_records, [1], tmp_path / "e", combined_checkpoint, stride=8)
     got = np.asarray(o3d.io.read_point_cloud(str(done[0].files["prediction"])).points)
     net, meta = load_checkpoint(combined_checkpoint)
     item = RecordsDataset([combined_records], "64x48", reference_column="reference_combined")[1]
-    s = RecordSet(combined_records).sample(1)
+    s = RecordSet(combined_records).row(1)
     import torch
 
     with torch.no_grad():
@@ -235,7 +235,7 @@ def test_export_predicts_from_the_reference_the_checkpoint_takes(combined_record
 def test_a_combined_network_is_not_scored_on_one_lasers_mounted_references(combined_records, combined_checkpoint,
                                                                            tmp_path):
     """Issue 18, item 4: a sweep's mounted references are one laser's; a combined network is refused them."""
-    from laserline.evaluation.sweep import make_sweep
+    from laserline.tasks.sweep import make_sweep
 
     make_sweep(combined_records, tmp_path / "s", [0.4, 0.8], mount_laser=True, progress=False)
     r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(combined_checkpoint), "--sweep", str(tmp_path / "s")])

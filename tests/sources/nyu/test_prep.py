@@ -28,10 +28,10 @@ class TestPrepNyu:
         out, summary, _ = prepared
         rs = RecordSet(out, verify=True)
         m = rs.manifest
-        assert m["dataset"] == "nyu-labeled" and m["split"] == "test" and m["sizes"] == ["320x256"]
-        assert len(rs) == summary.samples_written == m["samples"] > 0
+        assert m.dataset == "nyu-labeled" and m.split == "test" and m.sizes == (Size(320, 256),)
+        assert len(rs) == summary.samples_written == m.samples > 0
         assert summary.samples_written + len(summary.skipped) == summary.frames_requested
-        s = rs.sample(0)
+        s = rs.row(0)
         for key in ("rgb", "depth", "raw_depth", "reference", "scan_ranges", "scan_ranges_filtered", "scan_angles",
                     "laser_origin_level", "gravity_cam", "camera_height_m", "laser_height_m", "intrinsics",
                     "frame_id", "scene", "quality", "rgb_320x256", "depth_320x256", "reference_320x256", "intrinsics_320x256"):
@@ -44,7 +44,7 @@ class TestPrepNyu:
 
     def test_resized_reference_is_rendered_for_the_scaled_camera(self, prepared):
         out, _, _ = prepared
-        s = RecordSet(out).sample(0)
+        s = RecordSet(out).row(0)
         assert s["intrinsics_320x256"] == pytest.approx(NYU_COLOR_CAMERA.resize(320, 256).K.astype(np.float32))
         # the stored camera, raw scan and gravity replay the stored reference exactly through the
         # records' spec; the stored filtered scan (float32) renders it to within 0.1 mm
@@ -61,7 +61,7 @@ class TestPrepNyu:
         base = RecordSet(out)
         both = RecordSet(out, overlay=out / "laser-0.40m", verify=True)
         assert len(both) == len(base)
-        s0, s1 = base.sample(0), both.sample(0)
+        s0, s1 = base.row(0), both.row(0)
         assert s1["frame_id"] == s0["frame_id"] and float(s1["laser_height_m"]) == pytest.approx(0.4)
         assert not np.array_equal(s1["reference"], s0["reference"])
         assert np.array_equal(s1["rgb"], s0["rgb"])  # nothing big copied: rgb comes from the base
@@ -71,12 +71,12 @@ class TestPrepNyu:
         opts = NyuPrepOptions(heights_m=(0.8, 2.6), shard_size=8)
         summary = prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "r", opts, progress=False)
         over = RecordSet(tmp_path / "r", overlay=tmp_path / "r" / "laser-2.60m")
-        empty = [e for s in over.overlay.manifest["shards"] for e in s["empty_scans"]]
+        empty = [e for s in over.overlay.manifest.shards for e in s.empty_scans]
         assert len(over) == summary.samples_written and empty
-        i = [over.sample(k, ["frame_id"])["frame_id"] for k in range(len(over))].index(empty[0])
-        s = over.sample(i)
+        i = [over.row(k, ["frame_id"])["frame_id"] for k in range(len(over))].index(empty[0])
+        s = over.row(i)
         assert s["laser_valid"] == 0 and not s["reference"].any() and np.isnan(s["scan_ranges"]).all()
-        assert RecordSet(tmp_path / "r").sample(i)["laser_valid"] == 1
+        assert RecordSet(tmp_path / "r").row(i)["laser_valid"] == 1
 
     def test_same_inputs_same_bytes_with_any_worker_count(self, prepared, synth_set, tmp_path):
         out, _, opts = prepared
@@ -134,8 +134,8 @@ class TestBadFrames:
         path = wall_frames(tmp_path)
         summary = prep_nyu(path, tmp_path / "r", NyuPrepOptions(heights_m=(0.8,)), progress=False)
         assert summary.samples_written == 1
-        assert [(s["frame_id"], s["reason"]) for s in summary.skipped] == [("00002", "no_scan_returns")]
-        q = json.loads(RecordSet(tmp_path / "r").sample(0)["quality"])
+        assert [(s.frame_id, s.reason) for s in summary.skipped] == [("00002", "no_scan_returns")]
+        q = json.loads(RecordSet(tmp_path / "r").row(0)["quality"])
         assert "no_floor_in_view" in q["flags"] and q["floor_rule"] == "gupta_default"
         m = json.loads((tmp_path / "r" / "manifest.json").read_text())
         assert m["shards"][0]["skipped"][0]["reason"] == "no_scan_returns"
@@ -144,7 +144,7 @@ class TestBadFrames:
     def test_given_camera_height_is_used(self, tmp_path):
         path = wall_frames(tmp_path)
         prep_nyu(path, tmp_path / "r", NyuPrepOptions(frames=(1,), camera_height_m=1.2), progress=False)
-        s = RecordSet(tmp_path / "r").sample(0)
+        s = RecordSet(tmp_path / "r").row(0)
         assert float(s["camera_height_m"]) == pytest.approx(1.2)
         assert json.loads(s["quality"])["floor_rule"] == "given"
 

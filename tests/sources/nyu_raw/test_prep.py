@@ -30,16 +30,16 @@ def _prep(root, out, split="train", sample=None, **kw):
 def test_train_records_hold_the_train_scenes_registered_with_both_gravities(synth_raw, tmp_path):
     s = _prep(synth_raw, tmp_path / "train")
     rs = RecordSet(tmp_path / "train", verify=True)
-    scenes = {str(rs.sample(i, ["scene"])["scene"]) for i in range(len(rs))}
+    scenes = {str(rs.row(i, ["scene"])["scene"]) for i in range(len(rs))}
     gt_test = set(RawGroundTruth(synth_raw / "ground_truth_raw.h5").test_scenes)
-    assert len(scenes) == 2 and rs.manifest["dataset"] == "nyu-raw" and s.samples_written == 10 == len(rs)
+    assert len(scenes) == 2 and rs.manifest.dataset == "nyu-raw" and s.samples_written == 10 == len(rs)
     assert not scenes & gt_test
-    x = rs.sample(0)
+    x = rs.row(0)
     assert x["depth"].shape == (480, 640) and (x["depth"] == 0).any() and (x["depth"] > 0).mean() > 0.6  # holes stay 0
     assert np.isfinite(x["gravity_accel_angle_deg"]) and x["gravity_accel_cam"].shape == (3,)
     assert {"time_s", "rgb_offset_s", "accel_offset_s", "reference_64x48"} <= set(rs.keys())
     test = _prep(synth_raw, tmp_path / "test", split="test")
-    test_scenes = {str(RecordSet(tmp_path / "test").sample(i, ["scene"])["scene"]) for i in range(test.samples_written)}
+    test_scenes = {str(RecordSet(tmp_path / "test").row(i, ["scene"])["scene"]) for i in range(test.samples_written)}
     assert len(test_scenes) == 1 and not test_scenes & scenes
 
 
@@ -65,11 +65,11 @@ def test_bad_frames_and_scenes_are_listed_skips(synth_raw, tmp_path):
         p.unlink()
     s = _prep(root, tmp_path / "r")
     assert s.samples_written == 4
-    assert [k["reason"] for k in s.skipped] == ["bad_file"] and "truncated" in s.skipped[0]["problem"] and pgm.name in s.skipped[0]["problem"]
+    assert [k.reason for k in s.skipped] == ["bad_file"] and "truncated" in s.skipped[0].problem and pgm.name in s.skipped[0].problem
     assert s.skipped_scenes == [{"scene": scenes[1].name, "problem": "no accelerometer (a-*.dump) files"}]
     assert any(f"skipped scene {scenes[1].name}" in line for line in s.lines())
     m = RecordSet(tmp_path / "r").manifest
-    assert m["skipped_scenes"][0]["scene"] == scenes[1].name
+    assert m.skipped_scenes[0]["scene"] == scenes[1].name
     for p in scenes[0].glob("a-*.dump"):
         p.unlink()
     with pytest.raises(LaserlineError, match="no usable raw scene"):

@@ -6,7 +6,7 @@ import pytest
 from laserline.geometry.camera import PinholeCamera
 from laserline.geometry.gravity import R_level_cam_from_gravity
 from laserline.geometry.scan import LaserScan
-from laserline.viz.export import extruded_surface
+from laserline.geometry.surface import extruded_surface
 
 
 class TestExtrudedSurface:

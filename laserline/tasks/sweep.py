@@ -1,0 +1,175 @@
+"""``laserline sweep``: the height-sweep overlay of a test record set (the paper's Figure 6), made
+by the one prep job (prep.job, layer SWEEP): one shard beside each of the base set's, written
+shard by shard (memory bounded as in prep), resumable, under the output lock.
+
+Per sample ``height_above_floor_m`` (H, W) float32 (NaN where there is no ground truth), from
+the depth, the intrinsics, ``gravity_cam`` and ``camera_height_m``; the manifest's ``sweep``
+lists the heights and the band's half-width. With ``mount_laser`` the overlay also holds new
+reference maps with the laser mounted at each height (``mounted_reference[_<size>]``,
+(n_heights, H, W), at every size the records have, or at full resolution where they have none)
+and ``mounted_laser_valid``, replayed from the sample's stored depth, intrinsics, gravity,
+camera height and frame id through the records' own ReferenceSpec - so at the records' own
+laser height they equal the stored reference bit for bit (NYU records only: a KITTI Velodyne or
+a robot's laser cannot be re-mounted after the fact). Scored by ``evaluate --sweep``
+(evaluation.sweep.SweepScores).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import InputFileError, LaserlineError, OutputDirectoryError
+from ..geometry.camera import PinholeCamera, Size
+from ..geometry.gravity import height_above_floor
+from ..geometry.reference import ReferenceSpec
+from ..prep.job import run_prep
+from ..prep.summary import Timings
+from ..records import RecordSet
+from ..records.manifest import MANIFEST_NAME, BaseRef, Manifest, SweepSpec
+from ..records.schema import Layer, column_name
+
+__all__ = ["RecordRows", "SweepMaker", "mounted_references", "make_sweep", "read_sweep"]
+
+_KEYS = ("depth", "intrinsics", "gravity_cam", "camera_height_m", "frame_id")
+
+
+class RecordRows:
+    """A record set's samples as a job's frame source: ``frame(i)`` is the columns ``keys`` of
+    sample ``indices[i]`` (a dict). Opens the set on first use in each process."""
+
+    def __init__(self, directory: str | os.PathLike, keys: Sequence[str], indices: Sequence[int] | None = None):
+        self.directory, self.keys = Path(directory), tuple(keys)
+        self._records: RecordSet | None = None
+        self.indices = tuple(range(len(self._open()))) if indices is None else tuple(indices)
+
+    def _open(self) -> RecordSet:
+        if self._records is None:
+            self._records = RecordSet(self.directory)
+        return self._records
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_records": None}
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def frame_id(self, i: int) -> str:
+        return str(self.frame(i)["frame_id"])
+
+    def frame(self, i: int) -> dict[str, Any]:
+        return self._open().row(self.indices[i], list(self.keys))
+
+    def subset(self, indices: Sequence[int]) -> RecordRows:
+        return RecordRows(self.directory, self.keys, [self.indices[j] for j in indices])
+
+
+def mounted_references(sample: Mapping[str, Any], spec: ReferenceSpec, heights_m: Sequence[float],
+                       sizes: Sequence[Size | None]) -> tuple[dict[Size | None, np.ndarray], np.ndarray]:
+    """Reference maps with the laser mounted at each height above the floor, replayed from a
+    stored sample (depth, intrinsics, gravity_cam, camera_height_m, frame_id) through ``spec``:
+    ({size (None = full): (n_heights, h, w)}, laser_valid (n_heights,) uint8: 0 where the laser
+    plane meets nothing, its maps 0)."""
+    depth = np.asarray(sample["depth"], np.float32)
+    h, w = depth.shape
+    cam = PinholeCamera.from_matrix(sample["intrinsics"], w, h)
+    resized = tuple(s for s in sizes if s is not None)
+    lasers = spec.simulate_lasers(depth, cam, sample["gravity_cam"], float(sample["camera_height_m"]),
+                                  str(sample["frame_id"]), tuple(heights_m), resized, full=None in sizes)
+    maps = {s: np.zeros((len(heights_m),) + ((h, w) if s is None else (s.height, s.width)), np.float32) for s in sizes}
+    valid = np.zeros(len(heights_m), np.uint8)
+    for k, laser in enumerate(lasers):
+        if laser is None:
+            continue
+        valid[k] = 1
+        for s in sizes:
+            maps[s][k] = laser.full if s is None else laser.resized[s]
+    return maps, valid
+
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One sample's sweep columns (stored name -> value)."""
+
+    values: Mapping[str, Any]
+
+    def columns(self, layer_index: int, sizes: tuple[Size, ...]) -> dict[str, Any]:
+        return dict(self.values)
+
+
+@dataclass(frozen=True)
+class SweepMaker:
+    """A stored sample -> its SweepRow (the job's sample maker for layer SWEEP)."""
+
+    heights_m: tuple[float, ...]
+    mount_laser: bool
+    spec: ReferenceSpec | None
+    record_sizes: tuple[Size | None, ...]  # the sizes of the mounted maps: the records', or full resolution
+    sizes: tuple[Size, ...] = ()  # resized copies of the frame: none (the sweep's maps are its own columns)
+
+    def __call__(self, row: Mapping[str, Any], timings: Timings) -> SweepRow:
+        with timings.stage("height"):
+            values: dict[str, Any] = {"height_above_floor_m": height_above_floor(
+                row["depth"], row["intrinsics"], row["gravity_cam"], float(row["camera_height_m"]))}
+        if self.mount_laser:
+            with timings.stage("mount"):
+                maps, valid = mounted_references(row, self.spec, self.heights_m, self.record_sizes)
+            values.update({column_name("mounted_reference", size): stack for size, stack in maps.items()})
+            values["mounted_laser_valid"] = valid
+        return SweepRow(values)
+
+    def beam_grid(self) -> None:
+        return None  # no scan columns in a sweep set
+
+    def column_names(self) -> list[str]:
+        mounted = [column_name("mounted_reference", s) for s in self.record_sizes] + ["mounted_laser_valid"]
+        return sorted(["height_above_floor_m", *(mounted if self.mount_laser else [])])
+
+
+def _check_sweep_request(rs: RecordSet, records: Path, out: Path, mount_laser: bool) -> None:
+    m = rs.manifest
+    if not m.is_base:
+        raise LaserlineError(f"{records}: an overlay set ({m.layer}); give the base record set it belongs to")
+    if out.exists() and out.resolve() == records.resolve():
+        raise OutputDirectoryError(f"{out}: is the record set itself; give the sweep its own --out")
+    if (out / MANIFEST_NAME).exists() and Manifest.load(out).layer != Layer.SWEEP.value:
+        raise OutputDirectoryError(f"{out}: holds a record set that is not a sweep set; choose another --out")
+    spec = rs.reference_spec
+    if mount_laser and (spec is None or spec.sensor is None):
+        raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
+                             f"these are {m.dataset!r}")
+
+
+def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: Sequence[float],
+               band_half_width_m: float = 0.05, mount_laser: bool = False, progress: bool = True,
+               workers: int = 1) -> Path:
+    """Write (or resume) the sweep overlay of a record set at ``out``; returns ``out``."""
+    records, out = Path(records), Path(out)
+    rs = RecordSet(records, verify=True)
+    _check_sweep_request(rs, records, out, mount_laser)
+    m = rs.manifest
+    sweep = SweepSpec(tuple(float(h) for h in heights_m), float(band_half_width_m), bool(mount_laser))
+    maker = SweepMaker(sweep.heights_m, sweep.mounted, rs.reference_spec, tuple(m.sizes or ()) or (None,))
+    starts = np.cumsum([0] + [s.samples for s in rs.shards])
+    shards = [list(range(int(a), int(b))) for a, b in zip(starts[:-1], starts[1:])]
+    fields = {"dataset": m.dataset, "split": m.split, "image_size": m.image_size,
+              "image_size_per_shard": m.image_size_per_shard, "sizes": m.sizes, "sweep": sweep,
+              "params": sweep.to_json(), "source": {"records": m.fingerprint}}
+    base = BaseRef(m.fingerprint, os.path.relpath(records.resolve(), out.resolve()))
+    run_prep(out, RecordRows(records, _KEYS), shards, maker, {k: v for k, v in fields.items() if v is not None},
+             workers=workers, progress=progress, inputs={"records/manifest.json": records / MANIFEST_NAME},
+             layer=Layer.SWEEP, base=base)
+    return out
+
+
+def read_sweep(directory: str | os.PathLike) -> tuple[RecordSet, SweepSpec]:
+    """(the base records with the sweep overlay, the sweep's heights and band)."""
+    d = Path(directory)
+    overlay = Manifest.load(d)
+    if overlay.layer != Layer.SWEEP.value or overlay.sweep is None or overlay.base is None:
+        raise InputFileError(d / MANIFEST_NAME, "not a sweep set (make one with laserline sweep)")
+    return RecordSet((d / overlay.base.path).resolve(), overlay=d), overlay.sweep
