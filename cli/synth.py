@@ -92,9 +92,12 @@ def synth_nyu_raw_cmd(out: Path, scenes: int, frames_per_scene: int, fps: float,
 @click.option("--laser-upside-down", is_flag=True, help="Mount the laser rotated 180 deg about its x axis.")
 @click.option("--scan-noise-m", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Gaussian sigma of the laser's range noise (the truth stays exact).")
+@click.option("--laser-tf-error", nargs=6, type=float, default=(0.0,) * 6, show_default=True,
+              metavar="ROLL PITCH YAW X Y Z", help="Write /tf_static's base_link -> laser edge this far from the true "
+              "mount (degrees about base_link's axes, metres); the laser's rays come from the true mount.")
 def synth_bag_cmd(out: Path, seconds: float, seed: int, formats: tuple[str, ...], size: str, compressed: bool,
                   compressed_format: str, image_encoding: str, depth_encoding: str, laser_upside_down: bool,
-                  scan_noise_m: float) -> None:
+                  scan_noise_m: float, laser_tf_error: tuple[float, ...]) -> None:
     """A robot (2D laser, RGB-D camera behind a distorted lens, IMU, odometry, TF) driving round a
     synthetic room, recorded as ROS1 and ROS2 (sqlite3, MCAP) bags with ground_truth.h5."""
     from laserline.geometry.camera import Size
@@ -108,6 +111,10 @@ def synth_bag_cmd(out: Path, seconds: float, seed: int, formats: tuple[str, ...]
         raise click.BadParameter(str(exc), param_hint="--size") from None
     if not (16 <= wh.width <= 1920 and 16 <= wh.height <= 1920):
         raise click.BadParameter(f"{size}: each side must be in [16, 1920] pixels", param_hint="--size")
+    if max(abs(v) for v in laser_tf_error[:3]) > 45 or max(abs(v) for v in laser_tf_error[3:]) > 1:
+        raise click.BadParameter(f"{' '.join(f'{v:g}' for v in laser_tf_error)}: roll, pitch, yaw within 45 deg and "
+                                 f"x, y, z within 1 m", param_hint="--laser-tf-error")
     paths = synth_bag(out, formats or BAG_FORMATS, seconds, seed, (wh.width, wh.height), compressed, compressed_format,
-                      image_encoding, depth_encoding, laser_upside_down, scan_noise_m, progress=True)
+                      image_encoding, depth_encoding, laser_upside_down, scan_noise_m, progress=True,
+                      laser_tf_error=tuple(laser_tf_error))
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))

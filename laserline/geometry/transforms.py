@@ -167,6 +167,23 @@ class TransformTree:
             edge.quaternions.append(np.asarray(quaternion_xyzw, dtype=np.float64))
             edge._arrays = None
 
+    def replace_static(self, parent: str, child: str, translation_m, quaternion_xyzw) -> None:
+        """Replace the static edge parent -> child by T_parent_child (a calibrated mount in place of
+        the recorded one); TransformError where the tree has no such edge or it varies in time."""
+        parent, child = self._clean(parent), self._clean(child)
+        edge = self._edges.get(child)
+        if edge is None or edge.parent != parent:
+            have = f"its parent is {edge.parent!r}" if edge is not None else "it has no parent in the tree"
+            raise TransformError(f"no edge {parent} -> {child} to replace ({have})")
+        if edge.static is None:
+            raise TransformError(f"{parent} -> {child} varies in time: only a fixed mount can be replaced")
+        edge.static = matrix_from_translation_quaternion(translation_m, quaternion_xyzw)
+
+    def parent_of(self, frame: str) -> tuple[str, bool] | None:
+        """(the frame's parent, whether the edge is static), or None for a root or unknown frame."""
+        edge = self._edges.get(self._clean(frame))
+        return None if edge is None else (edge.parent, edge.static is not None)
+
     @property
     def frames(self) -> list[str]:
         names = set(self._edges)

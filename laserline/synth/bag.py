@@ -76,8 +76,10 @@ topic                                  type                        rate    frame
 - ``T_world_odom``; ``T_world_base_at_image`` (N, 4, 4); ``T_world_camera`` (N, 4, 4), the colour
   optical frame at each image stamp; ``T_world_depth_camera`` (Nd, 4, 4), the depth optical frame
   at each depth stamp; ``T_world_laser_at_scan`` (M, 4, 4), the laser at each scan stamp (its
-  first ray); static ``T_base_laser``, ``T_base_camera`` (colour optical), ``T_base_camera_depth``,
-  ``T_base_imu``.
+  first ray); static ``T_base_laser`` (the true mount, which the rays are cast from),
+  ``T_base_laser_tf`` (the edge as /tf_static carries it: the truth unless ``laser_tf_error`` is
+  given, attrs ``laser_tf_error`` = roll, pitch, yaw deg, x, y, z m), ``T_base_camera`` (colour
+  optical), ``T_base_camera_depth``, ``T_base_imu``.
 - ``depth_m`` (N, H, W) float32: the true camera-z depth of the colour camera at its image
   stamp on the undistorted pinhole grid of its CameraInfo K (what a reader gets after
   undistorting and registering), 0 = no hit.
@@ -112,7 +114,7 @@ from ..outputs import make_output_dir, removed_if_failed
 from .raycast import MeshScene
 from .rooms import RoomView, build_meshes, make_room, render_view
 
-__all__ = ["synth_bag", "BAG_FORMATS", "BAG_NAMES", "GROUND_TRUTH_NAME", "TOPIC_TYPES", "FRAMES", "CirclePath",
+__all__ = ["synth_bag", "laser_edge_as_written", "BAG_FORMATS", "BAG_NAMES", "GROUND_TRUTH_NAME", "TOPIC_TYPES", "FRAMES", "CirclePath",
            "MIN_SECONDS", "MAX_SECONDS"]
 
 BAG_FORMATS = ("ros1", "ros2", "mcap")
@@ -488,6 +490,18 @@ def _static_transforms(rng: np.random.Generator, laser_upside_down: bool) -> dic
     }
 
 
+def laser_edge_as_written(T_base_laser: np.ndarray, error: tuple[float, ...]) -> np.ndarray:
+    """(4, 4) the base_link -> laser edge as /tf_static writes it: the true mount T_base_laser
+    rotated by R(roll, pitch, yaw) = Rz(yaw) Ry(pitch) Rx(roll) in base_link's axes and moved by
+    (x, y, z) metres; error = (roll_deg, pitch_deg, yaw_deg, x_m, y_m, z_m). Zero: the truth exactly."""
+    roll, pitch, yaw, dx, dy, dz = (float(v) for v in error)
+    T = np.array(T_base_laser, dtype=np.float64, copy=True)
+    if roll or pitch or yaw:
+        T[:3, :3] = Rotation.from_euler("ZYX", np.radians([yaw, pitch, roll])).as_matrix() @ T[:3, :3]
+    T[:3, 3] = T[:3, 3] + np.array([dx, dy, dz])
+    return T
+
+
 def _cast_depth(scene: MeshScene, T_world_cam: np.ndarray, rays_cam: np.ndarray) -> np.ndarray:
     """(H, W) camera-z depth (rays with z = 1), 0 = no hit."""
     t = scene.cast(T_world_cam[:3, 3], rays_cam @ T_world_cam[:3, :3].T)["t_hit"]
@@ -508,11 +522,14 @@ def synth_bag(
     scan_range_noise_m: float = 0.0,
     too_close_rays: int = 2,
     progress: bool = False,
+    laser_tf_error: tuple[float, float, float, float, float, float] = (0.0,) * 6,
 ) -> dict[str, Path]:
     """Write a robot bag in each of ``formats`` and ground_truth.h5 under out_dir (see the
     module doc); returns {format: bag path, ..., "ground_truth": path}.
 
     size: (W, H) of both cameras' images; seconds: sim time recorded, in [MIN_SECONDS, MAX_SECONDS].
+    laser_tf_error: (roll_deg, pitch_deg, yaw_deg, x_m, y_m, z_m) by which /tf_static's base_link ->
+    laser edge is wrong (laser_edge_as_written); the rays are cast from the true mount.
     OutputDirectoryError where out_dir cannot be made or already holds one of the outputs."""
     formats = tuple(dict.fromkeys(formats))
     if not formats or any(f not in BAG_FORMATS for f in formats):
@@ -530,6 +547,9 @@ def synth_bag(
         raise ValueError(f"depth_encoding {depth_encoding!r} is not 16UC1 or 32FC1")
     if compressed_format not in ("jpeg", "png"):
         raise ValueError(f"compressed_format {compressed_format!r} is not jpeg or png")
+    if len(laser_tf_error) != 6 or not np.isfinite(laser_tf_error).all() or \
+            max(abs(v) for v in laser_tf_error[:3]) > 45 or max(abs(v) for v in laser_tf_error[3:]) > 1:
+        raise ValueError(f"laser_tf_error {laser_tf_error}: roll, pitch, yaw within 45 deg and x, y, z within 1 m")
     if not 0 <= scan_range_noise_m <= 1 or not 0 <= too_close_rays <= 100:
         raise ValueError("scan_range_noise_m must be in [0, 1] m and too_close_rays in [0, 100]")
     out = Path(out_dir)
@@ -545,7 +565,8 @@ def synth_bag(
         staging.mkdir()
         try:
             _write(staging, formats, float(seconds), int(seed), W, H, compressed, compressed_format, image_encoding,
-                   depth_encoding, laser_upside_down, float(scan_range_noise_m), int(too_close_rays), progress)
+                   depth_encoding, laser_upside_down, float(scan_range_noise_m), int(too_close_rays), progress,
+                   tuple(float(v) for v in laser_tf_error))
             for p in targets[:-1] + [targets[-1]]:  # the ground truth last: it marks a complete set
                 os.replace(staging / p.name, p)
         finally:
@@ -580,13 +601,16 @@ class _Recording:
     """What a recording is made of, drawn from the seed: the room and the robot's path through it,
     its fixed mountings, the cameras, and every topic's stamps and log times."""
 
-    def __init__(self, seed: int, seconds: float, W: int, H: int, laser_upside_down: bool, compressed: bool) -> None:
+    def __init__(self, seed: int, seconds: float, W: int, H: int, laser_upside_down: bool, compressed: bool,
+                 laser_tf_error: tuple[float, ...] = (0.0,) * 6) -> None:
         rng_room = np.random.default_rng([seed, 0])
         rng_time = np.random.default_rng([seed, 1])
         self.static = _static_transforms(np.random.default_rng([seed, 3]), laser_upside_down)
         self.T_base_color = self.static["camera_link"] @ self.static["color"]
         self.T_base_depth = self.static["camera_link"] @ self.static["depth"]
         self.T_base_laser, self.T_base_imu = self.static["laser"], self.static["imu_link"]
+        self.laser_tf_error = tuple(float(v) for v in laser_tf_error)
+        self.T_base_laser_tf = laser_edge_as_written(self.T_base_laser, self.laser_tf_error)
         path = None
         for _ in range(30):
             room = _with_doorway(make_room(rng_room), rng_room)
@@ -671,7 +695,7 @@ class _Messages:
         rec, bags = self.rec, self.bags
         if topic == "/tf_static":
             static = rec.static
-            edges = [(FRAMES["base"], FRAMES["laser"], rec.T_base_laser), (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
+            edges = [(FRAMES["base"], FRAMES["laser"], rec.T_base_laser_tf), (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
                      (FRAMES["base"], FRAMES["camera"], static["camera_link"]),
                      (FRAMES["camera"], FRAMES["color"], static["color"]),
                      (FRAMES["camera"], FRAMES["depth"], static["depth"])]
@@ -752,8 +776,8 @@ class _Messages:
 
 
 def _write(staging: Path, formats, seconds, seed, W, H, compressed, compressed_format, image_encoding, depth_encoding,
-           laser_upside_down, scan_range_noise_m, too_close_rays, progress) -> None:
-    rec = _Recording(seed, seconds, W, H, laser_upside_down, compressed)
+           laser_upside_down, scan_range_noise_m, too_close_rays, progress, laser_tf_error) -> None:
+    rec = _Recording(seed, seconds, W, H, laser_upside_down, compressed, laser_tf_error)
     opts = _MessageOptions(compressed, compressed_format, image_encoding, depth_encoding, scan_range_noise_m,
                            too_close_rays)
     N = len(rec.stamps["/camera/color/image_raw"])
@@ -800,7 +824,8 @@ def _write_truth(f: h5py.File, rec: _Recording, msgs: _Messages, opts: _MessageO
         "T_world_odom": rec.T_world_odom,
         "T_world_base_at_image": rec.path.T_world_base(rec.rel(img_s)), "T_world_camera": T_world_camera,
         "T_world_depth_camera": msgs.T_world_depth, "T_world_laser_at_scan": T_wl_scan,
-        "T_base_laser": rec.T_base_laser, "T_base_camera": rec.T_base_color, "T_base_camera_depth": rec.T_base_depth,
+        "T_base_laser": rec.T_base_laser, "T_base_laser_tf": rec.T_base_laser_tf, "T_base_camera": rec.T_base_color,
+        "T_base_camera_depth": rec.T_base_depth,
         "T_base_imu": rec.T_base_imu,
         "gravity_cam": np.einsum("nji,j->ni", R_wc, np.array([0.0, 0.0, -1.0])),
         "camera_height_m": T_world_camera[:, 2, 3],
@@ -820,5 +845,5 @@ def _write_truth(f: h5py.File, rec: _Recording, msgs: _Messages, opts: _MessageO
         "image_encoding": opts.image_encoding, "depth_encoding": opts.depth_encoding,
         "laser_upside_down": bool(laser_upside_down), "scan_range_noise_m": opts.scan_range_noise_m,
         "too_close_rays": opts.too_close_rays, "t0_ns": rec.t0_ns, "gravity_mps2": GRAVITY_MPS2,
-        "seconds": seconds,
+        "seconds": seconds, "laser_tf_error": list(rec.laser_tf_error),
     })

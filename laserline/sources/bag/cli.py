@@ -65,6 +65,8 @@ def bag_topic_options(command):
         click.option("--static-transform", "static_transforms", type=StaticTransformType(), multiple=True,
                      help="A fixed transform the bag lacks: 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres, degrees; the "
                      "child frame's pose in the parent, as /tf_static carries it; repeatable)."),
+        click.option("--laser-extrinsics", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+                     help="calibrate's extrinsics.json: the laser's mount used in place of the bag's TF edge."),
     ]
     for option in reversed(options):
         command = option(command)
@@ -73,17 +75,19 @@ def bag_topic_options(command):
 
 def bag_options(image_topic, camera_info_topic, scan_topic, depth_topic, depth_camera_info_topic, imu_topic, gravity,
                 gravity_frame, floor_frame, fixed_frame, camera_height_m, max_dt_s, every, start_s, end_s, image_rectified,
-                no_deskew, static_transforms=()):
+                no_deskew, static_transforms=(), laser_extrinsics=None):
     """The BagOptions of bag_topic_options' values (click errors naming the option). Without
     --image-topic / --scan-topic each bag's only such topic is taken (or the error lists them)."""
+    from laserline.sources.bag.extrinsics import read_laser_extrinsics
     from laserline.sources.bag.options import BagOptions, BagTopics
 
+    extrinsics = read_laser_extrinsics(laser_extrinsics) if laser_extrinsics is not None else None
     try:
         return BagOptions(BagTopics(image_topic, scan_topic, camera_info_topic, depth_topic, depth_camera_info_topic,
                                     imu_topic), gravity=gravity, gravity_frame=gravity_frame, floor_frame=floor_frame,
                           fixed_frame=fixed_frame, camera_height_m=camera_height_m, max_dt_s=max_dt_s, every=every,
                           start_s=start_s, end_s=end_s, image_rectified=image_rectified, deskew=not no_deskew,
-                          static_transforms=tuple(static_transforms))
+                          static_transforms=tuple(static_transforms), laser_extrinsics=extrinsics)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
 
@@ -131,4 +135,39 @@ def prep_bag_cmd(bags, list_only, out, resolution_deg, sizes, max_depth_m, shard
     report_prep(prep_bag(bags, out, options, workers, executor=executor, scheduler=scheduler))
 
 
-COMMANDS = (prep_bag_cmd,)
+@click.command("calibrate")
+@click.argument("bags", nargs=-1, type=BAG_PATH, required=True)
+@bag_topic_options
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Output folder: extrinsics.json / .yaml, static_transform_publisher.txt, laser_joint.urdf, "
+                   "laser_on_depth.png.")
+def calibrate_cmd(bags, out, **topic_options) -> None:
+    """The laser's mount (its TF edge parent -> laser frame) from recordings of the robot moving:
+    the laser's returns, each through TF at its own time, fitted to the depth camera's surfaces
+    (point-to-plane, robust, scipy least_squares). Axes the data do not pin down keep the TF's
+    value and are named unobservable. Needs --depth-topic."""
+    from laserline.sources.bag.calibrate import calibrate_bags
+    from laserline.sources.bag.extrinsics import extrinsics_record, write_calibration
+
+    if topic_options.get("depth_topic") is None:
+        raise click.UsageError("calibrate needs --depth-topic: the laser's returns are fitted to the depth camera's "
+                               "surfaces")
+    if topic_options.get("laser_extrinsics") is not None:
+        raise click.UsageError("calibrate estimates the bag's own laser edge: --laser-extrinsics goes with prep-bag "
+                               "and predict --bag")
+    run = calibrate_bags(bags, bag_options(**topic_options))
+    written = write_calibration(run, out)
+    rec = extrinsics_record(run)
+    click.echo(f"{rec['parent_frame']} -> {rec['child_frame']} from {rec['frames_used']} frames "
+               f"({run.estimate.returns_used} returns, {run.seconds:.1f} s)")
+    click.echo("correction roll, pitch, yaw (deg): " + ", ".join(f"{v:+.3f}" for v in rec["delta_deg"]) +
+               "; x, y, z (mm): " + ", ".join(f"{v:+.1f}" for v in rec["delta_mm"]))
+    if rec["unobservable"]:
+        click.echo(f"unobservable (kept at the TF's value): {', '.join(rec['unobservable'])}")
+    b, a = rec["residual_m"]["before"], rec["residual_m"]["after"]
+    click.echo(f"residual median / p90: {b[0] * 1000:.1f} / {b[1] * 1000:.1f} mm before, "
+               f"{a[0] * 1000:.1f} / {a[1] * 1000:.1f} mm after")
+    click.echo(f"wrote {', '.join(p.name for p in written)} to {out}")
+
+
+COMMANDS = (prep_bag_cmd, calibrate_cmd)

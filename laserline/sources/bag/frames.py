@@ -26,7 +26,7 @@ from .files import open_bag
 from .index import BagIndex, FrameRef, ImageRef
 from .messages import MessageError, ScanMessage, decode_colour, decode_depth, frame_name, header_of_raw
 
-__all__ = ["BagFrameSource"]
+__all__ = ["BagFrameSource", "fetch_message"]
 
 _READERS: dict[str, object] = {}  # per process: one open reader per bag
 
@@ -38,7 +38,7 @@ def _reader(path: Path):
     return _READERS[key]
 
 
-def _fetch(path: Path, ref: ImageRef):
+def fetch_message(path: Path, ref: ImageRef):
     """The message an ImageRef points at, deserialised."""
     reader = _reader(path)
     conns = [c for c in reader.connections if c.topic == ref.topic]
@@ -93,7 +93,7 @@ class BagFrameSource:
 def _make_frame(ix: BagIndex, ref: FrameRef) -> Frame:
     opts = ix.options
     cam = ix.colour.camera
-    msg = _fetch(ix.path, ref.image)
+    msg = fetch_message(ix.path, ref.image)
     cam_frame = frame_name(msg.header.frame_id) or ix.camera_frame
     rgb = decode_colour(msg)
     if rgb.shape[:2] != (cam.height, cam.width):
@@ -130,7 +130,7 @@ def _registered_depth(ix: BagIndex, ref: FrameRef, cam_frame: str, cam: PinholeC
     depth = np.zeros((cam.height, cam.width), np.float32)
     if ref.depth is None:
         return depth, 0
-    dmsg = _fetch(ix.path, ref.depth)
+    dmsg = fetch_message(ix.path, ref.depth)
     dframe = frame_name(dmsg.header.frame_id) or ix.depth_frame
     d = decode_depth(dmsg)
     T_cam_depth = ix.tree.lookup_between(cam_frame, ref.image.stamp_ns, dframe, [ref.depth.stamp_ns], ix.fixed_frame)[0]

@@ -205,7 +205,7 @@ class _Frames:
 
 def _index(reader, path: Path, options: BagOptions) -> BagIndex:
     tp = options.topics
-    tree = read_tree(reader, path, options.static_transforms)
+    tree = read_tree(reader, path, options.static_transforms, options.laser_extrinsics)
     colour = _camera(reader, path, tp.camera_info, options.image_rectified)
     depth_camera = _camera(reader, path, tp.depth_camera_info, False) if tp.depth else None
     st = _read_streams(reader, path, options, colour, depth_camera)
@@ -213,6 +213,10 @@ def _index(reader, path: Path, options: BagOptions) -> BagIndex:
     if options.deskew and not any(s.ray_offsets_s.any() for s in st.scans):
         notes.append(f"{tp.scan}: time_increment is 0, so each scan is placed at its header.stamp (not deskewed "
                      f"beam by beam against the robot's motion)")
+    if options.laser_extrinsics is not None and options.laser_extrinsics.transform.child != st.scans[0].frame_id:
+        raise InputFileError(path, f"--laser-extrinsics {options.laser_extrinsics.source} is the mount of frame "
+                                   f"{options.laser_extrinsics.transform.child!r}, but {tp.scan} is in frame "
+                                   f"{st.scans[0].frame_id!r}")
     fr = _frames_needed(path, options, tree, st)
     _check_clocks(path, options, tree, st, fr)
     frames = _match_frames(path, options, st)

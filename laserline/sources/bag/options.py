@@ -10,7 +10,7 @@ import numpy as np
 
 from .messages import frame_name
 
-__all__ = ["BagTopics", "StaticTransform", "BagOptions", "sibling_camera_info", "GRAVITY_SOURCES", "IMAGE_TYPES",
+__all__ = ["BagTopics", "StaticTransform", "LaserExtrinsics", "BagOptions", "sibling_camera_info", "GRAVITY_SOURCES", "IMAGE_TYPES",
            "SCAN_TYPE", "INFO_TYPE", "IMU_TYPE", "TF_TYPES", "TF_TOPICS", "DEFAULT_GRAVITY_FRAMES",
            "COLOUR_IMAGE_ENCODINGS", "STATIC_TRANSFORM_HELP"]
 
@@ -82,12 +82,24 @@ class StaticTransform:
 
 
 @dataclass(frozen=True)
+class LaserExtrinsics:
+    """A calibrated mount of the laser (``laserline calibrate``'s extrinsics.json), used in place of
+    the bag's TF edge parent -> child: the transform, and the file it came from (its name and
+    sha256, for the manifest)."""
+
+    transform: StaticTransform
+    source: str = ""
+    sha256: str = ""
+
+
+@dataclass(frozen=True)
 class BagOptions:
     """How frames are made from a bag (see the module doc). start_s / end_s: seconds after the
     bag's first colour image; every: keep every N-th image of those. fixed_frame: the frame that
     does not move, through which a scan is brought to the image's instant (default ``odom``,
     REP 105's continuous frame, where the camera hangs under it; else the TF tree's root).
-    static_transforms: fixed transforms added to the bag's TF tree (for a bag without them)."""
+    static_transforms: fixed transforms added to the bag's TF tree (for a bag without them).
+    laser_extrinsics: a calibrated laser mount replacing the bag's edge to the laser frame."""
 
     topics: BagTopics = field(default_factory=BagTopics)
     gravity: str = "frame"
@@ -102,6 +114,7 @@ class BagOptions:
     image_rectified: bool = False
     deskew: bool = True
     static_transforms: tuple[StaticTransform, ...] = ()
+    laser_extrinsics: LaserExtrinsics | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "topics", self.topics.resolved())

@@ -10,14 +10,16 @@ from ...errors import InputFileError
 from ...geometry.transforms import TransformError, TransformTree
 from .files import part_number
 from .messages import frame_name, stamp_ns, topic_key
-from .options import STATIC_TRANSFORM_HELP, TF_TOPICS, TF_TYPES, StaticTransform
+from .options import STATIC_TRANSFORM_HELP, TF_TOPICS, TF_TYPES, LaserExtrinsics, StaticTransform
 
 __all__ = ["read_tree", "tf_hint"]
 
 
-def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = ()) -> TransformTree:
+def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = (),
+              laser_extrinsics: LaserExtrinsics | None = None) -> TransformTree:
     """The bag's TF tree (/tf and /tf_static, tf2's or old tf's messages) and the transforms the
-    user gave; an empty tree where the bag has no TF topic."""
+    user gave, with a calibrated laser mount in place of the bag's edge; an empty tree where the
+    bag has no TF topic."""
     tree = TransformTree()
     conns = [c for c in reader.connections if c.msgtype in TF_TYPES and topic_key(c.topic) in TF_TOPICS]
     try:
@@ -37,6 +39,12 @@ def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = ()) -> Tr
         except TransformError as exc:
             raise InputFileError(path, f"--static-transform {st.parent} {st.child}: {exc} (the bag's TF has it "
                                        f"already)") from None
+    if laser_extrinsics is not None:
+        e = laser_extrinsics.transform
+        try:
+            tree.replace_static(e.parent, e.child, e.translation_m, e.quaternion_xyzw)
+        except TransformError as exc:
+            raise InputFileError(path, f"--laser-extrinsics {laser_extrinsics.source}: {exc}") from None
     return tree
 
 

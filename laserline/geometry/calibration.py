@@ -1,0 +1,283 @@
+"""A 2D laser's mount (its TF edge parent -> laser) from its returns against a depth camera's surfaces.
+
+Pure numpy / scipy, no file formats. Each return k of each scan is a point ``p_k`` in the laser
+frame and a transform ``A_k = T_depth_parent`` (the depth camera at its image's instant from the
+laser's parent frame at the ray's own instant, through the fixed frame: the robot moves during
+the sweep). With the mount ``T_parent_laser`` the return lies at ``q_k = A_k T_parent_laser p_k``
+in the depth camera; its residual is the signed distance to the depth image's local plane at the
+pixel q_k projects to (``local_planes``: Gupta square-support normals, windows across a depth
+jump left out). ``calibrate_mount`` minimises the residuals with scipy.optimize.least_squares
+(soft-L1 loss), re-associating pixels between solves (point-to-plane ICP).
+
+The mount is parametrised as a correction of the TF's edge, in the parent's axes:
+``R = Rz(yaw) Ry(pitch) Rx(roll) R_tf``, ``t = t_tf + (x, y, z)``; ``AXES`` names the six.
+Each axis's standard deviation comes from the Jacobian at the estimate (central differences
+over a step of the tolerance's size, the inlier residuals' robust scale, floored at
+``noise_floor_m``): sigma = s sqrt(diag((J^T J)^-1)). An axis whose sigma exceeds
+``max_sigma_deg`` / ``max_sigma_mm`` is not pinned down by the data (a horizontal laser
+against vertical walls does not see its own height or tilt, to first order): it keeps the TF's
+value and is named in ``unobservable``; the others are solved again with those fixed.
+
+Limitation: tilt enters the residuals against vertical walls only at second order, with the
+sign of the tilt ambiguous; where it is called observable (surfaces that are not vertical) the
+estimate starts from the TF's value and takes the nearer of the two.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from .camera import PinholeCamera
+from .normals import gupta_normals
+
+__all__ = ["AXES", "LocalPlanes", "ScanObservation", "MountEstimate", "CalibrationSettings", "local_planes",
+           "mount_from_correction", "correction_of_mount", "plane_residuals", "calibrate_mount"]
+
+AXES = ("roll", "pitch", "yaw", "x", "y", "z")
+_ROT = 3  # the first three axes are rotations (radians inside, degrees in names ending _deg)
+
+
+@dataclass(frozen=True)
+class LocalPlanes:
+    """A depth image's local planes: (H, W, 3) points and unit normals in the camera frame
+    (metres), (H, W) bool where a plane is fitted (depth, a normal, no depth jump in the window)."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    valid: np.ndarray
+    camera: PinholeCamera
+
+
+@dataclass(frozen=True)
+class ScanObservation:
+    """One scan against one depth image: (N, 3) returns in the laser frame (finite), (N, 4, 4)
+    T_depth_parent per return (the depth camera at its image's time from the laser's parent at
+    the ray's time), and the depth image's LocalPlanes."""
+
+    points_laser: np.ndarray
+    T_depth_parent: np.ndarray
+    planes: LocalPlanes
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """The solver's knobs: association gates (metres; the first, looser one for the first round),
+    soft-L1 scale, rounds of re-association, the Jacobian's steps (degrees, millimetres) and the
+    sigma above which an axis is called unobservable."""
+
+    first_gate_m: float = 0.25
+    gate_m: float = 0.08
+    loss_scale_m: float = 0.01
+    rounds: int = 8
+    noise_floor_m: float = 0.005
+    step_deg: float = 0.1
+    step_mm: float = 5.0
+    max_sigma_deg: float = 0.05
+    max_sigma_mm: float = 2.5
+
+
+@dataclass(frozen=True)
+class MountEstimate:
+    """The estimated mount: (4, 4) T_parent_laser; the correction (6,) of the TF's edge (roll,
+    pitch, yaw radians, x, y, z metres; AXES); per-axis sigma (6,) (radians, metres; inf where no
+    information); the axes kept at the TF's value; |residual| median and p90 (metres) at the TF's
+    edge and at the estimate; how many returns and observations were used."""
+
+    T_parent_laser: np.ndarray
+    correction: np.ndarray
+    sigma: np.ndarray
+    unobservable: tuple[str, ...]
+    residual_before_m: tuple[float, float]
+    residual_after_m: tuple[float, float]
+    returns_used: int
+    observations_used: int
+
+
+def local_planes(depth_m: np.ndarray, camera: PinholeCamera, radius: int = 3, max_jump: float = 0.03) -> LocalPlanes:
+    """depth (H, W) metres, 0 = missing -> LocalPlanes: Gupta's square-support normals of radius
+    ``radius``; a pixel has no plane where its (2r+1)^2 window spans more depth than
+    ``max_jump`` x its depth + 1 cm (an edge, where the fit mixes two surfaces)."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
+    ok = np.isfinite(depth) & (depth > 0)
+    depth = np.where(ok, depth, 0.0)
+    normals = gupta_normals(depth, None, camera, radius)
+    size = 2 * radius + 1
+    hi = maximum_filter(depth, size=size, mode="nearest")
+    lo = minimum_filter(np.where(ok, depth, np.inf), size=size, mode="nearest")
+    valid = ok & np.isfinite(normals).all(axis=-1) & (hi - lo <= max_jump * depth + 0.01)
+    return LocalPlanes(camera.back_project(depth), np.nan_to_num(normals), valid, camera)
+
+
+def mount_from_correction(T_tf: np.ndarray, correction: np.ndarray) -> np.ndarray:
+    """(4, 4) T_parent_laser of the TF's edge T_tf corrected by (6,) (roll, pitch, yaw rad, x, y, z m)
+    in the parent's axes: R = Rz(yaw) Ry(pitch) Rx(roll) R_tf, t = t_tf + (x, y, z)."""
+    c = np.asarray(correction, dtype=np.float64)
+    T = np.array(T_tf, dtype=np.float64, copy=True)
+    T[:3, :3] = Rotation.from_euler("ZYX", c[2::-1]).as_matrix() @ T[:3, :3]
+    T[:3, 3] = T[:3, 3] + c[3:]
+    return T
+
+
+def correction_of_mount(T_tf: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(6,) the correction (roll, pitch, yaw rad, x, y, z m) that takes T_tf to T (mount_from_correction's inverse)."""
+    ypr = Rotation.from_matrix(T[:3, :3] @ T_tf[:3, :3].T).as_euler("ZYX")
+    return np.concatenate([ypr[::-1], T[:3, 3] - T_tf[:3, 3]])
+
+
+def _in_depth(obs: ScanObservation, T_parent_laser: np.ndarray) -> np.ndarray:
+    """(N, 3) the returns in the depth camera for a mount."""
+    p_parent = obs.points_laser @ T_parent_laser[:3, :3].T + T_parent_laser[:3, 3]
+    return np.einsum("nij,nj->ni", obs.T_depth_parent[:, :3, :3], p_parent) + obs.T_depth_parent[:, :3, 3]
+
+
+def plane_residuals(points_cam: np.ndarray, planes: LocalPlanes, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) points in the camera of ``planes`` -> ((N,) signed distance (metres) to the local plane
+    at the nearest pixel they project to, NaN where none: outside the image, behind the camera, no
+    plane there, or the pixel's surface over ``gate_m`` from the point along the plane's normal or
+    the ray (an occluded return); (N,) flat pixel index, -1 where none)."""
+    cam = planes.camera
+    uv, z = cam.project(points_cam)
+    with np.errstate(invalid="ignore"):
+        u, v = np.rint(uv[:, 0]), np.rint(uv[:, 1])
+        inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+    pix = np.full(len(points_cam), -1, np.int64)
+    pix[inside] = v[inside].astype(np.int64) * cam.width + u[inside].astype(np.int64)
+    r = np.full(len(points_cam), np.nan)
+    k = np.flatnonzero(inside)
+    k = k[planes.valid.reshape(-1)[pix[k]]]
+    P = planes.points.reshape(-1, 3)[pix[k]]
+    n = planes.normals.reshape(-1, 3)[pix[k]]
+    d = np.sum(n * (points_cam[k] - P), axis=1)
+    near = (np.abs(d) <= gate_m) & (np.abs(points_cam[k, 2] - P[:, 2]) <= max(gate_m, 0.1))
+    r[k[near]] = d[near]
+    pix[np.isnan(r)] = -1
+    return r, pix
+
+
+@dataclass
+class _Associated:
+    """The returns with a plane, stacked over the observations: points (N, 3) laser frame, A (N, 4, 4),
+    plane points and normals (N, 3) in the depth camera."""
+
+    points: np.ndarray
+    A: np.ndarray
+    plane_points: np.ndarray
+    normals: np.ndarray
+
+    def residuals(self, T: np.ndarray) -> np.ndarray:
+        p = self.points @ T[:3, :3].T + T[:3, 3]
+        q = np.einsum("nij,nj->ni", self.A[:, :3, :3], p) + self.A[:, :3, 3]
+        return np.sum(self.normals * (q - self.plane_points), axis=1)
+
+
+def _associate(observations: Sequence[ScanObservation], T: np.ndarray, gate_m: float) -> _Associated:
+    parts = []
+    for obs in observations:
+        r, pix = plane_residuals(_in_depth(obs, T), obs.planes, gate_m)
+        k = np.flatnonzero(pix >= 0)
+        parts.append((obs.points_laser[k], obs.T_depth_parent[k], obs.planes.points.reshape(-1, 3)[pix[k]],
+                      obs.planes.normals.reshape(-1, 3)[pix[k]]))
+    if not parts:
+        return _Associated(np.zeros((0, 3)), np.zeros((0, 4, 4)), np.zeros((0, 3)), np.zeros((0, 3)))
+    return _Associated(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+
+
+def _residual_stats(observations: Sequence[ScanObservation], T: np.ndarray, gate_m: float) -> tuple[float, float]:
+    r = np.abs(_associate(observations, T, gate_m).residuals(T))
+    if len(r) == 0:
+        return float("nan"), float("nan")
+    return float(np.median(r)), float(np.percentile(r, 90))
+
+
+def _solve(observations, T_tf: np.ndarray, x0: np.ndarray, free: np.ndarray, st: CalibrationSettings) -> np.ndarray:
+    """The correction (6,) minimising the soft-L1 point-to-plane cost over the free axes, the others
+    kept at x0; ``st.rounds`` rounds of association + least_squares."""
+    x = np.array(x0, dtype=np.float64)
+    scale = np.where(np.arange(6) < _ROT, 0.01, 0.01)[free]  # ~0.6 deg and 1 cm: comparable effects at ~1 m
+    for k in range(st.rounds):
+        gate = st.first_gate_m if k == 0 else st.gate_m
+        assoc = _associate(observations, mount_from_correction(T_tf, x), gate)
+        if len(assoc.points) < 10 * max(int(free.sum()), 1):
+            break
+
+        def fun(y: np.ndarray, assoc=assoc) -> np.ndarray:
+            xx = x.copy()
+            xx[free] = y
+            return assoc.residuals(mount_from_correction(T_tf, xx))
+
+        res = least_squares(fun, x[free], loss="soft_l1", f_scale=st.loss_scale_m, x_scale=scale, method="trf",
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        step = np.abs(res.x - x[free]).max(initial=0.0)
+        x[free] = res.x
+        if step < 1e-7 and k > 0:
+            break
+    return x
+
+
+def _sigma(observations, T_tf: np.ndarray, x: np.ndarray, free: np.ndarray, st: CalibrationSettings) -> np.ndarray:
+    """(6,) per-axis sigma at x (radians, metres): central differences over the steps, inlier
+    residuals (within 3 robust scales), s = max(1.4826 MAD, noise floor); inf for the axes not free
+    or without information."""
+    assoc = _associate(observations, mount_from_correction(T_tf, x), st.gate_m)
+    sigma = np.full(6, np.inf)
+    if len(assoc.points) < 10:
+        return sigma
+    r0 = assoc.residuals(mount_from_correction(T_tf, x))
+    mad = 1.4826 * float(np.median(np.abs(r0 - np.median(r0))))
+    s = max(mad, st.noise_floor_m)
+    inlier = np.abs(r0) <= 3 * s
+    steps = np.where(np.arange(6) < _ROT, np.radians(st.step_deg), st.step_mm / 1000.0)
+    idx = np.flatnonzero(free)
+    J = np.zeros((int(inlier.sum()), len(idx)))
+    for j, a in enumerate(idx):
+        e = np.zeros(6)
+        e[a] = steps[a]
+        J[:, j] = (assoc.residuals(mount_from_correction(T_tf, x + e)) -
+                   assoc.residuals(mount_from_correction(T_tf, x - e)))[inlier] / (2 * steps[a])
+    H = J.T @ J
+    ridge = 1e-12 * max(float(np.trace(H)), 1e-30)
+    cov = np.linalg.inv(H + ridge * np.eye(len(idx)))
+    sig = s * np.sqrt(np.clip(np.diag(cov), 0, None))
+    # a variance at the ridge's level is no information at all
+    sig[np.diag(cov) > 0.5 / ridge] = np.inf
+    sigma[idx] = sig
+    return sigma
+
+
+def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: np.ndarray,
+                    settings: CalibrationSettings = CalibrationSettings()) -> MountEstimate:
+    """The laser's mount from its returns against depth images' local planes (module doc):
+    all six axes solved, those with sigma over the settings' limits kept at the TF's value and
+    the rest solved again. ValueError where no return meets a plane at the TF's edge."""
+    st = settings
+    T_tf = np.asarray(T_parent_laser_tf, dtype=np.float64)
+    observations = [o for o in observations if len(o.points_laser)]
+    first = _associate(observations, T_tf, st.first_gate_m)
+    if len(first.points) < 60:
+        raise ValueError(f"only {len(first.points)} laser returns meet a depth surface at the TF's mount (60 needed): "
+                         f"the depth camera does not see what the laser hits, or the TF is far off")
+    before = _residual_stats(observations, T_tf, st.first_gate_m)
+    all_free = np.ones(6, bool)
+    x1 = _solve(observations, T_tf, np.zeros(6), all_free, st)
+    sigma1 = _sigma(observations, T_tf, x1, all_free, st)
+    limits = np.where(np.arange(6) < _ROT, np.radians(st.max_sigma_deg), st.max_sigma_mm / 1000.0)
+    free = sigma1 <= limits
+    x = np.where(free, x1, 0.0)
+    if free.any():
+        x = _solve(observations, T_tf, x, free, st)
+        sigma = _sigma(observations, T_tf, x, free, st)
+        sigma[~free] = sigma1[~free]
+    else:
+        sigma = sigma1
+    T = mount_from_correction(T_tf, x)
+    used = _associate(observations, T, st.gate_m)
+    return MountEstimate(T, x, sigma, tuple(a for a, f in zip(AXES, free) if not f), before,
+                         _residual_stats(observations, T, st.first_gate_m), len(used.points), len(observations))
