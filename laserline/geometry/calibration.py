@@ -11,12 +11,14 @@ jump left out). ``calibrate_mount`` minimises the residuals with scipy.optimize.
 
 The mount is parametrised as a correction of the TF's edge, in the parent's axes:
 ``R = Rz(yaw) Ry(pitch) Rx(roll) R_tf``, ``t = t_tf + (x, y, z)``; ``AXES`` names the six.
-Each axis's standard deviation comes from the Jacobian at the estimate (central differences
-over a step of the tolerance's size, the inlier residuals' robust scale, floored at
-``noise_floor_m``): sigma = s sqrt(diag((J^T J)^-1)). An axis whose sigma exceeds
-``max_sigma_deg`` / ``max_sigma_mm`` is not pinned down by the data (a horizontal laser
-against vertical walls does not see its own height or tilt, to first order): it keeps the TF's
-value and is named in ``unobservable``; the others are solved again with those fixed.
+All six axes are solved together; each axis's standard deviation comes from the Jacobian at
+that estimate (central differences over a step of the tolerance's size, the inlier residuals'
+robust scale, floored at ``noise_floor_m``): sigma = s sqrt(diag((J^T J)^-1)), the marginal
+sigma (the other axes free). An axis whose sigma exceeds ``max_sigma_deg`` / ``max_sigma_mm``
+is not pinned down by the data (a horizontal laser against vertical walls does not see its own
+height or tilt, to first order): it keeps the TF's value and is named in ``unobservable``; the
+others keep the joint estimate (solved again with those held at the TF's value, they would
+absorb its error: a tilt kept 0.5 deg off pulls the height by about 1 cm).
 
 Limitation: tilt enters the residuals against vertical walls only at second order, with the
 sign of the tilt ambiguous; where it is called observable (surfaces that are not vertical) the
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.ndimage import maximum_filter, minimum_filter
+from scipy.ndimage import maximum_filter
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -37,7 +39,8 @@ from .camera import PinholeCamera
 from .normals import gupta_normals
 
 __all__ = ["AXES", "LocalPlanes", "ScanObservation", "MountEstimate", "CalibrationSettings", "local_planes",
-           "mount_from_correction", "correction_of_mount", "plane_residuals", "calibrate_mount"]
+           "mount_from_correction", "correction_of_mount", "plane_residuals", "calibrate_mount",
+           "median_plane_distance"]
 
 AXES = ("roll", "pitch", "yaw", "x", "y", "z")
 _ROT = 3  # the first three axes are rotations (radians inside, degrees in names ending _deg)
@@ -67,10 +70,12 @@ class ScanObservation:
 
 @dataclass(frozen=True)
 class CalibrationSettings:
-    """The solver's knobs: association gates (metres; the first, looser one for the first round),
+    """The solver's knobs: the weak prior's sigma about the TF's value, association gates (metres; the first, looser one for the first round),
     soft-L1 scale, rounds of re-association, the Jacobian's steps (degrees, millimetres) and the
     sigma above which an axis is called unobservable."""
 
+    prior_deg: float = 5.0
+    prior_m: float = 0.1
     first_gate_m: float = 0.25
     gate_m: float = 0.08
     loss_scale_m: float = 0.01
@@ -78,8 +83,8 @@ class CalibrationSettings:
     noise_floor_m: float = 0.005
     step_deg: float = 0.1
     step_mm: float = 5.0
-    max_sigma_deg: float = 0.05
-    max_sigma_mm: float = 2.5
+    max_sigma_deg: float = 0.1
+    max_sigma_mm: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -99,20 +104,25 @@ class MountEstimate:
     observations_used: int
 
 
-def local_planes(depth_m: np.ndarray, camera: PinholeCamera, radius: int = 3, max_jump: float = 0.03) -> LocalPlanes:
+def local_planes(depth_m: np.ndarray, camera: PinholeCamera, radius: int = 3, max_bend: float = 0.02) -> LocalPlanes:
     """depth (H, W) metres, 0 = missing -> LocalPlanes: Gupta's square-support normals of radius
-    ``radius``; a pixel has no plane where its (2r+1)^2 window spans more depth than
-    ``max_jump`` x its depth + 1 cm (an edge, where the fit mixes two surfaces)."""
+    ``radius``; a pixel has no plane where its (2r+1)^2 window holds a bend or a jump: a second
+    difference of inverse depth (exactly 0 on a plane, whatever its slant) over ``max_bend`` of
+    the inverse depth there (an edge, where the fit would mix two surfaces)."""
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth_m must be ({camera.height}, {camera.width}), got {depth.shape}")
     ok = np.isfinite(depth) & (depth > 0)
     depth = np.where(ok, depth, 0.0)
     normals = gupta_normals(depth, None, camera, radius)
-    size = 2 * radius + 1
-    hi = maximum_filter(depth, size=size, mode="nearest")
-    lo = minimum_filter(np.where(ok, depth, np.inf), size=size, mode="nearest")
-    valid = ok & np.isfinite(normals).all(axis=-1) & (hi - lo <= max_jump * depth + 0.01)
+    w = np.full(depth.shape, np.nan)
+    np.divide(1.0, depth, out=w, where=ok)
+    bend = np.zeros(depth.shape)
+    with np.errstate(invalid="ignore"):
+        bend[:, 1:-1] = np.abs(w[:, 2:] - 2 * w[:, 1:-1] + w[:, :-2])
+        bend[1:-1, :] = np.fmax(bend[1:-1, :], np.abs(w[2:, :] - 2 * w[1:-1, :] + w[:-2, :]))
+        bent = np.nan_to_num(bend) > max_bend * np.nan_to_num(w)
+    valid = ok & np.isfinite(normals).all(axis=-1) & ~maximum_filter(bent, size=2 * radius + 1, mode="nearest")
     return LocalPlanes(camera.back_project(depth), np.nan_to_num(normals), valid, camera)
 
 
@@ -162,6 +172,19 @@ def plane_residuals(points_cam: np.ndarray, planes: LocalPlanes, gate_m: float) 
     return r, pix
 
 
+def median_plane_distance(points_cam: np.ndarray, depth_m: np.ndarray, camera: PinholeCamera,
+                          gate_m: float = 0.25) -> float:
+    """The median |distance| (metres) of (N, 3) points (camera frame; NaN rows ignored) to the local
+    planes of a depth image (H, W) of that camera (plane_residuals); NaN where none meets a plane."""
+    p = np.asarray(points_cam, dtype=np.float64)
+    p = p[np.isfinite(p).all(axis=1)]
+    if len(p) == 0:
+        return float("nan")
+    r, _ = plane_residuals(p, local_planes(depth_m, camera), gate_m)
+    r = r[np.isfinite(r)]
+    return float(np.median(np.abs(r))) if len(r) else float("nan")
+
+
 @dataclass
 class _Associated:
     """The returns with a plane, stacked over the observations: points (N, 3) laser frame, A (N, 4, 4),
@@ -201,7 +224,8 @@ def _solve(observations, T_tf: np.ndarray, x0: np.ndarray, free: np.ndarray, st:
     """The correction (6,) minimising the soft-L1 point-to-plane cost over the free axes, the others
     kept at x0; ``st.rounds`` rounds of association + least_squares."""
     x = np.array(x0, dtype=np.float64)
-    scale = np.where(np.arange(6) < _ROT, 0.01, 0.01)[free]  # ~0.6 deg and 1 cm: comparable effects at ~1 m
+    scale = np.full(int(free.sum()), 0.01)  # ~0.6 deg and 1 cm: comparable effects at ~1 m
+    prior = np.where(np.arange(6) < _ROT, np.radians(st.prior_deg), st.prior_m)[free]
     for k in range(st.rounds):
         gate = st.first_gate_m if k == 0 else st.gate_m
         assoc = _associate(observations, mount_from_correction(T_tf, x), gate)
@@ -211,7 +235,9 @@ def _solve(observations, T_tf: np.ndarray, x0: np.ndarray, free: np.ndarray, st:
         def fun(y: np.ndarray, assoc=assoc) -> np.ndarray:
             xx = x.copy()
             xx[free] = y
-            return assoc.residuals(mount_from_correction(T_tf, xx))
+            # a weak pull to the TF's value (one prior sigma costs one residual of the loss scale): an axis
+            # the data leave free stays put instead of wandering off along its null direction
+            return np.concatenate([assoc.residuals(mount_from_correction(T_tf, xx)), st.loss_scale_m * y / prior])
 
         res = least_squares(fun, x[free], loss="soft_l1", f_scale=st.loss_scale_m, x_scale=scale, method="trf",
                             xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
@@ -254,9 +280,9 @@ def _sigma(observations, T_tf: np.ndarray, x: np.ndarray, free: np.ndarray, st: 
 
 def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: np.ndarray,
                     settings: CalibrationSettings = CalibrationSettings()) -> MountEstimate:
-    """The laser's mount from its returns against depth images' local planes (module doc):
-    all six axes solved, those with sigma over the settings' limits kept at the TF's value and
-    the rest solved again. ValueError where no return meets a plane at the TF's edge."""
+    """The laser's mount from its returns against depth images' local planes (module doc): all six
+    axes solved together, those with sigma over the settings' limits put back to the TF's value.
+    ValueError where too few returns meet a plane at the TF's edge."""
     st = settings
     T_tf = np.asarray(T_parent_laser_tf, dtype=np.float64)
     observations = [o for o in observations if len(o.points_laser)]
@@ -267,16 +293,12 @@ def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: 
     before = _residual_stats(observations, T_tf, st.first_gate_m)
     all_free = np.ones(6, bool)
     x1 = _solve(observations, T_tf, np.zeros(6), all_free, st)
-    sigma1 = _sigma(observations, T_tf, x1, all_free, st)
+    sigma = _sigma(observations, T_tf, x1, all_free, st)
     limits = np.where(np.arange(6) < _ROT, np.radians(st.max_sigma_deg), st.max_sigma_mm / 1000.0)
-    free = sigma1 <= limits
+    free = sigma <= limits
+    # the observable axes keep the joint estimate: solved again with the others held at the TF's (wrong)
+    # value they would absorb its error (a tilt kept 0.5 deg off pulls the height by ~1 cm)
     x = np.where(free, x1, 0.0)
-    if free.any():
-        x = _solve(observations, T_tf, x, free, st)
-        sigma = _sigma(observations, T_tf, x, free, st)
-        sigma[~free] = sigma1[~free]
-    else:
-        sigma = sigma1
     T = mount_from_correction(T_tf, x)
     used = _associate(observations, T, st.gate_m)
     return MountEstimate(T, x, sigma, tuple(a for a, f in zip(AXES, free) if not f), before,

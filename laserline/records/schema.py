@@ -35,7 +35,7 @@ from ..geometry.scan import LaserScan
 __all__ = [
     "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
     "ColumnSet", "RawSyncColumns", "AccelGravityColumns", "BagSyncColumns", "BagGravityColumns", "LaserPixelColumns",
-    "CombinedReferenceColumns",
+    "CombinedReferenceColumns", "BagLaserDepthColumns",
     "pack_columns", "SampleStack", "build_manifest", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
 ]
 
@@ -116,6 +116,8 @@ _COLUMNS = [
     Column("gravity_imu_angle_deg", "float32", (), Layer.BASE, "bags: angle between the IMU gravity and the stored one"),
     Column("gravity_depth_cam", "float32", (3,), Layer.BASE, "bags: Gupta's gravity from the depth (NaN: no depth)"),
     Column("gravity_depth_angle_deg", "float32", (), Layer.BASE, "bags: angle between the depth gravity and the stored one"),
+    Column("laser_depth_residual_m", "float32", (), Layer.BASE,
+           "bags: median distance of the laser's returns to the depth's local planes, metres (NaN: none meets one)"),
     # one laser
     Column("reference", "float32", ("H", "W"), Layer.LASER, "reference depth, metres (0 where laser_valid is 0)", resized=True),
     Column("scan_ranges", "float32", ("B",), Layer.LASER, "horizontal ranges from laser_origin_level, NaN = no return"),
@@ -217,6 +219,14 @@ class BagGravityColumns(ColumnSet):
     gravity_tf_angle_deg: float | None = None
     gravity_imu_angle_deg: float | None = None
     gravity_depth_angle_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class BagLaserDepthColumns(ColumnSet):
+    """Bags with a depth topic: how far the laser's returns lie from the depth's surfaces (the
+    median point-to-plane distance, metres; geometry.calibration.median_plane_distance)."""
+
+    laser_depth_residual_m: float
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...errors import FrameError
+from ...geometry.calibration import median_plane_distance
 from ...geometry.camera import Size
 from ...geometry.frame_geometry import frame_geometry
 from ...geometry.gravity import R_level_cam_from_gravity, T_level_sensor, angle_between_deg
@@ -24,7 +25,7 @@ from ...geometry.reference import ReferenceSpec
 from ...geometry.scan import full_circle_bearings, scan_from_beams
 from ...prep.job import Timings
 from ...quality import Flag, FloorRule, SkipReason
-from ...records.schema import BagGravityColumns, BagSyncColumns, LaserPart, Sample
+from ...records.schema import BagGravityColumns, BagLaserDepthColumns, BagSyncColumns, LaserPart, Sample
 from ..frame import Frame
 
 __all__ = ["BagSampleMaker"]
@@ -49,7 +50,8 @@ class BagSampleMaker:
     "depth" runs Gupta (and finds the floor where the frame does not know the camera's height).
     Priors not chosen are stored beside with their angle to the chosen gravity
     (records.schema.BagGravityColumns); ``gravity_priors_disagree`` is raised over
-    ``disagree_deg``."""
+    ``disagree_deg``. With depth: the laser's returns' median distance to the depth's local planes
+    (BagLaserDepthColumns), ``laser_depth_disagree`` raised over ``laser_depth_limit_m``."""
 
     spec: ReferenceSpec
     gravity: str = "frame"
@@ -59,6 +61,7 @@ class BagSampleMaker:
     normal_radius: int = 10
     disagree_deg: float = 5.0
     with_depth: bool = False
+    laser_depth_limit_m: float = 0.03
 
     def beam_grid(self) -> tuple[float, float, int, bool]:
         return (*full_circle_bearings(self.resolution_deg), True)
@@ -67,6 +70,7 @@ class BagSampleMaker:
         fid = frame.frame_id
         g = self._gravity(frame, timings)
         priors = self._priors(frame, g)
+        laser_depth = self._laser_depth(frame, g, timings)
         g32 = g.gravity_cam.astype(np.float32)
         with timings.stage("scan"):
             R = R_level_cam_from_gravity(g32.astype(np.float64))
@@ -81,9 +85,21 @@ class BagSampleMaker:
         quality = {**g.quality, "gravity_rule": g.rule, "floor_rule": str(g.floor_rule),
                    "flags": [str(f) for f in g.flags], "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())}
         laser = LaserPart(float(scan.height_m), maps.scan.origin_level.astype(np.float32), count, maps)
-        column_sets = tuple(c for c in (frame.column_set(BagSyncColumns), priors) if c is not None)
+        column_sets = tuple(c for c in (frame.column_set(BagSyncColumns), priors, laser_depth) if c is not None)
         return Sample(fid, frame.scene, frame.rgb, np.minimum(frame.depth_m, cap), np.minimum(frame.raw_depth_m, cap),
                       frame.camera.as_float32(), g32, float(g.camera_height_m), quality, (laser,), column_sets)
+
+    def _laser_depth(self, frame: Frame, g: _Gravity, timings: Timings) -> BagLaserDepthColumns | None:
+        """The returns' median distance to the depth's planes (None without a depth topic); raises
+        the flag on g where it is over the limit."""
+        if not self.with_depth:
+            return None
+        with timings.stage("laser_depth"):
+            pts = frame.laser_points @ frame.T_cam_laser[:3, :3].T + frame.T_cam_laser[:3, 3]
+            d = median_plane_distance(pts, frame.depth_m, frame.camera)
+        if d > self.laser_depth_limit_m:
+            g.flags.append(Flag.LASER_DEPTH_DISAGREE)
+        return BagLaserDepthColumns(np.float32(d))
 
     def _gravity(self, frame: Frame, timings: Timings) -> _Gravity:
         """The chosen gravity (unit, camera frame), its rule, the camera's height, and Gupta's
