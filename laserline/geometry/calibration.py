@@ -11,7 +11,8 @@ jump left out). ``calibrate_mount`` minimises the residuals with scipy.optimize.
 
 The mount is parametrised as a correction of the TF's edge, in the parent's axes:
 ``R = Rz(yaw) Ry(pitch) Rx(roll) R_tf``, ``t = t_tf + (x, y, z)``; ``AXES`` names the six.
-All six axes are solved together; each axis's standard deviation comes from the Jacobian at
+The laser plane's own axes (yaw, x, y) are solved first, then all six together from there;
+each axis's standard deviation comes from the Jacobian at
 that estimate (central differences over a step of the tolerance's size, the inlier residuals'
 robust scale, floored at ``noise_floor_m``): sigma = s sqrt(diag((J^T J)^-1)), the marginal
 sigma (the other axes free). An axis whose sigma exceeds ``max_sigma_deg`` / ``max_sigma_mm``
@@ -292,7 +293,10 @@ def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: 
                          f"the depth camera does not see what the laser hits, or the TF is far off")
     before = _residual_stats(observations, T_tf, st.first_gate_m)
     all_free = np.ones(6, bool)
-    x1 = _solve(observations, T_tf, np.zeros(6), all_free, st)
+    # first the laser plane's own axes (yaw, x, y), which every scene a 2D laser measures pins down; then all
+    # six from there: with centimetres of residual left, normals' noise would let height and tilt wander
+    x0 = _solve(observations, T_tf, np.zeros(6), np.isin(AXES, ("yaw", "x", "y")), st)
+    x1 = _solve(observations, T_tf, x0, all_free, st)
     sigma = _sigma(observations, T_tf, x1, all_free, st)
     limits = np.where(np.arange(6) < _ROT, np.radians(st.max_sigma_deg), st.max_sigma_mm / 1000.0)
     free = sigma <= limits
