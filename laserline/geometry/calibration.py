@@ -205,7 +205,7 @@ class _Associated:
 def _associate(observations: Sequence[ScanObservation], T: np.ndarray, gate_m: float) -> _Associated:
     parts = []
     for obs in observations:
-        r, pix = plane_residuals(_in_depth(obs, T), obs.planes, gate_m)
+        _, pix = plane_residuals(_in_depth(obs, T), obs.planes, gate_m)
         k = np.flatnonzero(pix >= 0)
         parts.append((obs.points_laser[k], obs.T_depth_parent[k], obs.planes.points.reshape(-1, 3)[pix[k]],
                       obs.planes.normals.reshape(-1, 3)[pix[k]]))

@@ -135,6 +135,34 @@ def test_predict_bag_replaces_only_its_own_earlier_output(tiny_checkpoint, tiny_
     assert '"complete": true' in (out / MARKER_NAME).read_text().splitlines()[-1]
 
 
+def test_predict_bag_uses_the_laser_extrinsics(tiny_checkpoint, tiny_bag, tmp_path):
+    """--laser-extrinsics (calibrate's extrinsics.json) moves the laser, so the reference and the depth change."""
+    import json
+
+    import cv2
+
+    from laserline.sources.bag.index import index_bag
+    from laserline.sources.bag.options import BagOptions, BagTopics
+
+    T = index_bag(tiny_bag, BagOptions(BagTopics("/camera/color/image_raw", "/scan"), floor_frame="base_link")).tree \
+        .lookup("base_link", "laser", 0)
+    from scipy.spatial.transform import Rotation
+
+    ext = tmp_path / "extrinsics.json"
+    ext.write_text(json.dumps({"parent_frame": "base_link", "child_frame": "laser",
+                               "translation_m": [float(T[0, 3]) + 0.4, float(T[1, 3]), float(T[2, 3])],
+                               "rotation_xyzw": list(Rotation.from_matrix(T[:3, :3]).as_quat())}))
+    base = ["predict", "--checkpoint", tiny_checkpoint, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--limit", "1"]
+    assert _cli(*base, "--out", tmp_path / "tf").exit_code == 0
+    r = _cli(*base, "--laser-extrinsics", ext, "--out", tmp_path / "est")
+    assert r.exit_code == 0, r.output
+    name = next(p.name for p in (tmp_path / "tf").glob("*[0-9].png"))
+    a, b = (cv2.imread(str(tmp_path / d / name), cv2.IMREAD_UNCHANGED) for d in ("tf", "est"))
+    assert a.shape == b.shape and (a != b).any()
+    ext.write_text(json.dumps({**json.loads(ext.read_text()), "child_frame": "imu_link"}))
+    _refused(_cli(*base, "--laser-extrinsics", ext, "--out", tmp_path / "bad"), "extrinsics.json", "'imu_link'")
+
+
 def test_predict_image_into_a_folder_gathers_predictions_and_refuses_a_foreign_folder(tiny_checkpoint, tiny_records,
                                                                                      tmp_path):
     import cv2

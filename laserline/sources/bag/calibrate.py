@@ -20,8 +20,15 @@ import cv2
 import numpy as np
 
 from ...errors import LaserlineError
-from ...geometry.calibration import CalibrationSettings, LocalPlanes, MountEstimate, ScanObservation, \
-    calibrate_mount, local_planes
+from ...geometry.calibration import (
+    CalibrationSettings,
+    LocalPlanes,
+    MountEstimate,
+    ScanObservation,
+    calibrate_mount,
+    local_planes,
+    plane_residuals,
+)
 from ...geometry.registration import undistort_image
 from ...geometry.transforms import TransformError
 from .frames import fetch_message
@@ -126,8 +133,6 @@ def _observations(indexes: Sequence[BagIndex], parent: str) -> tuple[list, list]
 
 def _picture(obs: Sequence[ScanObservation], est: MountEstimate, T_tf: np.ndarray, depth_of: dict):
     """The observation with the most returns on a plane at the estimate, for the before / after figure."""
-    from ...geometry.calibration import plane_residuals
-
     best, best_n = None, -1
     for o in obs:
         q = o.points_laser @ est.T_parent_laser[:3, :3].T + est.T_parent_laser[:3, 3]
@@ -156,7 +161,7 @@ def _floor_height(ix: BagIndex, floor_frame: str | None, parent: str, T: np.ndar
 
 
 def calibrate_bags(bags: Sequence[str | os.PathLike], options: BagOptions,
-                   settings: CalibrationSettings = CalibrationSettings()) -> CalibrationRun:
+                   settings: CalibrationSettings | None = None) -> CalibrationRun:
     """The laser's mount from the bags (module doc); every bag must hold the same edge (parent,
     child, TF value). LaserlineError in one line where the bags cannot give one."""
     import time
@@ -179,7 +184,7 @@ def calibrate_bags(bags: Sequence[str | os.PathLike], options: BagOptions,
                              f"(check --depth-topic, --every, --max-dt-s)")
     depth_of = {id(o.planes): o.planes.points[..., 2] for o in obs}
     try:
-        est = calibrate_mount(obs, T_tf, settings)
+        est = calibrate_mount(obs, T_tf, settings or CalibrationSettings())
     except ValueError as exc:
         raise LaserlineError(f"{', '.join(str(b) for b in bags)}: {exc}") from None
     height = _floor_height(indexes[0], indexes[0].floor_frame, parent, est.T_parent_laser)

@@ -164,6 +164,9 @@ def calibrate_cmd(bags, out, **topic_options) -> None:
                "; x, y, z (mm): " + ", ".join(f"{v:+.1f}" for v in rec["delta_mm"]))
     if rec["unobservable"]:
         click.echo(f"unobservable (kept at the TF's value): {', '.join(rec['unobservable'])}")
+    if run.skipped:
+        fid, why = run.skipped[0]
+        click.echo(f"skipped {len(run.skipped)} frame(s), the first {fid}: {why}")
     b, a = rec["residual_m"]["before"], rec["residual_m"]["after"]
     click.echo(f"residual median / p90: {b[0] * 1000:.1f} / {b[1] * 1000:.1f} mm before, "
                f"{a[0] * 1000:.1f} / {a[1] * 1000:.1f} mm after")

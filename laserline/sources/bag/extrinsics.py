@@ -75,7 +75,7 @@ def yaml_text(record: dict) -> str:
             return "null"
         if isinstance(v, str):
             return json.dumps(v)
-        return repr(float(v)) if isinstance(v, float) else str(int(v))
+        return repr(float(v)) if isinstance(v, float) else str(v)
     return "".join(f"{k}:{'' if isinstance(v, dict) else ' '}{value(v)}\n" for k, v in record.items())
 
 
@@ -114,7 +114,7 @@ def laser_picture(depth_m: np.ndarray, camera, before_cam: np.ndarray, after_cam
         uv, z = camera.project(pts)
         for (u, v), zz in zip(uv, z):
             if zz > 0 and 0 <= u < camera.width and 0 <= v < camera.height:
-                cv2.circle(img, (int(round(u)), int(round(v))), 1, colour, -1)
+                cv2.circle(img, (int(np.rint(u)), int(np.rint(v))), 1, colour, -1)
         panels.append(img)
     gap = np.zeros((base.shape[0], 4, 3), np.uint8)
     return np.concatenate([panels[0], gap, panels[1]], axis=1)

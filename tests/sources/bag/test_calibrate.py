@@ -82,7 +82,7 @@ def test_calibrate_recovers_the_mount(perturbed, calibrated):
     for k, axis in enumerate(("roll", "pitch", "z")):
         if axis in rec["unobservable"]:
             assert (rec["delta_deg"] + rec["delta_mm"])[[0, 1, 5][k]] == 0.0
-    assert rec["residual_m"]["before"][0] > 0.01 > 0.003 > rec["residual_m"]["after"][0]
+    assert rec["residual_m"]["before"][0] > 0.01 and rec["residual_m"]["after"][0] < 0.003
     assert rec["frames_used"] >= 30 and rec["sigma_deg"][2] < 0.1
     assert "unobservable" in stdout or not rec["unobservable"]
 
@@ -128,7 +128,7 @@ def test_prep_bag_with_the_estimate(perturbed, calibrated, tmp_path):
     T_cam_laser = invert(t["T_base_camera"]) @ t["T_base_laser"]
     got = {}
     for name in ("tf", "est"):
-        with h5py.File(sorted(glob.glob(str(tmp_path / name / "shard-*.h5")))[0]) as f:
+        with h5py.File(min(glob.glob(str(tmp_path / name / "shard-*.h5")))) as f:
             ids = [s.decode() if isinstance(s, bytes) else s for s in f["frame_id"][()]]
             got[name] = (f["laser_origin_level"][()], f["laser_depth_residual_m"][()],
                          [json.loads(q)["flags"] for q in f["quality"][()]], ids)
