@@ -33,7 +33,7 @@ class Flag(str, Enum):
     ACCEL_DISAGREES = "accel_disagrees"  # NYU raw: accelerometer vs Gupta gravity over the limit
     SCAN_NAN_RANGES = "scan_nan_ranges"  # bags: the LaserScan held NaN ranges (REP 117: an error), discarded
     GRAVITY_PRIORS_DISAGREE = "gravity_priors_disagree"  # bags: TF, IMU and depth gravity over the limit apart
-    LASER_DEPTH_DISAGREE = "laser_depth_disagree"  # bags: the laser's returns over 3 cm (median) off the depth's surfaces
+    LASER_DEPTH_DISAGREE = "laser_depth_disagree"  # bags: the laser's returns > 3 cm (median) off the depth's planes
 
     def __str__(self) -> str:
         return self.value

@@ -71,9 +71,9 @@ class ScanObservation:
 
 @dataclass(frozen=True)
 class CalibrationSettings:
-    """The solver's knobs: the weak prior's sigma about the TF's value, association gates (metres; the first, looser one for the first round),
-    soft-L1 scale, rounds of re-association, the Jacobian's steps (degrees, millimetres) and the
-    sigma above which an axis is called unobservable."""
+    """The solver's knobs: the weak prior's sigma about the TF's value, association gates (metres;
+    the first, looser one for the first round), soft-L1 scale, rounds of re-association, the
+    Jacobian's steps (degrees, millimetres) and the sigma above which an axis is unobservable."""
 
     prior_deg: float = 5.0
     prior_m: float = 0.1

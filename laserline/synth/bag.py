@@ -114,7 +114,8 @@ from ..outputs import make_output_dir, removed_if_failed
 from .raycast import MeshScene
 from .rooms import RoomView, build_meshes, make_room, render_view
 
-__all__ = ["synth_bag", "laser_edge_as_written", "BAG_FORMATS", "BAG_NAMES", "GROUND_TRUTH_NAME", "TOPIC_TYPES", "FRAMES", "CirclePath",
+__all__ = ["synth_bag", "laser_edge_as_written",
+           "BAG_FORMATS", "BAG_NAMES", "GROUND_TRUTH_NAME", "TOPIC_TYPES", "FRAMES", "CirclePath",
            "MIN_SECONDS", "MAX_SECONDS"]
 
 BAG_FORMATS = ("ros1", "ros2", "mcap")
@@ -695,7 +696,8 @@ class _Messages:
         rec, bags = self.rec, self.bags
         if topic == "/tf_static":
             static = rec.static
-            edges = [(FRAMES["base"], FRAMES["laser"], rec.T_base_laser_tf), (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
+            edges = [(FRAMES["base"], FRAMES["laser"], rec.T_base_laser_tf),
+                     (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
                      (FRAMES["base"], FRAMES["camera"], static["camera_link"]),
                      (FRAMES["camera"], FRAMES["color"], static["color"]),
                      (FRAMES["camera"], FRAMES["depth"], static["depth"])]

@@ -86,7 +86,8 @@ class TestParametrisation:
         np.testing.assert_allclose(correction_of_mount(TRUE_MOUNT, T), c, atol=1e-12)
         # yaw alone turns the mount about the parent's z; x alone moves it along the parent's x
         T_yaw = mount_from_correction(TRUE_MOUNT, [0, 0, np.pi / 2, 0, 0, 0])
-        np.testing.assert_allclose(T_yaw[:3, 0], Rotation.from_euler("z", 93, degrees=True).as_matrix()[:, 0], atol=1e-12)
+        x_axis = Rotation.from_euler("z", 93, degrees=True).as_matrix()[:, 0]
+        np.testing.assert_allclose(T_yaw[:3, 0], x_axis, atol=1e-12)
         np.testing.assert_allclose(mount_from_correction(TRUE_MOUNT, [0, 0, 0, 0.5, 0, 0])[:3, 3], [0.65, 0, 0.3])
         assert AXES == ("roll", "pitch", "yaw", "x", "y", "z")
 

@@ -146,8 +146,9 @@ def calibrate_cmd(bags, out, **topic_options) -> None:
     the laser's returns, each through TF at its own time, fitted to the depth camera's surfaces
     (point-to-plane, robust, scipy least_squares). Axes the data do not pin down keep the TF's
     value and are named unobservable. Needs --depth-topic."""
+    from laserline.outputs import check_output_folder
     from laserline.sources.bag.calibrate import calibrate_bags
-    from laserline.sources.bag.extrinsics import extrinsics_record, write_calibration
+    from laserline.sources.bag.extrinsics import COMMAND, extrinsics_record, write_calibration
 
     if topic_options.get("depth_topic") is None:
         raise click.UsageError("calibrate needs --depth-topic: the laser's returns are fitted to the depth camera's "
@@ -155,6 +156,7 @@ def calibrate_cmd(bags, out, **topic_options) -> None:
     if topic_options.get("laser_extrinsics") is not None:
         raise click.UsageError("calibrate estimates the bag's own laser edge: --laser-extrinsics goes with prep-bag "
                                "and predict --bag")
+    check_output_folder(out, COMMAND)  # before any work: a foreign folder costs nothing
     run = calibrate_bags(bags, bag_options(**topic_options))
     written = write_calibration(run, out)
     rec = extrinsics_record(run)

@@ -29,13 +29,14 @@ from ...outputs import output_folder, write_bytes_replacing, write_image
 from .calibrate import CalibrationRun
 from .options import LaserExtrinsics, StaticTransform
 
-__all__ = ["COMMAND", "EXTRINSICS_NAME", "EXTRINSICS_FIELDS", "extrinsics_record", "write_calibration", "read_laser_extrinsics",
-           "yaml_text", "ros_lines", "urdf_joint", "laser_picture"]
+__all__ = ["COMMAND", "EXTRINSICS_NAME", "EXTRINSICS_FIELDS", "extrinsics_record", "write_calibration",
+           "read_laser_extrinsics", "yaml_text", "ros_lines", "urdf_joint", "laser_picture"]
 
 COMMAND = "calibrate"
 EXTRINSICS_NAME = "extrinsics.json"
-EXTRINSICS_FIELDS = ("parent_frame", "child_frame", "translation_m", "rotation_xyzw", "tf_translation_m", "tf_rotation_xyzw",
-           "delta_deg", "delta_mm", "sigma_deg", "sigma_mm", "unobservable", "residual_m", "frames_used")
+EXTRINSICS_FIELDS = ("parent_frame", "child_frame", "translation_m", "rotation_xyzw", "tf_translation_m",
+                     "tf_rotation_xyzw", "delta_deg", "delta_mm", "sigma_deg", "sigma_mm", "unobservable",
+                     "residual_m", "frames_used")
 
 
 def _quat(R: np.ndarray) -> list[float]:
@@ -55,8 +56,10 @@ def extrinsics_record(run: CalibrationRun) -> dict:
         "parent_frame": run.parent_frame, "child_frame": run.child_frame,
         "translation_m": [float(v) for v in T[:3, 3]], "rotation_xyzw": _quat(T[:3, :3]),
         "tf_translation_m": [float(v) for v in T_tf[:3, 3]], "tf_rotation_xyzw": _quat(T_tf[:3, :3]),
-        "delta_deg": [round(math.degrees(float(v)), 5) for v in c[:3]], "delta_mm": [round(float(v) * 1000, 3) for v in c[3:]],
-        "sigma_deg": _finite_or_none(est.sigma[:3], 180 / math.pi, 5), "sigma_mm": _finite_or_none(est.sigma[3:], 1000, 3),
+        "delta_deg": [round(math.degrees(float(v)), 5) for v in c[:3]],
+        "delta_mm": [round(float(v) * 1000, 3) for v in c[3:]],
+        "sigma_deg": _finite_or_none(est.sigma[:3], 180 / math.pi, 5),
+        "sigma_mm": _finite_or_none(est.sigma[3:], 1000, 3),
         "unobservable": list(est.unobservable),
         "residual_m": {"before": [round(float(v), 6) for v in est.residual_before_m],
                        "after": [round(float(v), 6) for v in est.residual_after_m]},
@@ -126,12 +129,14 @@ def write_calibration(run: CalibrationRun, out: str | os.PathLike) -> list[Path]
     record = extrinsics_record(run)
     written = []
     with output_folder(out, COMMAND) as folder:
-        for name, text in ((EXTRINSICS_NAME, json.dumps(record, indent=2) + "\n"), ("extrinsics.yaml", yaml_text(record)),
-                           ("static_transform_publisher.txt", ros_lines(record)), ("laser_joint.urdf", urdf_joint(record))):
+        texts = {EXTRINSICS_NAME: json.dumps(record, indent=2) + "\n", "extrinsics.yaml": yaml_text(record),
+                 "static_transform_publisher.txt": ros_lines(record), "laser_joint.urdf": urdf_joint(record)}
+        for name, text in texts.items():
             written.append(write_bytes_replacing(folder.add(name), text.encode()))
         if run.picture is not None:
             depth, planes, before, after = run.picture
-            written.append(write_image(folder.add("laser_on_depth.png"), laser_picture(depth, planes.camera, before, after)))
+            picture = laser_picture(depth, planes.camera, before, after)
+            written.append(write_image(folder.add("laser_on_depth.png"), picture))
     return written
 
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from .messages import frame_name
 
-__all__ = ["BagTopics", "StaticTransform", "LaserExtrinsics", "BagOptions", "sibling_camera_info", "GRAVITY_SOURCES", "IMAGE_TYPES",
+__all__ = ["BagTopics", "StaticTransform", "LaserExtrinsics", "BagOptions",
+           "sibling_camera_info", "GRAVITY_SOURCES", "IMAGE_TYPES",
            "SCAN_TYPE", "INFO_TYPE", "IMU_TYPE", "TF_TYPES", "TF_TOPICS", "DEFAULT_GRAVITY_FRAMES",
            "COLOUR_IMAGE_ENCODINGS", "STATIC_TRANSFORM_HELP"]
 

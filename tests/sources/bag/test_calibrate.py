@@ -53,7 +53,8 @@ def test_the_bag_carries_the_wrong_edge_and_the_truth_both(perturbed):
     c = correction_of_mount(t["T_base_laser"], t["T_base_laser_tf"])
     np.testing.assert_allclose(np.degrees(c[:3]), ERROR[:3], atol=1e-9)
     np.testing.assert_allclose(c[3:], ERROR[3:], atol=1e-12)
-    ix = index_bag(perturbed["ros1"], BagOptions(BagTopics("/camera/color/image_raw", "/scan"), floor_frame="base_link"))
+    opts = BagOptions(BagTopics("/camera/color/image_raw", "/scan"), floor_frame="base_link")
+    ix = index_bag(perturbed["ros1"], opts)
     np.testing.assert_allclose(ix.tree.lookup("base_link", "laser", 0), t["T_base_laser_tf"], atol=1e-6)
 
 
