@@ -166,6 +166,8 @@ def calibrate_cmd(bags, out, **topic_options) -> None:
                "; x, y, z (mm): " + ", ".join(f"{v:+.1f}" for v in rec["delta_mm"]))
     if rec["unobservable"]:
         click.echo(f"unobservable (kept at the TF's value): {', '.join(rec['unobservable'])}")
+    if run.laser_height_m == run.laser_height_m:  # not NaN: a floor frame is known
+        click.echo(f"the laser {run.laser_height_m:.3f} m above the floor frame at the estimate")
     if run.skipped:
         fid, why = run.skipped[0]
         click.echo(f"skipped {len(run.skipped)} frame(s), the first {fid}: {why}")

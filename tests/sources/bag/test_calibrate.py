@@ -8,6 +8,7 @@ import glob
 import json
 import math
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 
 import h5py
 import hdf5plugin  # noqa: F401 - the shards' codecs
@@ -170,3 +171,19 @@ def test_laser_extrinsics_refusals(perturbed, calibrated, tmp_path):
     line = one_error_line(cli("prep-bag", *common, "--laser-extrinsics", wrong_parent, "--out", tmp_path / "r4"))
     assert "no edge odom -> laser" in line and "'base_link'" in line
     assert math.isfinite(rec["translation_m"][0])
+
+
+def test_a_right_mount_is_left_alone(tiny_bag):
+    from laserline.sources.bag.calibrate import calibrate_bags
+
+    opts = BagOptions(BagTopics("/camera/color/image_raw", "/scan", depth="/camera/depth/image_rect_raw"))
+    run = calibrate_bags([tiny_bag], opts)
+    c = run.estimate.correction
+    assert run.frames_used >= 5 and {"yaw", "x", "y"}.isdisjoint(run.estimate.unobservable)
+    assert np.degrees(np.abs(c[:3])).max() < 0.1 and np.abs(c[3:5]).max() < 0.005 and abs(c[5]) < 0.01
+    assert run.estimate.residual_after_m[0] <= run.estimate.residual_before_m[0] + 1e-4
+    assert math.isnan(run.laser_height_m)  # no --floor-frame, no base_footprint
+    with h5py.File(tiny_bag.parent / "ground_truth.h5") as gt:
+        height = float(gt["T_base_laser"][2, 3])
+    run = calibrate_bags([tiny_bag], replace(opts, floor_frame="base_link", every=3))
+    assert run.laser_height_m == pytest.approx(height, abs=0.01)
