@@ -50,18 +50,34 @@ from .options import check_device, parse_heights
 @click.option("--workers", type=click.IntRange(0, 64), default=0, show_default=True,
               help="DataLoader worker processes.")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
+@click.option("--log-every", type=click.IntRange(1), default=10, show_default=True,
+              help="A log row (and TensorBoard scalars) every N iterations, and at the last.")
+@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True,
+              help="bf16: autocast (CUDA: channels_last too; CPU: torch's CPU autocast, slow without bf16 units); "
+                   "the weights stay fp32.")
+@click.option("--sync-bn", is_flag=True, help="BatchNorm statistics over every process's share of the batch (CUDA; "
+              "under torchrun).")
+@click.option("--tensorboard", is_flag=True, help="Also OUT/tensorboard/: the log's scalars and pictures (the "
+              "[tensorboard] extra).")
+@click.option("--image-every", type=click.IntRange(0), default=0, show_default=True,
+              help="With --tensorboard: a picture of the batch (rgb | reference | prediction | truth) every N "
+                   "iterations (0: none).")
 def train_cmd(records, val_records, config_name, iters, epochs, out, device, resume, overwrite, input_kind,
               reference_input, global_skip, loss_kind, lr, lr_schedule, batch, augment, val_every, save_every, workers,
-              seed) -> None:
+              seed, log_every, precision, sync_bn, tensorboard, image_every) -> None:
     """Train the residual-of-residual network on record sets (ablation switches as in Table I).
 
-    Writes OUT/checkpoint.pt and OUT/log.jsonl (one JSON row per logged iteration)."""
+    Writes OUT/checkpoint.pt and OUT/log.jsonl (one JSON row per logged iteration). Under torchrun
+    (torchrun --nproc_per_node N --no-python laserline train ...) every process trains its share
+    of each --batch (the global batch); rank 0 alone writes OUT."""
+    from laserline.model.distributed import dist_env
     from laserline.model.train import CONFIGS, iterations_for_epochs, train
 
     cfg = CONFIGS[config_name]
     cfg = replace(cfg, net=replace(cfg.net, use_reference=input_kind == "rgb+ref", global_skip=global_skip),
                   regression=loss_kind == "c+r")
-    overrides = {"lr": lr, "lr_schedule": lr_schedule, "batch": batch, "augment": augment}
+    overrides = {"lr": lr, "lr_schedule": lr_schedule, "batch": batch, "augment": augment, "precision": precision,
+                 "sync_bn": sync_bn or None}
     cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     if iters is not None and epochs is not None:
         raise click.UsageError("give --iters or --epochs, not both")
@@ -72,12 +88,17 @@ def train_cmd(records, val_records, config_name, iters, epochs, out, device, res
         raise click.UsageError("--overwrite starts a new run; --resume continues one: give one of them")
     if lr is not None and not (0 < lr < 1):
         raise click.BadParameter(f"{lr} is not a learning rate in (0, 1)", param_hint="--lr")
+    if image_every and not tensorboard:
+        raise click.UsageError("--image-every draws into TensorBoard: give --tensorboard too")
     if epochs is not None:
         iters = iterations_for_epochs(list(records), cfg, epochs)
     path = train(list(records), out, cfg, iters or 300, device, resume, seed=seed, val_records=list(val_records),
                  val_every=val_every, save_every=save_every, loader_workers=workers, overwrite=overwrite,
-                 reference=reference_input)
-    click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}" + (f"; best {out / 'best.pt'}" if val_records else ""))
+                 reference=reference_input, log_every=log_every, tensorboard=tensorboard, image_every=image_every)
+    if not dist_env().is_main:
+        return  # rank 0 reports the run
+    click.echo(f"checkpoint {path}; log {out / 'log.jsonl'}" + (f"; best {out / 'best.pt'}" if val_records else "")
+               + (f"; tensorboard {out / 'tensorboard'}" if tensorboard else ""))
 
 
 @main.command("evaluate")

@@ -37,7 +37,7 @@ REFERENCE_INPUTS = {"laser": "reference", "combined": "reference_combined"}
 
 # the metadata keys of a checkpoint of this laserline, in the order they are written
 META_KEYS = ("iteration", "iterations_planned", "net_config", "train_config", "normalisation", "val_records",
-             "records", "records_manifest_hash", "records_expect", "reference_spec", "reference_input")
+             "records", "records_manifest_hash", "records_expect", "reference_spec", "reference_input", "world_size")
 LEGACY_REFERENCE_PARAMS = "reference_params"  # checkpoints of laserline before record schema 2
 REFERENCE_PARAMS = ("median_window", "min_depth_m", "max_depth_m")
 
@@ -73,7 +73,8 @@ class CheckpointMeta:
     ImageNet normalisation of the input image (0..1 scale); ``records``: the training record sets,
     ``records_manifest_hash`` their manifests' hashes; ``reference_spec``: how their references
     were made (None where they say nothing); ``reference_input``: "laser" or "combined"
-    (REFERENCE_INPUTS); ``stored``: the metadata keys the file holds (a checkpoint of an older
+    (REFERENCE_INPUTS); ``world_size``: the processes it was trained on (torchrun; 1 in
+    checkpoints before it was kept); ``stored``: the metadata keys the file holds (a checkpoint of an older
     laserline lacks some; ``to_dict`` writes those alone, so the file's dict comes back as read)."""
 
     net_config: NetConfig
@@ -88,6 +89,7 @@ class CheckpointMeta:
     val_records: tuple[str, ...] = ()
     rgb_mean: tuple[float, ...] = tuple(IMAGENET_MEAN.tolist())
     rgb_std: tuple[float, ...] = tuple(IMAGENET_STD.tolist())
+    world_size: int = 1
     stored: frozenset[str] = field(default=frozenset(META_KEYS), repr=False)
 
     def __post_init__(self) -> None:
@@ -111,7 +113,7 @@ class CheckpointMeta:
              "normalisation": {"mean": list(self.rgb_mean), "std": list(self.rgb_std)},
              "val_records": list(self.val_records), "records": list(self.records),
              "records_manifest_hash": list(self.records_manifest_hash), "records_expect": self.records_expect.to_dict(),
-             "reference_spec": spec, "reference_input": self.reference_input}
+             "reference_spec": spec, "reference_input": self.reference_input, "world_size": self.world_size}
         if LEGACY_REFERENCE_PARAMS in self.stored and spec is not None:
             d[LEGACY_REFERENCE_PARAMS] = {k: spec[k] for k in REFERENCE_PARAMS}
         return {k: v for k, v in d.items() if k in self.stored}
@@ -132,6 +134,7 @@ class CheckpointMeta:
                        RecordsExpectation.from_dict(d.get("records_expect") or {}), spec,
                        d.get("reference_input", "laser"), d.get("iterations_planned"), tuple(d.get("val_records", ())),
                        tuple(norm.get("mean", IMAGENET_MEAN.tolist())), tuple(norm.get("std", IMAGENET_STD.tolist())),
+                       int(d.get("world_size", 1)),
                        frozenset(k for k in (*META_KEYS, LEGACY_REFERENCE_PARAMS) if k in d))
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"its metadata: {type(exc).__name__}: {exc}") from None

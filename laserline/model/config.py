@@ -11,9 +11,10 @@ from typing import Any, Mapping
 
 from .network import NetConfig
 
-__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES"]
+__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "PRECISIONS"]
 
 LR_SCHEDULES = ("constant", "poly", "step")
+PRECISIONS = ("fp32", "bf16")  # bf16: autocast (CUDA: with channels_last; CPU: torch's CPU autocast)
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,12 @@ class TrainConfig:
     regression: bool = True
     lr_schedule: str = "poly"  # constant | poly (lr (1 - t/T)^0.9) | step (x0.1 at 60% and 85% of T)
     weight_decay: float = 0.0
+    precision: str = "fp32"  # PRECISIONS; the weights stay fp32 either way
+    sync_bn: bool = False  # BatchNorm statistics over all processes' shares of the batch (CUDA, torchrun)
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """The checkpoint's ``train_config``: every field, ``net`` as NetConfig.to_dict."""

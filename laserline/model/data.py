@@ -95,12 +95,16 @@ class RecordsDataset(Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
-    def __getitem__(self, j: int) -> dict[str, torch.Tensor]:
+    def __getitem__(self, j: int | tuple[int, int]) -> dict[str, torch.Tensor]:
+        """Sample ``j``, augmented with the draw of epoch ``self.epoch``; or, for a pair (epoch, j),
+        with that epoch's draw (how distributed.RankBatches hands out indices, so a DataLoader's
+        persistent workers follow the epochs)."""
+        epoch, j = (int(j[0]), int(j[1])) if isinstance(j, (tuple, list)) else (self.epoch, int(j))
         k, i = self.index[j]
         s = self.sets[k].sample(i, self.keys)
         rgb, ref, depth = s[self.keys[0]], s[self.keys[1]].astype(np.float32), s[self.keys[2]].astype(np.float32)
         if self.augmentation is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, j])
+            rng = np.random.default_rng([self.seed, epoch, j])
             rgb, ref, depth = augment(rgb, ref, depth, self.augmentation, rng)
         return to_tensors(rgb, ref, depth)
 

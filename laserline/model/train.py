@@ -7,13 +7,15 @@ import json
 import math
 import os
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
+import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader
 
 from ..errors import LaserlineError
 from ..outputs import OutputFolder, check_output_folder, output_folder
@@ -27,13 +29,15 @@ from .checkpoint import (
     save_checkpoint,
     training_meta,
 )
-from .config import CONFIGS, LR_SCHEDULES, TrainConfig
-from .data import Augmentation, RecordsDataset
+from .config import CONFIGS, LR_SCHEDULES, PRECISIONS, TrainConfig
+from .data import IMAGENET_MEAN, IMAGENET_STD, Augmentation, RecordsDataset
+from .distributed import DistEnv, RankBatches, agree, dist_env, mean_over_ranks, process_group, rank_device, unwrap
 from .losses import laserline_loss
 from .network import LaserlineNet
+from .tensorboard_log import TENSORBOARD_DIR, TensorBoardLog, check_tensorboard, event_file_name, panel_image
 
-__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "learning_rate", "train", "iterations_for_epochs", "validate",
-           "TRAIN_COMMAND"]
+__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "PRECISIONS", "learning_rate", "train", "iterations_for_epochs",
+           "validate", "training_loader", "TRAIN_COMMAND"]
 
 TRAIN_COMMAND = "train"  # what a run folder's marker names (outputs.output_folder)
 
@@ -57,19 +61,31 @@ def iterations_for_epochs(records: list[str], config: TrainConfig, epochs: float
     return max(1, math.ceil(epochs * max(1, n // min(config.batch, max(n, 1)))))
 
 
-def _step_losses(net: LaserlineNet, batch: dict, config: TrainConfig, device: str) -> dict[str, torch.Tensor]:
-    """The loss of one batch at the network's half resolution (targets nearest-sampled)."""
-    rgb, ref, depth, valid = (batch[k].to(device) for k in ("rgb", "reference", "depth", "valid"))
-    logits = net(rgb, ref if net.config.use_reference else None)
+def _autocast(device: str, precision: str):
+    """bf16 autocast on the device's type (CUDA or CPU) for ``precision`` "bf16"; a no-op for "fp32"."""
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def _step_losses(net: torch.nn.Module, batch: dict, config: TrainConfig, device: str) -> dict[str, torch.Tensor]:
+    """The loss of one batch at the network's half resolution (targets nearest-sampled). ``net``:
+    the network or its DDP wrapper; the forward pass in ``config.precision``, the loss in fp32."""
+    model = unwrap(net)
+    cuda = torch.device(device).type == "cuda"
+    rgb, ref, depth, valid = (batch[k].to(device, non_blocking=cuda) for k in ("rgb", "reference", "depth", "valid"))
+    if cuda and config.precision == "bf16":
+        rgb, ref = (x.contiguous(memory_format=torch.channels_last) for x in (rgb, ref))
+    with _autocast(device, config.precision):
+        logits = net(rgb, ref if model.config.use_reference else None)
+    logits = logits.float()
     half = logits.shape[-2:]
     depth_h = F.interpolate(depth, size=half, mode="nearest")
     valid_h = F.interpolate(valid.float(), size=half, mode="nearest") > 0.5
-    ref_h = F.interpolate(ref, size=half, mode="bilinear", align_corners=False)
-    target = depth_h - ref_h if net.config.global_skip else depth_h
-    losses = laserline_loss(logits, target, valid_h, net.centres, config.alpha, config.classification,
+    ref_h = F.interpolate(ref.float(), size=half, mode="bilinear", align_corners=False)
+    target = depth_h - ref_h if model.config.global_skip else depth_h
+    losses = laserline_loss(logits, target, valid_h, model.centres, config.alpha, config.classification,
                             config.regression)
     with torch.no_grad():  # rms of the half-resolution depth over valid pixels: a progress figure
-        pred = net.depth(logits, ref_h)
+        pred = model.depth(logits, ref_h)
         n = valid_h.sum().clamp(min=1)
         losses["rms"] = torch.sqrt((((pred - depth_h) ** 2) * valid_h).sum() / n)
     return losses
@@ -116,7 +132,8 @@ def _is_unmarked_run(folder: Path) -> bool:
 
 def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> None:
     """Refuse to write over another run unless resuming it or told to overwrite; on resume keep
-    only the log rows up to the resumed iteration."""
+    only the log rows up to the resumed iteration; a new run removes an earlier run's TensorBoard
+    events (a resumed one supersedes them from its first iteration: tensorboard_log)."""
     present = [n for n in _RUN_FILES if (out / n).exists()]
     if present == ["log.jsonl"] and resume is None:  # a run of ours (its marker says so) killed before a checkpoint
         (out / "log.jsonl").unlink()
@@ -127,6 +144,9 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
     if overwrite and resume is None:
         for n in present:
             (out / n).unlink()
+    if resume is None:
+        for p in (out / TENSORBOARD_DIR).glob("events.out.tfevents.*.laserline"):
+            p.unlink()
     log = out / "log.jsonl"
     if resume is not None and log.exists():
         kept = [line for line in log.read_text().splitlines()
@@ -139,7 +159,8 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
 def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, device: str = "cpu",
           resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0,
           val_records: list[str] | None = None, val_every: int = 0, save_every: int = 0,
-          loader_workers: int = 0, overwrite: bool = False, reference: str = "laser") -> Path:
+          loader_workers: int = 0, overwrite: bool = False, reference: str = "laser", tensorboard: bool = False,
+          image_every: int = 0) -> Path:
     """Train for ``iters`` iterations in all (a resumed run continues to ``iters``).
 
     reference: what the network takes as its reference (REFERENCE_INPUTS): "laser", the first
@@ -150,16 +171,52 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
     ``out/log.jsonl`` (a row every ``log_every`` iterations; validation rows every ``val_every``
     with ``val_records``) and, with validation, ``out/best.pt`` (lowest validation rms). An
     ``out`` holding another run is refused unless ``resume`` continues it or ``overwrite``.
+    ``tensorboard``: also ``out/tensorboard/`` (model/tensorboard_log.py): the log's rows as
+    scalars and, every ``image_every`` iterations, a picture of the batch.
+
+    Under torchrun (RANK, WORLD_SIZE, LOCAL_RANK set: model/distributed.py) each process trains
+    its share of every global batch of ``config.batch`` samples (DDP: NCCL on CUDA, gloo on CPU);
+    rank 0 alone holds ``out`` and writes it, and logs the losses averaged over the processes.
 
     ``out`` is held as this command's output folder (outputs.output_folder): one run at a time
     (a second is refused at once, naming the first), a folder holding anything but a run of
     ours refused and left as it is, a killed checkpoint write's temporary removed; a run that
     fails before its first checkpoint leaves nothing (its log removed again)."""
+    env = dist_env()
     out = Path(out)
+    device = rank_device(device, env)
+    if config.sync_bn and torch.device(device).type != "cuda":
+        raise LaserlineError("--sync-bn: synchronised BatchNorm runs on CUDA (NCCL) only; on cpu leave it out")
+    if tensorboard:
+        check_tensorboard()
     check_output_folder(out, TRAIN_COMMAND, recognise=_is_unmarked_run)
-    with output_folder(out, TRAIN_COMMAND, replace=False, recognise=_is_unmarked_run) as folder:
-        return _train(records, folder, config, iters, device, resume, progress, log_every, seed, val_records,
-                      val_every, save_every, loader_workers, overwrite, reference)
+    options = _Options(log_every, val_every, save_every, loader_workers, seed, progress and env.is_main, tensorboard,
+                       image_every)
+    with process_group(env, device), ExitStack() as stack:
+        folder = None
+        if env.is_main:
+            try:
+                folder = stack.enter_context(output_folder(out, TRAIN_COMMAND, replace=False,
+                                                           recognise=_is_unmarked_run))
+            except BaseException as exc:
+                agree(env, str(exc) or type(exc).__name__)
+                raise
+        return _train(records, out, folder, config, iters, device, resume, val_records, overwrite, reference, options,
+                      env)
+
+
+@dataclass(frozen=True)
+class _Options:
+    """How often a run logs, validates, saves and draws, and how it loads (train's arguments)."""
+
+    log_every: int = 10
+    val_every: int = 0
+    save_every: int = 0
+    loader_workers: int = 0
+    seed: int = 0
+    progress: bool = True
+    tensorboard: bool = False
+    image_every: int = 0
 
 
 def _dataset(records: list[str], config: TrainConfig, augment: bool, seed: int, column: str) -> RecordsDataset:
@@ -189,97 +246,162 @@ def _resumed(resume: str | Path, meta: CheckpointMeta, iters: int) -> Checkpoint
     return ck
 
 
-def _train(records, folder: OutputFolder, config, iters, device, resume, progress, log_every, seed, val_records,
-           val_every, save_every, loader_workers, overwrite, reference="laser") -> Path:
-    out = folder.path
+def _train(records, out: Path, folder: OutputFolder | None, config: TrainConfig, iters: int, device: str, resume,
+           val_records, overwrite: bool, reference: str, options: _Options, env: DistEnv) -> Path:
+    """Set the run up (every process), agree on it with rank 0, train; rank 0 writes the last checkpoint."""
+    try:
+        run = _setup(records, out, folder, config, iters, device, resume, val_records, overwrite, reference,
+                        options, env)
+    except BaseException as exc:
+        agree(env, str(exc) or type(exc).__name__)
+        raise
+    agree(env, None)
+    try:
+        it = _loop(run)
+    finally:
+        run.close()
+    if not env.is_main:
+        return out / "checkpoint.pt"
+    return run.save(it, "checkpoint.pt")
+
+
+def _setup(records, out: Path, folder: OutputFolder | None, config: TrainConfig, iters: int, device: str, resume,
+           val_records, overwrite: bool, reference: str, options: _Options, env: DistEnv) -> _Run:
+    """The run ready to train from its first (or resumed) iteration."""
     val_records = list(val_records or [])
-    torch.manual_seed(seed)
+    torch.manual_seed(options.seed)
     if reference not in REFERENCE_INPUTS:
         raise ValueError(f"reference must be one of {sorted(REFERENCE_INPUTS)}, got {reference!r}")
     column = REFERENCE_INPUTS[reference]
     if reference == "combined":
         combined_heights(records)  # records without a combined reference: say how to make one
-    data = _dataset(records, config, config.augment, seed, column)
+    data = _dataset(records, config, config.augment, options.seed, column)
     if len(data) == 0:
         raise LaserlineError(f"no samples in {', '.join(map(str, records))}")
-    meta = training_meta(records, val_records, config, iters, reference)
+    batch = _process_batch(config.batch, len(data), env)
+    meta = replace(training_meta(records, val_records, config, iters, reference), world_size=env.world_size)
     resumed = _resumed(resume, meta, iters) if resume is not None else None
     if resumed is not None:
         net_config, start = resumed.meta.net_config, resumed.meta.iteration
     else:
         lo, hi = data.residual_range() if config.net.global_skip else (0.0, 10.0)
         net_config, start = replace(config.net, bin_min=lo, bin_max=hi), 0
-    net = LaserlineNet(net_config).to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    if resumed is not None:
-        net.load_state_dict(resumed.model)
-        opt.load_state_dict(resumed.optimizer)
-    _prepare_run_directory(out, resume, overwrite, start)
-    val_data = _dataset(val_records, config, False, seed, column) if val_records else None
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    model, net, opt = _network(net_config, config, device, env, resumed)
+    run = _Run(net, model, opt, config, device, folder, replace(meta, net_config=net_config), iters, env, options,
+               data, batch, start)
+    if env.is_main:
+        _prepare_run_directory(out, resume, overwrite, start)
+        run.val_data = _dataset(val_records, config, False, options.seed, column) if val_records else None
+        run.open()
+    return run
 
-        bar = tqdm(total=iters, initial=start, desc="train", unit="it")
-    with open(folder.add("log.jsonl"), "a") as log:
-        run = _Run(net, opt, config, device, folder, replace(meta, net_config=net_config), iters, log, bar, val_data,
-                   log_every, val_every, save_every)
-        it = _loop(run, data, start, seed, loader_workers)
-        if bar:
-            bar.close()
-    return run.save(it, "checkpoint.pt")
+
+def _process_batch(batch: int, n: int, env: DistEnv) -> int:
+    """The global batch a run takes: ``batch``, or fewer where there are fewer samples (a multiple of
+    the processes); LaserlineError where it does not split evenly over them."""
+    world = env.world_size
+    if batch % world:
+        raise LaserlineError(f"--batch {batch}: the global batch is split evenly over the {world} processes; give a "
+                             f"multiple of {world}")
+    if n < world:
+        raise LaserlineError(f"{n} training samples for {world} processes: each process needs at least one")
+    return min(batch, n // world * world)
+
+
+def _network(net_config, config: TrainConfig, device: str, env: DistEnv, resumed: Checkpoint | None):
+    """(the network, what trains it: the network or its DDP wrapper, the optimizer), resumed state loaded."""
+    model = LaserlineNet(net_config).to(device)
+    cuda = torch.device(device).type == "cuda"
+    if config.sync_bn and env.active:
+        model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    if cuda and config.precision == "bf16":
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    if resumed is not None:
+        model.load_state_dict(resumed.model)
+        opt.load_state_dict(resumed.optimizer)
+    if not env.active:
+        return model, model, opt
+    ids = [torch.device(device).index] if cuda else None
+    return model, torch.nn.parallel.DistributedDataParallel(model, device_ids=ids), opt
 
 
 @dataclass
 class _Run:
-    """A training run between iterations: what it trains, where it writes, how often, its best validation rms."""
+    """A training run between iterations: what it trains, where it writes (rank 0), how often, its
+    best validation rms. ``net`` is what trains (``model`` or its DDP wrapper); ``model`` is saved."""
 
-    net: LaserlineNet
+    net: torch.nn.Module
+    model: LaserlineNet
     opt: torch.optim.Optimizer
     config: TrainConfig
     device: str
-    folder: OutputFolder
+    folder: OutputFolder | None  # rank 0's; None on the other processes, which write nothing
     meta: CheckpointMeta  # iteration 0: set at each save
     iters: int
-    log: TextIO
-    bar: object | None
-    val_data: RecordsDataset | None
-    log_every: int
-    val_every: int
-    save_every: int
+    env: DistEnv
+    options: _Options
+    data: RecordsDataset
+    batch: int  # the global batch (config.batch, or fewer for fewer samples)
+    start: int
+    log: TextIO | None = None
+    bar: object | None = None
+    tb: TensorBoardLog | None = None
+    val_data: RecordsDataset | None = None
     best: float = math.inf
     t0: float = 0.0
 
+    def open(self) -> None:
+        """Rank 0: the log (appended), the TensorBoard events, the progress bar."""
+        self.log = open(self.folder.add("log.jsonl"), "a")
+        if self.options.tensorboard:
+            self.tb = TensorBoardLog(self.folder.add(event_file_name(self.start)),
+                                     purge_from=self.start + 1 if self.start else None)
+        if self.options.progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.iters, initial=self.start, desc="train", unit="it")
+
+    def close(self) -> None:
+        for f in (self.log, self.tb, self.bar):
+            if f is not None:
+                f.close()
+
     def save(self, it: int, name: str) -> Path:
-        """The checkpoint at iteration ``it`` as ``name`` in the run folder (committed)."""
-        ck = Checkpoint(replace(self.meta, iteration=it), self.net.state_dict(), self.opt.state_dict())
+        """The checkpoint at iteration ``it`` as ``name`` in the run folder (committed; rank 0 only)."""
+        ck = Checkpoint(replace(self.meta, iteration=it), self.model.state_dict(), self.opt.state_dict())
         path = save_checkpoint(ck, self.folder.add(name))
         self.folder.commit()
         return path
 
     def step(self, it: int, batch_data: dict) -> dict[str, torch.Tensor]:
-        """One optimizer step at iteration ``it`` (0-based); LaserlineError where the loss is not finite."""
+        """One optimizer step at iteration ``it`` (0-based): the loss terms averaged over the
+        processes; LaserlineError (on every process) where the loss is not finite."""
         lr = learning_rate(self.config.lr, self.config.lr_schedule, it, self.iters)
         for group in self.opt.param_groups:
             group["lr"] = lr
         losses = _step_losses(self.net, batch_data, self.config, self.device)
-        if not bool(torch.isfinite(losses["loss"])):
-            raise LaserlineError(f"training diverged at iteration {it + 1}: the loss is {losses['loss'].item()}; "
+        shown = mean_over_ranks(losses, self.env)
+        if not bool(torch.isfinite(shown["loss"])):
+            raise LaserlineError(f"training diverged at iteration {it + 1}: the loss is {shown['loss'].item()}; "
                                  f"no checkpoint written from here (lower --lr, or resume from the last one)")
         self.opt.zero_grad()
         losses["loss"].backward()
         self.opt.step()
-        return {"lr": lr, **losses}
+        return {"lr": lr, **shown}
 
-    def after(self, it: int, losses: dict) -> None:
-        """Iteration ``it`` done: its log row, validation (best.pt), the periodic checkpoint, the bar."""
-        lr, iters = losses.pop("lr"), self.iters
+    def after(self, it: int, losses: dict, batch_data: dict) -> None:
+        """Iteration ``it`` done (rank 0; the others go on): its log row (and TensorBoard's),
+        validation (best.pt), the periodic checkpoint, the picture, the bar."""
+        if not self.env.is_main:
+            return
+        lr, iters, opts = losses.pop("lr"), self.iters, self.options
         row = None
-        if it % self.log_every == 0 or it == iters:
+        if it % opts.log_every == 0 or it == iters:
             row = {"iteration": it, "lr": lr, **{k: v.item() for k, v in losses.items()}}
-        if self.val_data is not None and (it == iters or (self.val_every and it % self.val_every == 0)):
+        if self.val_data is not None and (it == iters or (opts.val_every and it % opts.val_every == 0)):
             row = {"iteration": it, "lr": lr, **(row or {}),
-                   **validate(self.net, self.val_data, self.config, self.device, self.config.batch)}
+                   **validate(self.model, self.val_data, self.config, self.device, self.config.batch)}
             if row["val_rms"] < self.best:
                 self.best = row["val_rms"]
                 self.save(it, "best.pt")
@@ -287,31 +409,55 @@ class _Run:
             row["seconds"] = time.perf_counter() - self.t0
             self.log.write(json.dumps(row) + "\n")
             self.log.flush()
-        if self.save_every and it % self.save_every == 0 and it < iters:
+            if self.tb is not None:
+                self.tb.row(row)
+        if self.tb is not None and opts.image_every and it % opts.image_every == 0:
+            self.tb.image("train/rgb|reference|prediction|truth", it,
+                          _batch_picture(self.model, batch_data, self.config, self.device))
+        if opts.save_every and it % opts.save_every == 0 and it < iters:
             self.save(it, "checkpoint.pt")
         if self.bar:
             self.bar.update(1)
             self.bar.set_postfix(loss=f"{losses['loss'].item():.3f}", rms=f"{losses['rms'].item():.3f}")
 
 
-def _loop(run: _Run, data: RecordsDataset, start: int, seed: int, loader_workers: int) -> int:
-    """Train from iteration ``start`` to ``run.iters``; returns the last iteration."""
-    batch = min(run.config.batch, len(data))
-    per_epoch = len(data) // batch
-    it, run.t0 = start, time.perf_counter()
+def _batch_picture(model: LaserlineNet, batch: dict, config: TrainConfig, device: str, rows: int = 4) -> np.ndarray:
+    """Up to ``rows`` samples of a batch, rgb | reference | prediction (eval mode, at the input's
+    size) | ground truth, as tensorboard_log.panel_image draws them; the weights are not touched."""
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        rgb, ref, depth = (batch[k][:rows].to(device) for k in ("rgb", "reference", "depth"))
+        with _autocast(device, config.precision):
+            logits = model(rgb, ref if model.config.use_reference else None)
+        ref_h = F.interpolate(ref, size=logits.shape[-2:], mode="bilinear", align_corners=False)
+        pred = F.interpolate(model.depth(logits.float(), ref_h), size=rgb.shape[-2:], mode="nearest")
+    model.train(was_training)
+    image = (rgb.float().cpu().permute(0, 2, 3, 1).numpy() * IMAGENET_STD + IMAGENET_MEAN) * 255.0
+    image = np.clip(image + 0.5, 0, 255).astype(np.uint8)
+    return panel_image(image, ref[:, 0].float().cpu().numpy(), pred[:, 0].cpu().numpy(), depth[:, 0].cpu().numpy())
+
+
+def training_loader(data: RecordsDataset, batch: int, seed: int, start: int, iters: int, env: DistEnv,
+                    workers: int = 0, pin_memory: bool = False) -> DataLoader:
+    """The DataLoader of one process's batches for iterations ``start`` .. ``iters`` - 1
+    (distributed.RankBatches over the global ``batch``): one for the whole run, so its ``workers``
+    live across epochs (each opens its own HDF5 handles: RecordSet), 4 batches a worker read ahead,
+    pinned memory where the batches go to a GPU."""
+    sampler = RankBatches(len(data), batch, seed, start, iters, env)
+    return DataLoader(data, batch_sampler=sampler, num_workers=workers, pin_memory=pin_memory,
+                      prefetch_factor=4 if workers else None)
+
+
+def _loop(run: _Run) -> int:
+    """Train this process's share of the batches from iteration ``run.start`` to ``run.iters`` with one
+    DataLoader (its workers persist across epochs; pinned memory on CUDA); returns the last iteration."""
+    loader = training_loader(run.data, run.batch, run.options.seed, run.start, run.iters, run.env,
+                             run.options.loader_workers, torch.device(run.device).type == "cuda")
+    it, run.t0 = run.start, time.perf_counter()
     run.net.train()
-    while it < run.iters:
-        # one shuffling per epoch, a function of (seed, epoch): a resumed run skips the batches
-        # it already took and then sees the same batches as an uninterrupted one
-        epoch, done_in_epoch = divmod(it, per_epoch)
-        data.epoch = epoch
-        order = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed * 100003 + epoch))
-        todo = order[done_in_epoch * batch : per_epoch * batch].tolist()
-        for batch_data in DataLoader(Subset(data, todo), batch_size=batch, shuffle=False, drop_last=True,
-                                     num_workers=loader_workers):
-            if it >= run.iters:
-                break
-            losses = run.step(it, batch_data)
-            it += 1
-            run.after(it, losses)
+    for batch_data in loader:
+        losses = run.step(it, batch_data)
+        it += 1
+        run.after(it, losses, batch_data)
     return it
