@@ -69,8 +69,8 @@ def test_two_processes_log_once_repeat_and_resume_exactly(launcher, tiny_records
     assert cks["a"].meta.world_size == 2 and cks["a"].meta.iteration == 4
     sha = {k: weights_sha256(ck.model) for k, ck in cks.items()}
     assert sha["a"] == sha["b"] == sha["c"], sha
-    assert {p.name for p in (tmp_path / "a").iterdir()} == {"checkpoint.pt", "log.jsonl", "tensorboard",
-                                                            ".laserline-output.jsonl"}
+    assert {p.name for p in (tmp_path / "a").iterdir()} - {".laserline.lock", ".laserline.lock.holder"} == {
+        "checkpoint.pt", "log.jsonl", "tensorboard", ".laserline-output.jsonl"}
 
     acc = EventAccumulator(str(tmp_path / "a" / "tensorboard"), size_guidance={"scalars": 0, "images": 0})
     acc.Reload()
@@ -81,11 +81,10 @@ def test_two_processes_log_once_repeat_and_resume_exactly(launcher, tiny_records
     images = acc.Images("train/rgb|reference|prediction|truth")
     assert [e.step for e in images] == [2, 4] and (images[0].width, images[0].height) == (4 * 64, 48)  # 1 sample a rank
 
-    r = subprocess.run([str(launcher / "laserline"), "evaluate", "--checkpoint", str(tmp_path / "a" / "checkpoint.pt"),
-                        "--records", str(tiny_records), "--include-input-pixels"], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "rms" in r.stdout
+    from laserline.tasks.evaluate import evaluate_checkpoint  # what `laserline evaluate` calls
+
+    report = evaluate_checkpoint(tmp_path / "a" / "checkpoint.pt", tiny_records, True, input_pixels="include")
+    assert report["frames"]["scored"] == 4 and 0 < report["rms"] < 10, report
 
 
 def test_each_rank_takes_its_share_of_every_global_batch():
