@@ -8,7 +8,8 @@ against the rate a GPU trains at.
 The loader is the one `laserline train` uses (laserline.model.train.training_loader: one DataLoader
 for the run, RankBatches, workers with their own HDF5 handles, read-ahead). Records: synthetic
 NYU frames (640x480) prepared with 64x48 and 320x256 copies. Each line: samples/s in steady state
-(the first batch, which pays the workers' start, timed apart as "start").
+(the first batch, which pays the workers' start, timed apart as "start"; the batches the workers read
+ahead meanwhile are left out of the rate).
 
 The GPU rate: give --gpu-samples-per-s (measured with benchmarks/train_throughput.py on the card);
 without it the paper's figure is used: 80 k frames in 33 h is 0.67 samples/s an epoch, so the
@@ -21,6 +22,7 @@ import argparse
 import os
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import torch
@@ -36,17 +38,23 @@ PAPER_RATE_PER_EPOCH = PAPER_FRAMES / (PAPER_HOURS * 3600.0)  # samples/s for on
 
 
 def measure(records: Path, config: str, workers: int, batches: int) -> tuple[float, float]:
-    """(seconds of the first batch, samples/s over the next ``batches``) for one config's loader."""
+    """(seconds to the first batch, samples/s over ``batches`` after the ones read ahead while the
+    first was made: 4 a worker) for one config's loader."""
     cfg = CONFIGS[config]
     data = RecordsDataset([records], cfg.size, Augmentation(), verify=False)
     batch = min(cfg.batch, len(data))
-    loader = training_loader(data, batch, 0, 0, batches + 1, DistEnv(), workers, pin_memory=torch.cuda.is_available())
+    skip = max(1, 4 * workers)
+    loader = training_loader(data, batch, 0, 0, skip + batches, DistEnv(), workers,
+                             pin_memory=torch.cuda.is_available())
     t0 = time.perf_counter()
     it = iter(loader)
     next(it)
+    start_s = time.perf_counter() - t0
+    for _ in range(skip - 1):
+        next(it)
     t1 = time.perf_counter()
     n = sum(len(b["rgb"]) for b in it)
-    return t1 - t0, n / (time.perf_counter() - t1)
+    return start_s, n / (time.perf_counter() - t1)
 
 
 def main() -> None:
@@ -57,6 +65,7 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=["tiny", "small", "paper"])
     ap.add_argument("--gpu-samples-per-s", type=float, default=None)
     args = ap.parse_args()
+    warnings.filterwarnings("ignore", message="This DataLoader will create")  # more workers than CPUs: on purpose
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         synth_nyu(tmp / "data", frames=args.frames, seed=0)
