@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -126,7 +127,10 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_ou
 
 
 @main.command("predict")
-@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
+@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="A checkpoint (PyTorch, the [train] extra) ...")
+@click.option("--onnx", "onnx_model", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="... or a model exported by `laserline export-model` (ONNX Runtime, the [onnx] extra; no torch).")
 @click.option("--records", type=click.Path(exists=True, file_okay=False), default=None,
               help="Predict every sample of a record set ...")
 @click.option("--image", type=click.Path(exists=True, dir_okay=False), default=None,
@@ -147,12 +151,18 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_ou
 @click.option("--obstacles", is_flag=True, help="With --bag: also obstacle maps (prediction, the robot's laser, the "
               "depth topic): obstacles.h5 and a figure per frame.")
 @bag_topic_options
-def predict_cmd(checkpoint, records, image, scan_files, intrinsics, out, refine, limit, device, combine_lasers, bags,
-                video, obstacles, **topic_options) -> None:
+def predict_cmd(checkpoint, onnx_model, records, image, scan_files, intrinsics, out, refine, limit, device,
+                combine_lasers, bags, video, obstacles, **topic_options) -> None:
     """Predicted depth: 16-bit PNG in millimetres, and a colour image beside it."""
     from laserline.tasks.predict import predict_image, predict_records
 
-    check_device(device)
+    if (checkpoint is None) == (onnx_model is None):
+        raise click.UsageError("give --checkpoint or --onnx (one of them)")
+    if onnx_model is None:
+        check_device(device)
+    elif not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise click.BadParameter(f"{device!r}: with --onnx give cpu, cuda or cuda:N", param_hint="--device")
+    checkpoint = checkpoint or onnx_model
     if bags:
         if records is not None or image is not None or scan_files:
             raise click.UsageError("--bag goes alone (not with --records, --image or --scan)")
@@ -206,3 +216,28 @@ def sweep_cmd(records, out, heights, band_m, mount_laser) -> None:
     make_sweep(records, out, hs, band_m, mount_laser)
     click.echo(f"sweep set {out}: {len(hs)} heights {hs[0]}..{hs[-1]} m, band +-{band_m} m"
                + ("; laser mounted at each height" if mount_laser else ""))
+
+
+@main.command("export-model")
+@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), required=True)
+@click.option("--onnx", "onnx_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The model file to write (.onnx).")
+@click.option("--size", default=None, help="The input size WxH [default: the checkpoint's training size].")
+@click.option("--dynamic-size", is_flag=True, help="Any input height and width (--size: only the size it is traced "
+              "and checked at).")
+def export_model_cmd(checkpoint, onnx_path, size, dynamic_size) -> None:
+    """Export a checkpoint's network to ONNX: rgb (normalised) + reference in, depth in metres at
+    half resolution out (the bin decoding inside; upsampling and refinement outside, as stated in
+    its metadata with the normalisation and the reference recipe), checked by ONNX Runtime
+    against torch on one input. Needs the [train] and [onnx] extras."""
+    from laserline.geometry.camera import Size
+    from laserline.model.onnx_export import export_onnx
+
+    parsed = None
+    if size is not None:
+        try:
+            parsed = Size.parse(size)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--size") from None
+    for line in export_onnx(checkpoint, onnx_path, parsed, dynamic_size).lines():
+        click.echo(line)

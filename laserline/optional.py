@@ -1,4 +1,4 @@
-"""Lazy open3d import with an error that says how to fix the usual failure."""
+"""Lazy imports of optional dependencies, with an error that says how to fix the usual failure."""
 
 from __future__ import annotations
 
@@ -17,3 +17,14 @@ def import_open3d():
     except ImportError as exc:
         raise LaserlineError(f"open3d is not installed ({exc}): `pip install open3d`") from exc
     return open3d
+
+
+def import_optional(module: str, extra: str):
+    """Return the module, or raise a LaserlineError naming the extra that installs it
+    (``pip install 'laserline[extra]'``)."""
+    from importlib import import_module
+
+    try:
+        return import_module(module)
+    except ImportError as exc:
+        raise LaserlineError(f"{module} is not installed ({exc}): pip install 'laserline[{extra}]'") from None

@@ -9,11 +9,36 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
-from .network import NetConfig
+import numpy as np
 
-__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES"]
+__all__ = ["NetConfig", "TrainConfig", "CONFIGS", "LR_SCHEDULES", "IMAGENET_MEAN", "IMAGENET_STD"]
 
 LR_SCHEDULES = ("constant", "poly", "step")
+
+# the ImageNet normalisation of the input image (0..1 scale): x = (rgb / 255 - mean) / std
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    depth: int = 50  # ResNet-50 is the paper's
+    bins: int = 101
+    use_reference: bool = True  # input rgb+ref (True) or rgb (False)
+    global_skip: bool = True  # bins over the residual (True) or over depth (False)
+    bin_min: float = -2.0  # metres: residual (or depth) range of the bins, from the training records
+    bin_max: float = 2.0
+    decoder_channels: tuple[int, ...] = (256, 128, 64, 32)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> NetConfig:
+        """The config a checkpoint's ``net_config`` holds (``decoder_channels`` a tuple again);
+        TypeError for an unknown field."""
+        return cls(**{**d, "decoder_channels": tuple(d.get("decoder_channels", cls.decoder_channels))})
+
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,10 @@ import torch
 from torch.utils.data import Dataset
 
 from ..records import RecordSet
+from .config import IMAGENET_MEAN, IMAGENET_STD
 
 __all__ = ["Augmentation", "RecordsDataset", "augment", "to_tensors", "IMAGENET_MEAN", "IMAGENET_STD"]
 
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 
 
 @dataclass(frozen=True)

@@ -9,36 +9,14 @@ without it the bins span depth itself.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any, Mapping
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .config import NetConfig
 from .resnet import resnet
 
 __all__ = ["NetConfig", "LaserlineNet"]
-
-
-@dataclass(frozen=True)
-class NetConfig:
-    depth: int = 50  # ResNet-50 is the paper's
-    bins: int = 101
-    use_reference: bool = True  # input rgb+ref (True) or rgb (False)
-    global_skip: bool = True  # bins over the residual (True) or over depth (False)
-    bin_min: float = -2.0  # metres: residual (or depth) range of the bins, from the training records
-    bin_max: float = 2.0
-    decoder_channels: tuple[int, ...] = (256, 128, 64, 32)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> NetConfig:
-        """The config a checkpoint's ``net_config`` holds (``decoder_channels`` a tuple again);
-        TypeError for an unknown field."""
-        return cls(**{**d, "decoder_channels": tuple(d.get("decoder_channels", cls.decoder_channels))})
 
 
 class UpBlock(nn.Module):

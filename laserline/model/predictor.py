@@ -14,13 +14,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..errors import LaserlineError
-from ..geometry.camera import Size
-from ..geometry.reference import ReferenceSpec
-from ..records import RecordSet
-from ..records.schema import column_name
-from .checkpoint import CheckpointMeta, check_records_match, checkpoint_reference_spec, load_checkpoint
+from .checkpoint import CheckpointMeta, load_checkpoint
 from .data import to_tensors
+from .inference import DepthPredictor, check_batch
 from .network import LaserlineNet
 
 __all__ = ["Predictor", "median_refine", "predict_depth", "depth_batch"]
@@ -58,8 +54,9 @@ def predict_depth(net: LaserlineNet, item: dict[str, torch.Tensor], shape: tuple
     return depth[0, 0].cpu().numpy()
 
 
-class Predictor:
-    """A checkpoint's network (eval mode) and metadata, loaded once; depth from numpy batches::
+class Predictor(DepthPredictor):
+    """A checkpoint's network (eval mode) and metadata, loaded once; depth from numpy batches
+    (inference.DepthPredictor: the checks of records and scans are the metadata's)::
 
         p = Predictor.load("run/checkpoint.pt")
         size = p.input_size(Size(640, 480))                       # the network's input size
@@ -68,46 +65,15 @@ class Predictor:
 
     def __init__(self, net: LaserlineNet, meta: CheckpointMeta, device: str = "cpu") -> None:
         self.net, self.meta, self.device = net.eval(), meta, device
+        self.source = "the checkpoint"
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: str = "cpu") -> Predictor:
         """The checkpoint at ``path`` (checked: model.checkpoint.read_checkpoint) on ``device``."""
         net, meta = load_checkpoint(path, device)
-        return cls(net, meta, device)
-
-    def input_size(self, image_size: Size) -> Size:
-        """The size the network takes for images of ``image_size``: its training records' resized copies, or the
-        image's own."""
-        return self.meta.input_size(image_size)
-
-    @property
-    def reference_spec(self) -> ReferenceSpec:
-        """How the training records made their references (replay it for new scans); LaserlineError where the
-        checkpoint does not say."""
-        return checkpoint_reference_spec(self.meta)
-
-    @property
-    def reference_column(self) -> str:
-        """The records' column the network takes as its reference ("reference" or "reference_combined")."""
-        return self.meta.reference_column
-
-    def check_records(self, records: RecordSet, allow_other_laser: bool = False) -> None:
-        """Refuse records the checkpoint was not made for (checkpoint.check_records_match) or that
-        lack the columns it reads (``record_inputs``); LaserlineError naming the set."""
-        check_records_match(self.meta, records, allow_other_laser)
-        size = self.meta.records_expect.size
-        keys = [column_name(k, Size.parse(size) if size else None) for k in ("rgb", self.reference_column)]
-        if len(records) and not set(keys) <= set(records.keys()):
-            raise LaserlineError(f"{records.directory}: no {size or 'full-resolution'} arrays {keys} "
-                                 f"(sizes: {records.manifest.get('sizes')})")
-
-    def record_inputs(self, records: RecordSet, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Sample i's network input: rgb (h, w, 3) uint8 and its reference (h, w) float32 metres,
-        the copies at the checkpoint's input size, of the reference column it takes."""
-        size = self.meta.records_expect.size
-        rgb_key, ref_key = (column_name(k, Size.parse(size) if size else None) for k in ("rgb", self.reference_column))
-        s = records.sample(i, [rgb_key, ref_key])
-        return s[rgb_key], s[ref_key].astype(np.float32)
+        predictor = cls(net, meta, device)
+        predictor.source = str(path)
+        return predictor
 
     def predict(self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int],
                 refine: bool = True) -> np.ndarray:
@@ -117,13 +83,7 @@ class Predictor:
         One forward pass for the batch: on CPU a batch of several gives results that may differ
         from one sample at a time in the last bits (convolution algorithms change with the batch
         size); with B = 1 the depth equals predict_depth's bit for bit."""
-        rgb, reference = np.asarray(rgb), np.asarray(reference)
-        if rgb.ndim != 4 or rgb.shape[-1] != 3:
-            raise ValueError(f"rgb must be (B, h, w, 3), got {rgb.shape}")
-        if reference.shape != rgb.shape[:3]:
-            raise ValueError(f"reference must be (B, h, w) = {rgb.shape[:3]}, got {reference.shape}")
-        if len(out_shape) != 2 or min(out_shape) < 1:
-            raise ValueError(f"out_shape must be (H, W) of positive sides, got {out_shape}")
+        rgb, reference = check_batch(rgb, reference, out_shape)
         if len(rgb) == 0:
             return np.zeros((0, *out_shape), np.float32)
         items = [to_tensors(r, f) for r, f in zip(rgb, reference)]

@@ -1,7 +1,8 @@
 """Prediction: a checkpoint on record sets, or on one image plus a laser scan file and intrinsics.
 
-The network runs in model.predictor.Predictor; here: the inputs (records, an image and its scan
-files, intrinsics) and the outputs. Depth is written as 16-bit PNG in millimetres (0 = none) with
+The network runs in a model.inference.DepthPredictor (a checkpoint by PyTorch, or an exported
+.onnx model by ONNX Runtime: model.inference.open_predictor); here: the inputs (records, an
+image and its scan files, intrinsics) and the outputs. Depth is written as 16-bit PNG in millimetres (0 = none) with
 a colour visualisation beside it.
 """
 
@@ -18,8 +19,8 @@ from ..geometry.combine import combined_reference, filtered_scans
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import LaserScan, NoReturnsError, SensorModel
-from ..model.checkpoint import CheckpointMeta
-from ..model.predictor import Predictor
+from ..model.inference import DepthPredictor, open_predictor
+from ..model.meta import CheckpointMeta
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_image
 from ..records import RecordSet
 
@@ -33,13 +34,14 @@ IMAGE_COMMAND = "predict --image"
 SAME_GRAVITY_DEG = 0.1  # scan files of one image must agree on the camera's gravity this closely
 
 
-def predict_records(checkpoint: str | Path, records: str | Path, out: str | Path, refine: bool = True,
-                    device: str = "cpu", limit: int | None = None) -> list[Path]:
+def predict_records(checkpoint: str | Path | DepthPredictor, records: str | Path, out: str | Path,
+                    refine: bool = True, device: str = "cpu", limit: int | None = None) -> list[Path]:
     """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
-    colour visualisation; returns the PNG paths."""
+    colour visualisation; returns the PNG paths. ``checkpoint``: a checkpoint, an exported
+    ``.onnx`` model, or a predictor (model.inference.open_predictor)."""
     out = Path(out)
     check_output_folder(out, RECORDS_COMMAND)  # before any work: a foreign folder costs nothing
-    predictor = Predictor.load(checkpoint, device)
+    predictor = open_predictor(checkpoint, device)
     rs = RecordSet(records, verify=True)
     predictor.check_records(rs, allow_other_laser=True)
     paths = []
@@ -172,7 +174,7 @@ def _scan_error(paths: list, problem: str) -> LaserlineError:
     return LaserlineError(f"--scan {', '.join(map(str, paths))}: {problem}")
 
 
-def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike,
+def predict_image(checkpoint: str | os.PathLike | DepthPredictor, image: str | os.PathLike,
                   scan_file: str | os.PathLike | list[str | os.PathLike],
                   intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
                   device: str = "cpu", combine_lasers: bool = False) -> Path:
@@ -183,7 +185,8 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike,
 
     With ``combine_lasers``, ``scan_file`` may be several scan files (lasers at several heights
     over the same image): one reference is made from all of them (geometry.combine), equal to a
-    record's ``reference_combined`` for that record's scans."""
+    record's ``reference_combined`` for that record's scans. ``checkpoint``: a checkpoint, an
+    exported ``.onnx`` model, or a predictor (model.inference.open_predictor)."""
     import cv2
 
     paths = [scan_file] if isinstance(scan_file, (str, os.PathLike)) else list(scan_file)
@@ -205,8 +208,8 @@ def predict_image(checkpoint: str | os.PathLike, image: str | os.PathLike,
     camera = intrinsics if isinstance(intrinsics, PinholeCamera) else parse_intrinsics(intrinsics, w, h)
     if (camera.width, camera.height) != (w, h):
         raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
-    predictor = Predictor.load(checkpoint, device)
-    check_reference_input(predictor.meta, checkpoint, len(paths), combine_lasers)
+    predictor = open_predictor(checkpoint, device)
+    check_reference_input(predictor.meta, predictor.source, len(paths), combine_lasers)
     spec = predictor.reference_spec
     scans, gravity_cam = read_scan_files(paths, spec.sensor)
     in_size = predictor.input_size(Size(w, h))

@@ -3,7 +3,8 @@
 Frames are read, synchronised and placed exactly as prep-bag does (sources/bag/reader.py,
 sources/bag/prep.py's sample maker), with the reference made by the checkpoint's own
 ReferenceSpec at the checkpoint's input size, so a robot's reference at prediction time equals
-the one the model was trained on (the network runs in model.predictor.Predictor). Per frame:
+the one the model was trained on (the network runs in a model.inference.DepthPredictor: a
+checkpoint or an exported .onnx model). Per frame:
 ``<frame>.png`` (uint16 millimetres, 0 = none) and ``<frame>_colour.png``; ``frames.csv`` lists
 every frame with its stamp and partners' offsets, or the reason it was skipped; ``--video`` adds
 ``predictions.mp4``: image | reference | prediction.
@@ -28,7 +29,7 @@ import numpy as np
 
 from ..errors import FrameError, LaserlineError
 from ..geometry.camera import Size, resize_image
-from ..model.predictor import Predictor
+from ..model.inference import DepthPredictor, open_predictor
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_bytes_replacing
 from ..prep.job import Timings
 from ..records.schema import BagSyncColumns
@@ -77,8 +78,8 @@ def _video_panel(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, max_
                            colorize_depth(depth, max_depth_m)[..., ::-1]], axis=1)
 
 
-def predict_bag(checkpoint: str | os.PathLike, bags: Sequence[str | os.PathLike], options: BagOptions,
-                out: str | os.PathLike, refine: bool = True, device: str = "cpu", video: bool = False,
+def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[str | os.PathLike],
+                options: BagOptions, out: str | os.PathLike, refine: bool = True, device: str = "cpu", video: bool = False,
                 resolution_deg: float = 0.25, limit: int | None = None, obstacles: bool = False,
                 max_height_m: float = 1.0, progress: Callable[[int, int], None] | None = None) -> BagPrediction:
     """Depth for every matched colour frame of the bags (see the module doc). Frames that cannot
@@ -90,8 +91,8 @@ def predict_bag(checkpoint: str | os.PathLike, bags: Sequence[str | os.PathLike]
     out = Path(out)
     check_output_folder(out, COMMAND)  # before any work: a foreign folder costs nothing
     bags = check_bag_names(bags)
-    predictor = Predictor.load(checkpoint, device)
-    check_reference_input(predictor.meta, checkpoint, 1, False, source=f"a bag's --scan-topic {options.topics.scan}")
+    predictor = open_predictor(checkpoint, device)
+    check_reference_input(predictor.meta, predictor.source, 1, False, source=f"a bag's --scan-topic {options.topics.scan}")
     spec = predictor.reference_spec
     indexes = [index_bag(b, options) for b in bags]
     source = BagFrameSource(indexes)
