@@ -145,13 +145,16 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_ou
 @click.option("--refine/--no-refine", default=True, show_default=True)
 @click.option("--limit", type=click.IntRange(1), default=None, help="Only the first N samples.")
 @click.option("--device", default="cpu", show_default=True)
+@click.option("--threads", type=click.IntRange(1, 1024), default=None,
+              help="The network's CPU threads [default: with --bag every core but one (that one reads the frames and "
+                   "writes the PNGs); else the library's, one per core].")
 @click.option("--bag", "bags", type=click.Path(exists=True, path_type=Path), multiple=True,
               help="... or robot bags (repeatable; with --image-topic, --scan-topic, ...: the options of prep-bag).")
 @click.option("--video", is_flag=True, help="With --bag: also predictions.mp4, image | reference | prediction.")
 @click.option("--obstacles", is_flag=True, help="With --bag: also obstacle maps (prediction, the robot's laser, the "
               "depth topic): obstacles.h5 and a figure per frame.")
 @bag_topic_options
-def predict_cmd(checkpoint, onnx_model, records, image, scan_files, intrinsics, out, refine, limit, device,
+def predict_cmd(checkpoint, onnx_model, records, image, scan_files, intrinsics, out, refine, limit, device, threads,
                 combine_lasers, bags, video, obstacles, **topic_options) -> None:
     """Predicted depth: 16-bit PNG in millimetres, and a colour image beside it."""
     from laserline.tasks.predict import predict_image, predict_records
@@ -166,10 +169,10 @@ def predict_cmd(checkpoint, onnx_model, records, image, scan_files, intrinsics, 
     if bags:
         if records is not None or image is not None or scan_files:
             raise click.UsageError("--bag goes alone (not with --records, --image or --scan)")
-        from laserline.tasks.predict_bag import predict_bag
+        from laserline.tasks.predict_bag import DEFAULT_THREADS, predict_bag
 
         result = predict_bag(checkpoint, bags, bag_options(**topic_options), out, refine, device, video, limit=limit,
-                             obstacles=obstacles)
+                             obstacles=obstacles, threads=threads or DEFAULT_THREADS)
         for line in result.lines():
             click.echo(line)
         return
@@ -188,12 +191,13 @@ def predict_cmd(checkpoint, onnx_model, records, image, scan_files, intrinsics, 
         if len(scan_files) > 1 and not combine_lasers:
             raise click.UsageError(f"{len(scan_files)} --scan files: give --combine-lasers to make one reference of "
                                    f"them")
-        path = predict_image(checkpoint, image, list(scan_files), intrinsics, out, refine, device, combine_lasers)
+        path = predict_image(checkpoint, image, list(scan_files), intrinsics, out, refine, device, combine_lasers,
+                             threads)
         click.echo(f"wrote {path} (uint16 mm) and {path.with_name(path.stem + '_colour.png')}")
         return
     if scan_files or combine_lasers:
         raise click.UsageError("--scan and --combine-lasers go with --image (records carry their own references)")
-    paths = predict_records(checkpoint, records, out, refine, device, limit)
+    paths = predict_records(checkpoint, records, out, refine, device, limit, threads)
     click.echo(f"wrote {len(paths)} depth maps (uint16 mm) and colour images to {out}")
 
 

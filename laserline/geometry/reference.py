@@ -95,16 +95,16 @@ class ReferenceSpec:
         return ReferenceMaps(stored, filtered, full, resized)
 
     def make_or_skip(self, frame_id: str, scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray,
-                     sizes: tuple[Size, ...] = ()) -> ReferenceMaps:
+                     sizes: tuple[Size, ...] = (), full: bool = True) -> ReferenceMaps:
         """``make`` of a real laser's scan (KITTI's Velodyne ring, a robot's LaserScan) at the camera's
-        size (float32, as stored) and ``sizes``; a scan without a return skips its frame (FrameError
-        ``no_scan_returns``, the job lists it)."""
+        size (float32, as stored; not where ``full`` is False) and ``sizes``; a scan without a return
+        skips its frame (FrameError ``no_scan_returns``, the job lists it)."""
         from ..errors import FrameError
         from ..quality import SkipReason
         from .scan import NoReturnsError
 
         try:
-            return self.make(scan, camera.as_float32(), R_level_cam, tuple(sizes))
+            return self.make(scan, camera.as_float32(), R_level_cam, tuple(sizes), full)
         except NoReturnsError as exc:
             raise FrameError(frame_id, SkipReason.NO_SCAN_RETURNS, str(exc)) from exc
 

@@ -108,16 +108,18 @@ def upsample_refine(depth_half: np.ndarray, out_shape: tuple[int, int], refine: 
     return cv2.medianBlur(up, REFINE_WINDOW) if refine else up
 
 
-def open_predictor(model: str | os.PathLike | DepthPredictor, device: str = "cpu") -> DepthPredictor:
+def open_predictor(model: str | os.PathLike | DepthPredictor, device: str = "cpu",
+                   threads: int | None = None) -> DepthPredictor:
     """``model`` itself where it is a predictor; a ``.onnx`` file as an OnnxPredictor (ONNX
     Runtime; ``device`` "cuda..." asks for its CUDA provider); anything else as a checkpoint
-    (model.predictor.Predictor, PyTorch). LaserlineError naming the file."""
+    (model.predictor.Predictor, PyTorch). ``threads``: the CPU threads the network may use
+    (None: the library's default, one per core). LaserlineError naming the file."""
     if isinstance(model, DepthPredictor):
         return model
     if Path(model).suffix.lower() == ".onnx":
         from .onnx_predictor import OnnxPredictor
 
-        return OnnxPredictor.load(model, device)
+        return OnnxPredictor.load(model, device, threads)
     from .predictor import Predictor
 
-    return Predictor.load(model, device)
+    return Predictor.load(model, device, threads)

@@ -75,7 +75,9 @@ class OnnxPredictor(DepthPredictor):
             providers = [("CUDAExecutionProvider", {"device_id": int(index)}), "CPUExecutionProvider"]
         options = ort.SessionOptions()
         if threads is not None:
-            options.intra_op_num_threads = threads
+            options.intra_op_num_threads = int(threads)
+            # no busy-waiting between operators: on a machine whose cores other work shares it costs more than it saves
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             session = ort.InferenceSession(str(path), options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own types for a foreign or truncated file

@@ -68,8 +68,12 @@ class Predictor(DepthPredictor):
         self.source = "the checkpoint"
 
     @classmethod
-    def load(cls, path: str | os.PathLike, device: str = "cpu") -> Predictor:
-        """The checkpoint at ``path`` (checked: model.checkpoint.read_checkpoint) on ``device``."""
+    def load(cls, path: str | os.PathLike, device: str = "cpu", threads: int | None = None) -> Predictor:
+        """The checkpoint at ``path`` (checked: model.checkpoint.read_checkpoint) on ``device``;
+        ``threads``: torch's intra-op CPU threads for the process (torch.set_num_threads; None
+        leaves torch's default, one per core)."""
+        if threads is not None:
+            torch.set_num_threads(int(threads))
         net, meta = load_checkpoint(path, device)
         predictor = cls(net, meta, device)
         predictor.source = str(path)

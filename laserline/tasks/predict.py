@@ -35,13 +35,14 @@ SAME_GRAVITY_DEG = 0.1  # scan files of one image must agree on the camera's gra
 
 
 def predict_records(checkpoint: str | Path | DepthPredictor, records: str | Path, out: str | Path,
-                    refine: bool = True, device: str = "cpu", limit: int | None = None) -> list[Path]:
+                    refine: bool = True, device: str = "cpu", limit: int | None = None,
+                    threads: int | None = None) -> list[Path]:
     """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
     colour visualisation; returns the PNG paths. ``checkpoint``: a checkpoint, an exported
     ``.onnx`` model, or a predictor (model.inference.open_predictor)."""
     out = Path(out)
     check_output_folder(out, RECORDS_COMMAND)  # before any work: a foreign folder costs nothing
-    predictor = open_predictor(checkpoint, device)
+    predictor = open_predictor(checkpoint, device, threads)
     rs = RecordSet(records, verify=True)
     predictor.check_records(rs, allow_other_laser=True)
     paths = []
@@ -177,7 +178,7 @@ def _scan_error(paths: list, problem: str) -> LaserlineError:
 def predict_image(checkpoint: str | os.PathLike | DepthPredictor, image: str | os.PathLike,
                   scan_file: str | os.PathLike | list[str | os.PathLike],
                   intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
-                  device: str = "cpu", combine_lasers: bool = False) -> Path:
+                  device: str = "cpu", combine_lasers: bool = False, threads: int | None = None) -> Path:
     """One image plus its laser scan: the reference is made by the training records' own
     ReferenceSpec (median filter, interpolation, extrusion along gravity, clipping, rendered at
     the checkpoint's input size; equal to a record's reference for that record's scan), the depth
@@ -208,7 +209,7 @@ def predict_image(checkpoint: str | os.PathLike | DepthPredictor, image: str | o
     camera = intrinsics if isinstance(intrinsics, PinholeCamera) else parse_intrinsics(intrinsics, w, h)
     if (camera.width, camera.height) != (w, h):
         raise LaserlineError(f"{image}: {w}x{h}, the intrinsics are for {camera.width}x{camera.height}")
-    predictor = open_predictor(checkpoint, device)
+    predictor = open_predictor(checkpoint, device, threads)
     check_reference_input(predictor.meta, predictor.source, len(paths), combine_lasers)
     spec = predictor.reference_spec
     scans, gravity_cam = read_scan_files(paths, spec.sensor)

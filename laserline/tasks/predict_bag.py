@@ -21,9 +21,11 @@ import csv
 import io
 import os
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -32,17 +34,22 @@ from ..geometry.camera import Size, resize_image
 from ..model.inference import DepthPredictor, open_predictor
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_bytes_replacing
 from ..prep.job import Timings
-from ..records.schema import BagSyncColumns
+from ..records.schema import BagSyncColumns, Sample
 from ..sources.bag.frames import BagFrameSource
 from ..sources.bag.index import index_bag
 from ..sources.bag.maker import BagSampleMaker
 from ..sources.bag.options import BagOptions
 from ..sources.bag.prep import check_bag_names
-from .predict import check_reference_input, write_depth_png
+from ..sources.frame import Frame
+from .predict import check_reference_input, colour_png_path, write_depth_png
 
-__all__ = ["BagPrediction", "predict_bag", "COMMAND"]
+__all__ = ["BagPrediction", "predict_bag", "prepared_frames", "COMMAND", "AHEAD", "DEFAULT_THREADS"]
 
 COMMAND = "predict --bag"  # what the output folder's marker names (outputs.output_folder)
+AHEAD = 4  # frames made (and PNGs waiting to be written) ahead of the network, at most
+# the network's CPU threads: every core but one, which reads the frames and writes the PNGs (on this
+# project's 2-core machine, 1: benchmarks/predict_speed.py, docs/deploy.md)
+DEFAULT_THREADS = max(1, (os.cpu_count() or 1) - 1)
 
 
 @dataclass(frozen=True)
@@ -81,18 +88,22 @@ def _video_panel(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, max_
 def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[str | os.PathLike],
                 options: BagOptions, out: str | os.PathLike, refine: bool = True, device: str = "cpu", video: bool = False,
                 resolution_deg: float = 0.25, limit: int | None = None, obstacles: bool = False,
-                max_height_m: float = 1.0, progress: Callable[[int, int], None] | None = None) -> BagPrediction:
+                max_height_m: float = 1.0, progress: Callable[[int, int], None] | None = None,
+                threads: int | None = DEFAULT_THREADS) -> BagPrediction:
     """Depth for every matched colour frame of the bags (see the module doc). Frames that cannot
     be used (no partner, outside TF) are listed, not dropped; it is an error when none can.
 
     ``out`` is an output folder of this command (outputs.output_folder): new, empty, or an
     earlier ``predict --bag`` output, whose files are replaced; anything else is refused, and a
-    failed run removes what it wrote."""
+    failed run removes what it wrote. The frames are read and their references made in a thread
+    of their own, and the PNGs written in another, while the network runs (``threads``: its CPU
+    threads, model.inference.open_predictor)."""
     out = Path(out)
     check_output_folder(out, COMMAND)  # before any work: a foreign folder costs nothing
     bags = check_bag_names(bags)
-    predictor = open_predictor(checkpoint, device)
-    check_reference_input(predictor.meta, predictor.source, 1, False, source=f"a bag's --scan-topic {options.topics.scan}")
+    predictor = open_predictor(checkpoint, device, threads)
+    check_reference_input(predictor.meta, predictor.source, 1, False,
+                          source=f"a bag's --scan-topic {options.topics.scan}")
     spec = predictor.reference_spec
     indexes = [index_bag(b, options) for b in bags]
     source = BagFrameSource(indexes)
@@ -102,31 +113,29 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
     full = Size(cam.width, cam.height)
     in_size = predictor.input_size(full)
     maker = BagSampleMaker(spec, options.gravity, resolution_deg, (in_size,) if in_size != full else (),
-                           with_depth=options.gravity == "depth")
+                           with_depth=options.gravity == "depth", full_reference=video or in_size == full)
     t0 = time.perf_counter()
     written: list[Path] = []
     skipped: list[tuple[str, str]] = []
     rows: list[list] = []
     n = len(source) if limit is None else min(limit, len(source))
-    with output_folder(out, COMMAND) as folder:
+    with output_folder(out, COMMAND) as folder, _PngWriter() as pngs:
         movie = _Video(folder.add("predictions.mp4"), spec.max_depth_m) if video else None
         maps_of = _ObstacleMaps(maker, spec.max_depth_m, max_height_m, folder) if obstacles else None
+        frames = prepared_frames(source, maker, n)  # closed below: a failure stops the reading thread
         try:
-            for i in range(n):
-                fid = source.frame_id(i)
-                try:
-                    frame = source.frame(i)
-                    sample = maker(frame, Timings())
-                except FrameError as exc:
-                    skipped.append((fid, f"{exc.reason}: {exc.problem}"))
-                    rows.append([fid, "", "", "", "", f"skipped: {exc.reason}: {exc.problem}"])
+            for i, (fid, frame, sample, error) in enumerate(frames):
+                if error is not None:
+                    skipped.append((fid, f"{error.reason}: {error.problem}"))
+                    rows.append([fid, "", "", "", "", f"skipped: {error.reason}: {error.problem}"])
                     continue
                 maps = sample.lasers[0].maps
                 ref_in = maps.resized[in_size] if in_size != full else maps.full
                 rgb_in = resize_image(frame.rgb, in_size) if in_size != full else frame.rgb
                 depth = predictor.predict(rgb_in[None], ref_in[None], (cam.height, cam.width), refine)[0]
                 name = fid.replace("/", "_")
-                written.append(write_depth_png(f"{name}.png", depth, folder))
+                folder.add(colour_png_path(f"{name}.png").as_posix())
+                written.append(pngs.submit(folder.add(f"{name}.png"), depth))
                 sync = frame.column_set(BagSyncColumns)
                 d_off = float(sync.depth_offset_s)
                 rows.append([fid, fid.rsplit("/", 1)[1], f"{float(sync.scan_offset_s):+.4f}",
@@ -137,7 +146,9 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
                     maps_of.add(frame, sample, depth, has_depth=options.topics.depth is not None)
                 if progress:
                     progress(i + 1, n)
+            pngs.wait()
         finally:
+            frames.close()
             if movie is not None:
                 movie.close()
         if not written:
@@ -148,6 +159,63 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
         h5 = maps_of.write() if maps_of is not None else None
         write_bytes_replacing(folder.add("frames.csv"), _frames_csv(rows))
     return BagPrediction(out, written, skipped, None if movie is None else movie.path, time.perf_counter() - t0, h5)
+
+
+def prepared_frames(source: BagFrameSource, maker: BagSampleMaker, n: int, ahead: int = AHEAD
+                    ) -> Iterator[tuple[str, Frame | None, Sample | None, FrameError | None]]:
+    """(frame id, frame, sample, None) of the first ``n`` frames in order, or (frame id, None,
+    None, the FrameError) for a frame that cannot be used: read, decoded and made into samples
+    (its reference rendered) in one thread of their own, up to ``ahead`` frames before the
+    caller, so that the network's time overlaps theirs. Other errors are raised where their frame
+    would have come; the frames not yet read are abandoned when the caller stops."""
+
+    def make(i: int):
+        fid = source.frame_id(i)
+        try:
+            frame = source.frame(i)
+            return fid, frame, maker(frame, Timings()), None
+        except FrameError as exc:
+            return fid, None, None, exc
+
+    with ThreadPoolExecutor(1, thread_name_prefix="laserline-frames") as pool:
+        pending = deque(pool.submit(make, i) for i in range(min(n, ahead)))
+        following = len(pending)
+        try:
+            while pending:
+                result = pending.popleft().result()
+                if following < n:
+                    pending.append(pool.submit(make, following))
+                    following += 1
+                yield result
+        finally:
+            for f in pending:
+                f.cancel()
+
+
+class _PngWriter:
+    """write_depth_png in a thread of its own (PNG encoding off the network's path), at most
+    AHEAD maps waiting; ``wait`` returns when all are written and raises a write's error, as
+    leaving the ``with`` block does (after the writes still running have ended)."""
+
+    def __init__(self) -> None:
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="laserline-png")
+        self.pending: deque[Future] = deque()
+
+    def submit(self, path: Path, depth_m: np.ndarray) -> Path:
+        self.pending.append(self.pool.submit(write_depth_png, path, depth_m))
+        while len(self.pending) > AHEAD:
+            self.pending.popleft().result()
+        return path
+
+    def wait(self) -> None:
+        while self.pending:
+            self.pending.popleft().result()
+
+    def __enter__(self) -> _PngWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _frames_csv(rows: list[list]) -> bytes:

@@ -49,7 +49,8 @@ class BagSampleMaker:
     "depth" runs Gupta (and finds the floor where the frame does not know the camera's height).
     Priors not chosen are stored beside with their angle to the chosen gravity
     (records.schema.BagGravityColumns); ``gravity_priors_disagree`` is raised over
-    ``disagree_deg``."""
+    ``disagree_deg``. ``full_reference`` False leaves the reference at the camera's own size out
+    (``maps.full`` None; predict --bag, whose network takes only ``sizes``)."""
 
     spec: ReferenceSpec
     gravity: str = "frame"
@@ -59,6 +60,7 @@ class BagSampleMaker:
     normal_radius: int = 10
     disagree_deg: float = 5.0
     with_depth: bool = False
+    full_reference: bool = True
 
     def beam_grid(self) -> tuple[float, float, int, bool]:
         return (*full_circle_bearings(self.resolution_deg), True)
@@ -76,7 +78,7 @@ class BagSampleMaker:
             a0, inc, count = full_circle_bearings(self.resolution_deg)
             scan = scan_from_beams(pts, origin, a0, inc, count, g.camera_height_m + float(origin[2]), self.max_jump)
         with timings.stage("render"):
-            maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes)
+            maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes, self.full_reference)
         cap = np.float32(self.spec.max_depth_m)
         quality = {**g.quality, "gravity_rule": g.rule, "floor_rule": str(g.floor_rule),
                    "flags": [str(f) for f in g.flags], "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())}
