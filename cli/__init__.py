@@ -51,5 +51,6 @@ from . import inspect as _inspect  # noqa: E402,F401
 from . import model as _model  # noqa: E402,F401
 from . import obstacles as _obstacles  # noqa: E402,F401
 from . import synth as _synth  # noqa: E402,F401
+from . import view as _view  # noqa: E402,F401
 
 __all__ = ["main"]

@@ -1,0 +1,304 @@
+"""``laserline view``: what the robot saw, as a Rerun recording (.rrd) on one timeline.
+
+Per frame (timeline ``stamp`` for bags, the frames' own times; ``sample`` for records and
+prediction folders, the index):
+
+- ``level``: the level frame (+z up, ViewCoordinates RIGHT_HAND_Z_UP); ``level/camera``: the
+  camera's rotation R_level_cam (from gravity; the level frame's origin is the camera centre) and
+  its Pinhole (OpenCV axes, RDF); under it ``image`` (rgb), and the depth images
+  ``ground_truth`` (where the source has depth), ``reference`` and ``prediction`` (with a model),
+  metres;
+- ``level/laser/returns``: the laser's returns (Points3D, level frame); ``level/laser/surface``:
+  the filtered scan extruded along gravity from the floor up (Mesh3D; viz.export.extruded_surface);
+- ``level/obstacles/<source>``: the obstacle map's nearest obstacle per bearing (Points3D on the
+  floor; geometry.obstacles) and ``obstacles/<source>``: its occupancy grid (an image, rows = x
+  ahead), for the laser and, with a model, the prediction;
+- bags: ``tf/<root>/.../<frame>``: every edge of the bag's TF tree (Transform3D, parent <- child,
+  with axes) at the frame's stamp, the static ones once.
+
+A prediction folder (``predict --records`` or ``--bag`` output) alone gives ``prediction`` depth
+and its colour image per PNG (stamps from its frames.csv where it has one). The file is written
+to a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import LaserlineError
+from ..geometry.camera import PinholeCamera, Size, resize_image
+from ..geometry.gravity import R_level_cam_from_gravity
+from ..geometry.obstacles import BearingBins, GridSpec, depth_obstacle_map, scan_obstacle_map
+from ..geometry.scan import LaserScan, full_circle_bearings
+from ..geometry.transforms import TransformError
+from ..model.inference import DepthPredictor, open_predictor
+from ..optional import import_optional
+from ..records import RecordSet
+from ..records.schema import scan_from_columns
+from ..viz.export import extruded_surface, scan_points
+
+__all__ = ["ViewFrame", "ViewResult", "view_records", "view_bags", "view_predictions", "spawn_viewer",
+           "SURFACE_TOP_M"]
+
+SURFACE_TOP_M = 2.0  # the extruded laser surface's top above the floor, at most
+LASER_COLOUR = (255, 60, 60)
+OBSTACLE_COLOURS = {"laser": (255, 60, 60), "prediction": (60, 200, 255), "ground_truth": (80, 255, 80)}
+
+
+@dataclass(frozen=True)
+class ViewFrame:
+    """One frame's data for the recording: rgb (H, W, 3) uint8; depth maps (H, W) float32 metres
+    (0 = none; None where absent); the scan as stored and filtered (level frame); gravity (3,)
+    in the camera frame; the camera's height above the floor (metres)."""
+
+    rgb: np.ndarray
+    camera: PinholeCamera
+    gravity_cam: np.ndarray
+    camera_height_m: float
+    scan: LaserScan
+    scan_filtered: LaserScan
+    reference_m: np.ndarray
+    ground_truth_m: np.ndarray | None = None
+    prediction_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """The recording written, its frames and what the timeline is."""
+
+    path: Path
+    frames: int
+    timeline: str
+    skipped: int = 0
+
+    def lines(self) -> list[str]:
+        out = [f"wrote {self.path}: {self.frames} frame(s) on the timeline {self.timeline!r}"]
+        if self.skipped:
+            out.append(f"skipped {self.skipped} frame(s) that could not be used (see predict --bag's frames.csv)")
+        return out
+
+
+class _Recording:
+    """A RecordingStream saved to ``<out>.<pid>.tmp``, renamed to ``out`` by ``finish``."""
+
+    def __init__(self, out: Path) -> None:
+        self.rr = import_optional("rerun", "view")
+        if out.suffix.lower() != ".rrd":
+            raise LaserlineError(f"--out {out}: give a file name ending in .rrd")
+        if not out.parent.is_dir():
+            raise LaserlineError(f"--out {out}: its folder {out.parent} does not exist")
+        self.out, self.tmp = out, out.with_name(f"{out.name}.{os.getpid()}.tmp")
+        self.stream = self.rr.RecordingStream("laserline")
+        self.stream.save(self.tmp)
+        self.stream.log("level", self.rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def finish(self) -> Path:
+        self.stream.flush()
+        self.stream.disconnect()
+        os.replace(self.tmp, self.out)
+        return self.out
+
+    def abandon(self) -> None:
+        try:
+            self.stream.disconnect()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+def _log_frame(rec: _Recording, f: ViewFrame, bins: BearingBins, grid: GridSpec) -> None:
+    """One frame's entities (the module doc) at the stream's current time."""
+    rr, log = rec.rr, rec.stream.log
+    R = R_level_cam_from_gravity(np.asarray(f.gravity_cam, np.float64))
+    log("level/camera", rr.Transform3D(mat3x3=R))
+    log("level/camera", rr.Pinhole(image_from_camera=f.camera.K, resolution=[f.camera.width, f.camera.height],
+                                   camera_xyz=rr.ViewCoordinates.RDF))
+    log("level/camera/image", rr.Image(np.ascontiguousarray(f.rgb)))
+    depths = {"ground_truth": f.ground_truth_m, "reference": f.reference_m, "prediction": f.prediction_m}
+    for name, depth in depths.items():
+        if depth is not None:
+            log(f"level/camera/{name}", rr.DepthImage(np.asarray(depth, np.float32), meter=1.0))
+    returns = scan_points(f.scan)
+    log("level/laser/returns", rr.Points3D(returns, colors=[LASER_COLOUR], radii=0.02))
+    verts, faces = extruded_surface(f.scan_filtered, f.camera, R, f.camera_height_m, SURFACE_TOP_M)
+    if len(faces):
+        log("level/laser/surface", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
+                                             vertex_colors=[(255, 120, 60, 110)] * len(verts)))
+    maps = {"laser": scan_obstacle_map(f.scan, bins, grid, grid.rows * grid.cell_m)}
+    for name in ("prediction", "ground_truth"):
+        if depths[name] is not None:
+            maps[name] = depth_obstacle_map(depths[name], f.camera, f.gravity_cam, f.camera_height_m, bins, grid,
+                                            max_range_m=grid.rows * grid.cell_m)
+    for name, m in maps.items():
+        ok = np.isfinite(m.ranges_m)
+        a, r = bins.angles_rad[ok], m.ranges_m[ok]
+        floor = np.full(len(r), -f.camera_height_m)
+        log(f"level/obstacles/{name}", rr.Points3D(np.stack([r * np.cos(a), r * np.sin(a), floor], -1),
+                                                   colors=[OBSTACLE_COLOURS[name]], radii=0.03))
+        log(f"obstacles/{name}", rr.Image((np.asarray(m.grid) > 0).astype(np.uint8) * 255))
+
+
+def _bins_and_grid(range_m: float, resolution_deg: float = 0.25) -> tuple[BearingBins, GridSpec]:
+    a0, inc, count = full_circle_bearings(resolution_deg)
+    return BearingBins(a0, inc, count), GridSpec.ahead(range_m)
+
+
+def view_records(records: str | os.PathLike, out: str | os.PathLike, model: str | os.PathLike | DepthPredictor | None = None,
+                 refine: bool = True, device: str = "cpu", limit: int | None = None) -> ViewResult:
+    """Every sample of a record set (timeline ``sample``), with a model's prediction where given."""
+    rs = RecordSet(records, verify=True)
+    predictor = None if model is None else open_predictor(model, device)
+    if predictor is not None:
+        predictor.check_records(rs, allow_other_laser=True)
+    n = len(rs) if limit is None else min(limit, len(rs))
+    rec = _Recording(Path(out))
+    try:
+        bins, grid = _bins_and_grid(float(rs.manifest.get("reference", {}).get("max_depth_m", 10.0)))
+        for i in range(n):
+            s = rs.sample(i)
+            gt = np.asarray(s["depth"], np.float32)
+            camera = PinholeCamera.from_matrix(np.asarray(s["intrinsics"], np.float64), gt.shape[1], gt.shape[0])
+            prediction = None
+            if predictor is not None:
+                rgb_in, ref_in = predictor.record_inputs(rs, i)
+                prediction = predictor.predict(rgb_in[None], ref_in[None], gt.shape, refine)[0]
+            rec.stream.set_time("sample", sequence=i)
+            _log_frame(rec, ViewFrame(s["rgb"], camera, np.asarray(s["gravity_cam"], np.float64),
+                                      float(s["camera_height_m"]), scan_from_columns(s),
+                                      scan_from_columns(s, filtered=True), np.asarray(s["reference"], np.float32), gt,
+                                      prediction), bins, grid)
+        return ViewResult(rec.finish(), n, "sample")
+    except BaseException:
+        rec.abandon()
+        raise
+
+
+def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike,
+              model: str | os.PathLike | DepthPredictor | None = None, refine: bool = True, device: str = "cpu",
+              limit: int | None = None, resolution_deg: float = 0.25) -> ViewResult:
+    """Every matched colour frame of the bags (timeline ``stamp``), read and placed as predict
+    --bag does (its frames, maker and reference), with the TF tree; a model's prediction where given.
+    Without a model the reference recipe is prep-bag's default (geometry.reference.ReferenceSpec())."""
+    from ..geometry.reference import ReferenceSpec
+    from ..sources.bag.frames import BagFrameSource
+    from ..sources.bag.index import index_bag
+    from ..sources.bag.maker import BagSampleMaker
+    from ..sources.bag.prep import check_bag_names
+    from .predict_bag import prepared_frames
+
+    bags = check_bag_names(bags)
+    predictor = None if model is None else open_predictor(model, device)
+    spec = ReferenceSpec() if predictor is None else predictor.reference_spec
+    indexes = [index_bag(b, options) for b in bags]
+    source = BagFrameSource(indexes)
+    if len(source) == 0:
+        raise LaserlineError(f"no colour image selected in {', '.join(map(str, bags))} (check --start, --end, --every)")
+    cam = indexes[0].colour.camera
+    full = Size(cam.width, cam.height)
+    in_size = full if predictor is None else predictor.input_size(full)
+    maker = BagSampleMaker(spec, options.gravity, resolution_deg, (in_size,) if in_size != full else (),
+                           with_depth=options.gravity == "depth")
+    n = len(source) if limit is None else min(limit, len(source))
+    rec = _Recording(Path(out))
+    shown = skipped = 0
+    try:
+        bins, grid = _bins_and_grid(spec.max_depth_m, resolution_deg)
+        logged_static: set[int] = set()
+        for fid, frame, sample, error in prepared_frames(source, maker, n):
+            if error is not None:
+                skipped += 1
+                continue
+            maps = sample.lasers[0].maps
+            prediction = None
+            if predictor is not None:
+                ref_in = maps.resized[in_size] if in_size != full else maps.full
+                rgb_in = resize_image(frame.rgb, in_size) if in_size != full else frame.rgb
+                prediction = predictor.predict(rgb_in[None], ref_in[None], (cam.height, cam.width), refine)[0]
+            stamp_ns = int(fid.rsplit("/", 1)[1])
+            rec.stream.set_time("stamp", timestamp=stamp_ns * 1e-9)
+            bag = next(k for k, ix in enumerate(indexes) if ix.name == frame.scene) if len(indexes) > 1 else 0
+            _log_tf(rec, indexes[bag].tree, stamp_ns, static=bag not in logged_static)
+            logged_static.add(bag)
+            gt = frame.depth_m if options.topics.depth is not None else None
+            _log_frame(rec, ViewFrame(frame.rgb, frame.camera, sample.gravity_cam, float(sample.camera_height_m),
+                                      maps.scan, maps.scan_filtered, maps.full, gt, prediction), bins, grid)
+            shown += 1
+        if not shown:
+            raise LaserlineError(f"no frame could be shown: all {n} were skipped")
+        return ViewResult(rec.finish(), shown, "stamp", skipped)
+    except BaseException:
+        rec.abandon()
+        raise
+
+
+def _log_tf(rec: _Recording, tree, stamp_ns: int, static: bool) -> None:
+    """Every edge of the TF tree as ``tf/<root>/.../<child>``: T_parent_child at ``stamp_ns``
+    (the static edges only where ``static``); an edge TF cannot give at that time is left out."""
+    rr = rec.rr
+    for parent, child, is_static in tree.edges():
+        if is_static and not static:
+            continue
+        try:
+            T = tree.lookup(parent, child, stamp_ns)
+        except TransformError:
+            continue
+        path = "tf/" + "/".join(reversed([_entity_name(f) for f in tree.ancestors(child)]))
+        rec.stream.log(path, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), rr.TransformAxes3D(0.1),
+                       static=is_static)
+
+
+def _entity_name(frame: str) -> str:
+    return frame.strip("/").replace("/", "_") or "root"
+
+
+def view_predictions(folder: str | os.PathLike, out: str | os.PathLike) -> ViewResult:
+    """A predict output folder's depth PNGs (millimetres) and their colour images, in file order
+    (timeline ``stamp`` from its frames.csv where it has one, else ``sample``)."""
+    import cv2
+
+    folder = Path(folder)
+    pngs = sorted(p for p in folder.glob("*.png") if not p.stem.endswith("_colour"))
+    if not pngs:
+        raise LaserlineError(f"--predictions {folder}: no depth PNGs (the output of laserline predict)")
+    stamps = {}
+    if (folder / "frames.csv").is_file():
+        with open(folder / "frames.csv", newline="") as fh:
+            stamps = {row["depth_png"]: int(row["stamp_ns"]) for row in csv.DictReader(fh)
+                      if row.get("depth_png") and row.get("stamp_ns")}
+    timeline = "stamp" if stamps else "sample"
+    rec = _Recording(Path(out))
+    try:
+        for i, p in enumerate(pngs):
+            depth = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+            if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
+                raise LaserlineError(f"{p}: not a 16-bit depth PNG of laserline predict")
+            if timeline == "stamp":
+                rec.stream.set_time("stamp", timestamp=stamps.get(p.name, 0) * 1e-9)
+            else:
+                rec.stream.set_time("sample", sequence=i)
+            rec.stream.log("prediction/depth", rec.rr.DepthImage(depth, meter=1000.0))
+            colour = cv2.imread(str(p.with_name(p.stem + "_colour.png")), cv2.IMREAD_COLOR)
+            if colour is not None:
+                rec.stream.log("prediction/colour", rec.rr.Image(colour[..., ::-1].copy()))
+        return ViewResult(rec.finish(), len(pngs), timeline)
+    except BaseException:
+        rec.abandon()
+        raise
+
+
+def spawn_viewer(path: Path) -> str:
+    """Open the recording in Rerun's viewer where one is installed; what was done, in a line."""
+    viewer = shutil.which("rerun")
+    if viewer is None:
+        return "no Rerun viewer on PATH (pip install rerun-sdk); open the file with `rerun FILE`"
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") and os.name != "nt":
+        return f"no display here: open it where there is one with `rerun {path}`"
+    subprocess.Popen([viewer, str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return f"opened {path} in {viewer}"
