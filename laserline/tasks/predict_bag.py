@@ -86,8 +86,8 @@ def _video_panel(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, max_
 
 
 def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[str | os.PathLike],
-                options: BagOptions, out: str | os.PathLike, refine: bool = True, device: str = "cpu", video: bool = False,
-                resolution_deg: float = 0.25, limit: int | None = None, obstacles: bool = False,
+                options: BagOptions, out: str | os.PathLike, refine: bool = True, device: str = "cpu",
+                video: bool = False, resolution_deg: float = 0.25, limit: int | None = None, obstacles: bool = False,
                 max_height_m: float = 1.0, progress: Callable[[int, int], None] | None = None,
                 threads: int | None = DEFAULT_THREADS) -> BagPrediction:
     """Depth for every matched colour frame of the bags (see the module doc). Frames that cannot

@@ -150,8 +150,8 @@ def _bins_and_grid(range_m: float, resolution_deg: float = 0.25) -> tuple[Bearin
     return BearingBins(a0, inc, count), GridSpec.ahead(range_m)
 
 
-def view_records(records: str | os.PathLike, out: str | os.PathLike, model: str | os.PathLike | DepthPredictor | None = None,
-                 refine: bool = True, device: str = "cpu", limit: int | None = None) -> ViewResult:
+def view_records(records: str | os.PathLike, out: str | os.PathLike,
+                 model: str | os.PathLike | DepthPredictor | None = None, refine: bool = True, device: str = "cpu", limit: int | None = None) -> ViewResult:
     """Every sample of a record set (timeline ``sample``), with a model's prediction where given."""
     rs = RecordSet(records, verify=True)
     predictor = None if model is None else open_predictor(model, device)

@@ -69,20 +69,16 @@ def test_the_predictors_agree_and_the_metadata_is_the_checkpoints(tiny_model, ti
         o.predict(np.zeros((1, 32, 32, 3), np.uint8), np.ones((1, 32, 32), np.float32), (64, 64))
 
 
-def test_a_dynamic_size_model_takes_other_sizes_and_a_fixed_other_size_wants_those_records(tiny_model, tiny_records,
-                                                                                          tmp_path):
+def test_a_dynamic_size_model_takes_other_sizes(tiny_model, tmp_path):
     ck, _ = tiny_model
     dyn = export_onnx(ck, tmp_path / "d.onnx", Size(64, 48), dynamic_size=True)
     o, p = OnnxPredictor.load(dyn.path), Predictor.load(ck)
+    assert o.meta == p.meta  # a dynamic model keeps the training size as the records' expectation
     rng = np.random.default_rng(1)
-    rgb = rng.integers(0, 256, (2, 96, 128, 3), dtype=np.uint8)
-    ref = rng.uniform(1, 5, (2, 96, 128)).astype(np.float32)
-    a, b = p.predict(rgb, ref, (96, 128), False), o.predict(rgb, ref, (96, 128), False)
-    assert np.abs(a - b).max() < 1e-4
-    fixed = OnnxPredictor.load(export_onnx(ck, tmp_path / "f.onnx", Size(128, 96)).path)
-    assert fixed.meta.records_expect.size == "128x96"
-    with pytest.raises(LaserlineError, match="no 128x96 copies"):
-        fixed.check_records(RecordSet(tiny_records))
+    rgb = rng.integers(0, 256, (2, 80, 96, 3), dtype=np.uint8)
+    ref = rng.uniform(1, 5, (2, 80, 96)).astype(np.float32)
+    a, b = p.predict(rgb, ref, (80, 96), False), o.predict(rgb, ref, (80, 96), False)
+    assert a.shape == (2, 80, 96) and np.abs(a - b).max() < 1e-4
 
 
 def test_export_refusals_name_the_problem(tiny_model, tmp_path):

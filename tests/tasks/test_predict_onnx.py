@@ -85,11 +85,11 @@ def test_a_bag_gives_the_checkpoints_pngs_within_2mm(models, tiny_bag, tmp_path)
 
 def test_predict_onnx_refuses_what_the_checkpoint_refuses(models, tiny_records, tmp_path):
     ck, _ = models
-    r = _cli("export-model", "--checkpoint", ck, "--onnx", tmp_path / "big.onnx", "--size", "128x96")
+    r = _cli("export-model", "--checkpoint", ck, "--onnx", tmp_path / "big.onnx", "--size", "96x64")
     assert r.exit_code == 0, r.output
     r = _cli("predict", "--onnx", tmp_path / "big.onnx", "--records", tiny_records, "--out", tmp_path / "p")
     assert r.exit_code == 2 and "Traceback" not in r.output
-    assert "does not match the checkpoint" in r.output and "no 128x96 copies" in r.output
+    assert "does not match the checkpoint" in r.output and "no 96x64 copies" in r.output
     (tmp_path / "plain.onnx").write_bytes(b"\x08\x07")  # an empty ModelProto: no laserline metadata
     r = _cli("predict", "--onnx", tmp_path / "plain.onnx", "--records", tiny_records, "--out", tmp_path / "q")
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
