@@ -9,7 +9,7 @@ input size is the config's training size (tiny 64x48, small and paper 320x256), 
 runs it, and its ``export-model`` at that size.
 
 - network alone: one image of each --sizes (the network's input at that size), batch 1, the best of
-  --repeats after a warm-up; torch eager with 1 and 2 threads, ONNX Runtime (a --dynamic-size export)
+  --repeats (or of those that fit in 3 s, at least one) after a warm-up; torch eager with 1 and 2 threads, ONNX Runtime (a --dynamic-size export)
   with 1 and 2 threads. Wall-clock frames/s.
 - predict --bag: a synthetic bag (laserline.synth.bag, 30 Hz colour, 40 Hz laser, TF) per --sizes;
   frames/s as predict_bag reports it (every frame read, decoded, its reference rendered, the network,
@@ -80,8 +80,9 @@ def make_models(configs: list[str], folder: Path) -> dict[str, tuple[Path, Path,
     return out
 
 
-def network_fps(models: dict, sizes: list[str], repeats: int) -> list[dict]:
-    """Rows of the network alone: config, size, backend, threads, frames/s (best of ``repeats``)."""
+def network_fps(models: dict, sizes: list[str], repeats: int, budget_s: float = 3.0) -> list[dict]:
+    """Rows of the network alone: config, size, backend, threads, frames/s (the best of ``repeats``
+    runs, or of those that fit in ``budget_s``, at least one)."""
     import torch
 
     from laserline.geometry.camera import Size
@@ -103,7 +104,10 @@ def network_fps(models: dict, sizes: list[str], repeats: int) -> list[dict]:
                     else:
                         p = OnnxPredictor.load(dynamic, threads=threads)
                     p.predict(rgb, ref, (size.height, size.width))  # warm-up
-                    best = min(_timed(p.predict, rgb, ref, (size.height, size.width)) for _ in range(repeats))
+                    times = []
+                    while len(times) < repeats and (len(times) < 1 or sum(times) < budget_s):
+                        times.append(_timed(p.predict, rgb, ref, (size.height, size.width)))
+                    best = min(times)
                     rows.append({"config": name, "size": text, "backend": backend, "threads": threads,
                                  "fps": 1.0 / best})
                     print(f"network  {name:<6} {text:<8} {backend:<12} {threads} thread(s) {1.0 / best:8.2f} frames/s",
