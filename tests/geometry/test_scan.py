@@ -164,6 +164,28 @@ class TestFilterScan:
         with pytest.raises(ValueError, match="odd"):
             filter_scan(self.scan([1.0, 2.0]), median_window=4)
 
+    @settings(max_examples=300, deadline=None)
+    @given(st.lists(st.one_of(st.none(), st.floats(0.05, 60.0), st.sampled_from([1.0, 2.5, 2.5000001])),
+                    min_size=1, max_size=60), st.sampled_from([1, 3, 5, 7]), st.booleans())
+    def test_the_median_is_numpys_nanmedian_bit_for_bit(self, values, window, full):
+        """Ties, even counts of returns in a window, empty windows, the wrap: np.nanmedian of each
+        return's window (the filter before issue 23 called it) then the interpolation, to the bit."""
+        import warnings
+
+        r = np.array([np.nan if v is None else v for v in values], float)
+        half = window // 2
+        padded = np.pad(r, half, mode="wrap") if full else np.pad(r, half, constant_values=np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            want = np.nanmedian(np.lib.stride_tricks.sliding_window_view(padded, window), axis=1)
+        want = np.where(np.isfinite(r), want, np.nan)
+        if not np.isfinite(r).any():
+            return
+        idx, good = np.arange(len(r)), np.isfinite(want)
+        want = np.interp(idx, idx[good], want[good], period=len(r) if full else None)
+        got = filter_scan(self.scan(r, full), median_window=window).ranges_m
+        assert np.array_equal(got, want)
+
 
 def level_points(xy, z=-1.0):
     xy = np.asarray(xy, float)
