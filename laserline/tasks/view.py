@@ -160,7 +160,7 @@ def view_records(records: str | os.PathLike, out: str | os.PathLike,
     n = len(rs) if limit is None else min(limit, len(rs))
     rec = _Recording(Path(out))
     try:
-        bins, grid = _bins_and_grid(float(rs.manifest.get("reference", {}).get("max_depth_m", 10.0)))
+        bins, grid = _bins_and_grid(float((rs.manifest.get("reference") or {}).get("max_depth_m", 10.0)))
         for i in range(n):
             s = rs.sample(i)
             gt = np.asarray(s["depth"], np.float32)
@@ -211,6 +211,7 @@ def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike
     try:
         bins, grid = _bins_and_grid(spec.max_depth_m, resolution_deg)
         logged_static: set[int] = set()
+        by_name = {ix.name: k for k, ix in enumerate(indexes)}
         for fid, frame, sample, error in prepared_frames(source, maker, n):
             if error is not None:
                 skipped += 1
@@ -223,7 +224,7 @@ def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike
                 prediction = predictor.predict(rgb_in[None], ref_in[None], (cam.height, cam.width), refine)[0]
             stamp_ns = int(fid.rsplit("/", 1)[1])
             rec.stream.set_time("stamp", timestamp=stamp_ns * 1e-9)
-            bag = next(k for k, ix in enumerate(indexes) if ix.name == frame.scene) if len(indexes) > 1 else 0
+            bag = by_name.get(frame.scene, 0)  # the frame's scene is its bag's name
             _log_tf(rec, indexes[bag].tree, stamp_ns, static=bag not in logged_static)
             logged_static.add(bag)
             gt = frame.depth_m if options.topics.depth is not None else None

@@ -68,6 +68,13 @@ def test_view_bag_with_a_model_has_stamps_tf_and_the_prediction(tiny_records, ti
     reader = rerun_chunk.RrdReader(tmp_path / "b.rrd")
     tf = {c.entity_path for c in reader.stream() if c.entity_path.startswith("/tf/")}
     assert any(p.endswith("/base_link") for p in tf) and any(p.endswith("/laser") for p in tf), tf
+    # predict --bag's folder, viewed: the same stamps (from its frames.csv)
+    r = _cli("predict", "--checkpoint", ck, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--out", tmp_path / "p", "--limit", "3")
+    assert r.exit_code == 0, r.output
+    r = _cli("view", "--predictions", tmp_path / "p", "--out", tmp_path / "p.rrd")
+    assert r.exit_code == 0, r.output
+    times = _times(tmp_path / "p.rrd", "stamp")
+    assert times["/prediction/depth"] == times["/prediction/colour"] == stamps
 
 
 def test_view_refusals_are_one_line(tiny_records, tmp_path):
