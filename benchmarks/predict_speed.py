@@ -14,7 +14,7 @@ runs it, and its ``export-model`` at that size.
 - predict --bag: a synthetic bag (laserline.synth.bag, 30 Hz colour, 40 Hz laser, TF) per --sizes;
   frames/s as predict_bag reports it (every frame read, decoded, its reference rendered, the network,
   both PNGs written), in a fresh process per run: --before's tree (checked out in a temporary git
-  worktree; torch, its own defaults), today's tree with --checkpoint and with --onnx (its defaults:
+  worktree; torch, its own defaults, and with torch on 1 thread), today's tree with --checkpoint and with --onnx (its defaults:
   the network on every core but one, frames and PNGs in threads of their own).
 
 The machine may be shared: every row is measured in this run, old and new alternating per size.
@@ -44,7 +44,11 @@ CHILD = r"""
 import json, sys, time
 from pathlib import Path
 root, model, bag, out, limit = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4]), int(sys.argv[5])
+torch_threads = int(sys.argv[6])  # 0: the tree's own choice
 sys.path.insert(0, str(root))
+if torch_threads:
+    import torch
+    torch.set_num_threads(torch_threads)
 import laserline
 assert Path(laserline.__file__).resolve().is_relative_to(root.resolve()), laserline.__file__
 from laserline.sources.bag.options import BagOptions, BagTopics
@@ -122,11 +126,12 @@ def _timed(fn, *args) -> float:
     return time.perf_counter() - t
 
 
-def bag_fps(root: Path, model: Path, bag: Path, limit: int, work: Path) -> float:
-    """predict_bag's frames/s in a fresh process of ``root``'s tree."""
+def bag_fps(root: Path, model: Path, bag: Path, limit: int, work: Path, torch_threads: int = 0) -> float:
+    """predict_bag's frames/s in a fresh process of ``root``'s tree (``torch_threads`` set first
+    where not 0)."""
     out = Path(tempfile.mkdtemp(dir=work))
-    r = subprocess.run([sys.executable, "-c", CHILD, str(root), str(model), str(bag), str(out / "p"), str(limit)],
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", CHILD, str(root), str(model), str(bag), str(out / "p"), str(limit),
+                        str(torch_threads)], capture_output=True, text=True)
     if r.returncode:
         sys.exit(f"predict_bag in {root} failed:\n{r.stderr[-3000:]}")
     res = json.loads(r.stdout.strip().splitlines()[-1])
@@ -162,11 +167,12 @@ def main() -> None:
                 bag = synth_bag(work / f"bag{text}", ("ros1",), seconds=args.seconds, seed=1, size=(w, h))["ros1"]
                 for name in configs:
                     ck, fixed, _ = models[name]
-                    runs = [("torch", REPO, ck), ("onnxruntime", REPO, fixed)]
+                    runs = [("torch", REPO, ck, 0), ("onnxruntime", REPO, fixed, 0)]
                     if old_root is not None:
-                        runs.insert(0, (f"torch @{old_rev}", old_root, ck))
-                    for label, root, model in runs:
-                        fps = bag_fps(root, model, bag, frames.get(name, 10), work)
+                        runs[:0] = [(f"torch @{old_rev}", old_root, ck, 0),
+                                    (f"torch @{old_rev}, 1 thread", old_root, ck, 1)]
+                    for label, root, model, threads in runs:
+                        fps = bag_fps(root, model, bag, frames.get(name, 10), work, threads)
                         bag_rows.append({"config": name, "size": text, "run": label, "fps": fps})
                         print(f"predict --bag {name:<6} {text:<8} {label:<20} {fps:8.2f} frames/s", flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
