@@ -51,7 +51,8 @@ class BagSampleMaker:
     Priors not chosen are stored beside with their angle to the chosen gravity
     (records.schema.BagGravityColumns); ``gravity_priors_disagree`` is raised over
     ``disagree_deg``. With depth: the laser's returns' median distance to the depth's local planes
-    (BagLaserDepthColumns), ``laser_depth_disagree`` raised over ``laser_depth_limit_m``."""
+    (BagLaserDepthColumns), ``laser_depth_disagree`` raised over ``laser_depth_limit_m``. ``full_reference`` False leaves the reference at the camera's own size out
+    (``maps.full`` None; predict --bag, whose network takes only ``sizes``)."""
 
     spec: ReferenceSpec
     gravity: str = "frame"
@@ -62,6 +63,7 @@ class BagSampleMaker:
     disagree_deg: float = 5.0
     with_depth: bool = False
     laser_depth_limit_m: float = 0.03
+    full_reference: bool = True
 
     def beam_grid(self) -> tuple[float, float, int, bool]:
         return (*full_circle_bearings(self.resolution_deg), True)
@@ -80,7 +82,7 @@ class BagSampleMaker:
             a0, inc, count = full_circle_bearings(self.resolution_deg)
             scan = scan_from_beams(pts, origin, a0, inc, count, g.camera_height_m + float(origin[2]), self.max_jump)
         with timings.stage("render"):
-            maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes)
+            maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes, self.full_reference)
         cap = np.float32(self.spec.max_depth_m)
         quality = {**g.quality, "gravity_rule": g.rule, "floor_rule": str(g.floor_rule),
                    "flags": [str(f) for f in g.flags], "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())}
