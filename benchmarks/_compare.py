@@ -9,10 +9,10 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import h5py
 import hdf5plugin  # noqa: F401  (the shards' codec)
@@ -45,20 +45,23 @@ def older_tree(rev: str, parent: Path) -> Iterator[tuple[Path, str]]:
     """Check ``rev`` out into a temporary detached git worktree under ``parent``; yields (its root,
     its short hash). Exits with git's message if the revision is unknown; removed afterwards."""
     root = parent / "before-tree"
-    r = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(root), rev],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        ["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(root), rev], capture_output=True, text=True
+    )
     if r.returncode:
         sys.exit(f"--before {rev}: {r.stderr.strip() or 'git worktree add failed'}")
     try:
-        short = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                               text=True, check=True).stdout.strip()
+        short = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
         yield root, short
     finally:
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root)], capture_output=True)
 
 
-def run_child(root: Path, job: str, data: Path, out: Path, clock_kind: str, workers: int = 1,
-              shard_size: int = 16) -> dict:
+def run_child(
+    root: Path, job: str, data: Path, out: Path, clock_kind: str, workers: int = 1, shard_size: int = 16
+) -> dict:
     """Run ``job`` of benchmarks/_prep_child.py with the tree at ``root`` in a fresh Python process;
     returns the JSON it prints (see there)."""
     args = [sys.executable, str(CHILD), str(root), job, str(data), str(out), clock_kind, str(workers), str(shard_size)]
@@ -92,9 +95,11 @@ class Answers:
 
     def line(self, a: str, b: str) -> str:
         """One line: the differences, then which columns only one of the sets (named a and b) has."""
-        text = (f"gravity {self.gravity_deg:.2e} deg, camera height {self.camera_height_mm:.2e} mm, reference "
-                f"{self.reference_mm:.2e} mm (limits 0.01 deg, 0.01 mm); other arrays identical: {not self.differ}"
-                + (f" (differ: {', '.join(sorted(self.differ))})" if self.differ else ""))
+        text = (
+            f"gravity {self.gravity_deg:.2e} deg, camera height {self.camera_height_mm:.2e} mm, reference "
+            f"{self.reference_mm:.2e} mm (limits 0.01 deg, 0.01 mm); other arrays identical: {not self.differ}"
+            + (f" (differ: {', '.join(sorted(self.differ))})" if self.differ else "")
+        )
         for name, only in ((a, self.only_a), (b, self.only_b)):
             if only:
                 text += f"; only {name} has {', '.join(sorted(only))}"

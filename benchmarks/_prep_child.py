@@ -33,16 +33,22 @@ def prep(job: str, data: Path, out: Path, workers: int, shard_size: int) -> dict
             from laserline.sources.nyu.prep import NyuPrepOptions, prep_nyu
         except ImportError:  # trees before it
             from laserline.prep.nyu import NyuPrepOptions, prep_nyu
-        s = prep_nyu(data / "nyu" / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(shard_size=shard_size),
-                     workers=workers, progress=False)
+        s = prep_nyu(
+            data / "nyu" / "nyu_depth_v2_labeled.mat",
+            out,
+            NyuPrepOptions(shard_size=shard_size),
+            workers=workers,
+            progress=False,
+        )
     else:
         try:
             from laserline.sources.kitti.prep import KittiPrepOptions, kitti_frames, prep_kitti
         except ImportError:
             from laserline.prep.kitti import KittiPrepOptions, kitti_frames, prep_kitti
         frames = kitti_frames(data / "kitti", date=DRIVE[0], drive=DRIVE[1])
-        s = prep_kitti(data / "kitti", out, frames, KittiPrepOptions(shard_size=shard_size), workers=workers,
-                       progress=False)
+        s = prep_kitti(
+            data / "kitti", out, frames, KittiPrepOptions(shard_size=shard_size), workers=workers, progress=False
+        )
     return {"stages": dict(s.timings_s), "total_s": s.wall_s, "samples": s.samples_written}
 
 
@@ -64,10 +70,15 @@ def io_only(job: str, data: Path, out: Path, shard_size: int) -> float:
         t0 = time.perf_counter()
         for k, start in enumerate(range(0, len(reader), shard_size)):
             fs = [reader.frame(i) for i in range(start, min(len(reader), start + shard_size))]
-            write_shard(out / f"shard-{k:05d}.h5", {"rgb": stack([f.rgb for f in fs]),
-                                                   "depth": stack([f.depth_m for f in fs]),
-                                                   "raw_depth": stack([f.raw_depth_m for f in fs]),
-                                                   "reference": stack([f.depth_m for f in fs])})
+            write_shard(
+                out / f"shard-{k:05d}.h5",
+                {
+                    "rgb": stack([f.rgb for f in fs]),
+                    "depth": stack([f.depth_m for f in fs]),
+                    "raw_depth": stack([f.raw_depth_m for f in fs]),
+                    "reference": stack([f.depth_m for f in fs]),
+                },
+            )
         return time.perf_counter() - t0
     from laserline.sources.kitti.prep import kitti_frames
     from laserline.sources.kitti.reader import KittiDrive
@@ -100,8 +111,11 @@ def main() -> None:
     cv2.setNumThreads(1)  # one core, as one prep worker
     threadpool_limits(1)
     with clock(clock_kind):
-        res = {"io_s": io_only(job, data, out, shard_size)} if job.startswith("io-") else prep(
-            job, data, out, workers, shard_size)
+        res = (
+            {"io_s": io_only(job, data, out, shard_size)}
+            if job.startswith("io-")
+            else prep(job, data, out, workers, shard_size)
+        )
     print(json.dumps(res))
 
 

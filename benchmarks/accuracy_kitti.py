@@ -48,7 +48,9 @@ def main() -> None:
                 within[rule][1] += int(both.sum())
                 if rule == "ring":
                     cam = s.camera
-                    t = MeshScene([extruded_scan_mesh(laser.scan_filtered)]).cast(np.zeros(3), cam.pixel_rays() @ R.T)["t_hit"]
+                    t = MeshScene([extruded_scan_mesh(laser.scan_filtered)]).cast(np.zeros(3), cam.pixel_rays() @ R.T)[
+                        "t_hit"
+                    ]
                     cast = np.clip(np.where(np.isfinite(t), t, 80.0), 0.1, 80.0)
                     diff = np.abs(cast - laser.full)
                     worst_cast = max(worst_cast, float(diff.max()))
@@ -68,10 +70,14 @@ def main() -> None:
         print(f"  scan '{rule}': {100 * ok / max(n, 1):.2f} % of {n} bins within 5 cm of the true horizontal scan")
     base = within["nearest"][0] / max(within["nearest"][1], 1)
     print(f"  ratio ring / nearest (baseline): {within['ring'][0] / max(within['ring'][1], 1) / max(base, 1e-9):.3f}")
-    print(f"  reference vs open3d ray cast (Velodyne 0.27 m behind camera 2): max |diff| {1000 * worst_cast:.4f} mm; "
-          f"{n_disputed} pixels over 1 mm, all re-cast in float64: max |diff| there {1000 * worst_exact:.4f} mm")
-    print(f"  projected sweep vs true depth: {100 * gt_ok / max(gt_n, 1):.2f} % of {gt_n} pixels within 5 cm, "
-          f"median |diff| per frame {1000 * np.median(gt_err):.2f} mm")
+    print(
+        f"  reference vs open3d ray cast (Velodyne 0.27 m behind camera 2): max |diff| {1000 * worst_cast:.4f} mm; "
+        f"{n_disputed} pixels over 1 mm, all re-cast in float64: max |diff| there {1000 * worst_exact:.4f} mm"
+    )
+    print(
+        f"  projected sweep vs true depth: {100 * gt_ok / max(gt_n, 1):.2f} % of {gt_n} pixels within 5 cm, "
+        f"median |diff| per frame {1000 * np.median(gt_err):.2f} mm"
+    )
 
 
 if __name__ == "__main__":

@@ -26,12 +26,16 @@ from laserline.sources.nyu.reader import NyuLabeled
 from laserline.synth.nyu import GroundTruth, synth_nyu
 
 
-def visible_beams(gt: GroundTruth, i: int, ranges: np.ndarray, height_m: float, camera, depth: np.ndarray) -> np.ndarray:
+def visible_beams(
+    gt: GroundTruth, i: int, ranges: np.ndarray, height_m: float, camera, depth: np.ndarray
+) -> np.ndarray:
     """Beams whose true end point projects into the image and is the surface the camera sees."""
     view = gt.view(i)
     R_lc = R_level_cam_from_gravity(view.gravity_cam)
     theta = gt.sensor_angles
-    p_level = np.stack([np.cos(theta) * ranges, np.sin(theta) * ranges, np.full_like(ranges, height_m - view.camera_height_m)], -1)
+    p_level = np.stack(
+        [np.cos(theta) * ranges, np.sin(theta) * ranges, np.full_like(ranges, height_m - view.camera_height_m)], -1
+    )
     p_cam = p_level @ R_lc  # R^T p
     uv, z = camera.project(p_cam)
     ok = np.isfinite(uv).all(axis=1) & (z > 0.05)
@@ -58,9 +62,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--height-m", type=float, default=0.8)
     ap.add_argument("--data", type=Path, default=None, help="reuse a synthetic set made by `laserline synth nyu`")
-    ap.add_argument("--depth", choices=["filled", "noisy"], default="filled",
-                    help="filled: the set's exact `depths`; noisy: `rawDepths` (Kinect noise) with holes filled "
-                    "by the nearest valid pixel, closer to NYU's own filled maps")
+    ap.add_argument(
+        "--depth",
+        choices=["filled", "noisy"],
+        default="filled",
+        help="filled: the set's exact `depths`; noisy: `rawDepths` (Kinect noise) with holes filled "
+        "by the nearest valid pixel, closer to NYU's own filled maps",
+    )
     args = ap.parse_args()
 
     tmp = None
@@ -73,7 +81,6 @@ def main() -> None:
         print(f"synthesised {args.frames} frames in {time.perf_counter() - t0:.0f} s")
     reader = NyuLabeled(data / "nyu_depth_v2_labeled.mat")
     gt = GroundTruth(data / "ground_truth.h5")
-    a0, inc = gt.sensor_angle_min, gt.sensor_angle_increment
     k_height = int(np.argmin(np.abs(gt.data["laser_heights_m"] - args.height_m)))
 
     rows = []
@@ -92,18 +99,30 @@ def main() -> None:
             "height": abs(geom.floor.camera_height_m - h_true),
             "height_gupta": abs(gupta_h - h_true),
             "flagged": bool(geom.flags),
-            "both": 0, "agree": 0, "agree_filtered": 0, "both_vis": 0, "agree_vis": 0, "no_returns": False,
+            "both": 0,
+            "agree": 0,
+            "agree_filtered": 0,
+            "both_vis": 0,
+            "agree_vis": 0,
+            "no_returns": False,
         }
         true = gt.data["laser_ranges_m"][i, k_height]
-        ls = ReferenceSpec(gt.sensor).simulate_lasers(depth, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m,
-                                                      f.frame_id, (args.height_m,))[0]
+        ls = ReferenceSpec(gt.sensor).simulate_lasers(
+            depth, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m, f.frame_id, (args.height_m,)
+        )[0]
         if ls is not None:
             sim = ls.scan.ranges_m
             both = np.isfinite(true) & np.isfinite(sim)
             good = both & (np.abs(sim - true) < 0.02)
             good_f = both & (np.abs(ls.scan_filtered.ranges_m - true) < 0.02)
             vis = visible_beams(gt, i, np.nan_to_num(true), args.height_m, f.camera, f.depth_m) & np.isfinite(true)
-            row.update(both=int(both.sum()), agree=int(good.sum()), agree_filtered=int(good_f.sum()), both_vis=int((both & vis).sum()), agree_vis=int((good & vis).sum()))
+            row.update(
+                both=int(both.sum()),
+                agree=int(good.sum()),
+                agree_filtered=int(good_f.sum()),
+                both_vis=int((both & vis).sum()),
+                agree_vis=int((good & vis).sum()),
+            )
         else:
             row["no_returns"] = True
         rows.append(row)
@@ -119,17 +138,28 @@ def main() -> None:
         hm, h95, _ = stat("height", sel)
         bm, b95, _ = stat("height_gupta", sel)
         print(f"[{label}: {n}]")
-        print(f"  gravity error      median {gm:.3f} deg  p95 {g95:.3f} deg   (plain Gupta: median {pm:.3f}, p95 {p95:.3f}; ratio p95 {g95 / max(p95, 1e-9):.2f})")
-        print(f"  camera height err  median {100 * hm:.2f} cm   p95 {100 * h95:.2f} cm    (Gupta lowest point: median {100 * bm:.2f}, p95 {100 * b95:.2f}; ratio median {hm / max(bm, 1e-9):.2f})")
+        print(
+            f"  gravity error      median {gm:.3f} deg  p95 {g95:.3f} deg   (plain Gupta: median {pm:.3f}, "
+            f"p95 {p95:.3f}; ratio p95 {g95 / max(p95, 1e-9):.2f})"
+        )
+        print(
+            f"  camera height err  median {100 * hm:.2f} cm   p95 {100 * h95:.2f} cm    (Gupta lowest point: median "
+            f"{100 * bm:.2f}, p95 {100 * b95:.2f}; ratio median {hm / max(bm, 1e-9):.2f})"
+        )
         both = sum(r["both"] for r in rows if sel is None or sel(r))
         agree = sum(r["agree"] for r in rows if sel is None or sel(r))
         bv = sum(r["both_vis"] for r in rows if sel is None or sel(r))
         av = sum(r["agree_vis"] for r in rows if sel is None or sel(r))
         agree_f = sum(r["agree_filtered"] for r in rows if sel is None or sel(r))
-        print(f"  scan within 2 cm   {100 * agree / max(both, 1):.2f} % of {both} beams both return; "
-              f"{100 * av / max(bv, 1):.2f} % of {bv} whose true hit the camera sees; "
-              f"after the median filter {100 * agree_f / max(both, 1):.2f} % of {both}")
-    print(f"flagged frames {sum(r['flagged'] for r in rows)}, frames whose laser plane met nothing {sum(r['no_returns'] for r in rows)}")
+        print(
+            f"  scan within 2 cm   {100 * agree / max(both, 1):.2f} % of {both} beams both return; "
+            f"{100 * av / max(bv, 1):.2f} % of {bv} whose true hit the camera sees; "
+            f"after the median filter {100 * agree_f / max(both, 1):.2f} % of {both}"
+        )
+    print(
+        f"flagged frames {sum(r['flagged'] for r in rows)}, "
+        f"frames whose laser plane met nothing {sum(r['no_returns'] for r in rows)}"
+    )
     if tmp:
         tmp.cleanup()
 

@@ -49,13 +49,23 @@ def main() -> None:
                 i = gt.index[f.frame_id]
                 sync_ok += (f.rgb.path.name, f.accel.path.name) == (gt.rgb_file[i], gt.accel_file[i])
                 sync_n += 1
-        summary = prep_nyu_raw(root, root / "nyu_depth_v2_labeled.mat", Path(tmp) / "rec", NyuPrepOptions(split="all"),
-                               NyuRawOptions(), root / "splits.mat", workers=args.workers, progress=False)
+        summary = prep_nyu_raw(
+            root,
+            root / "nyu_depth_v2_labeled.mat",
+            Path(tmp) / "rec",
+            NyuPrepOptions(split="all"),
+            NyuRawOptions(),
+            root / "splits.mat",
+            workers=args.workers,
+            progress=False,
+        )
         rs = RecordSet(Path(tmp) / "rec")
         within_1cm = within_step = both_n = true_n = 0
         g_accel, g_rec, between, flagged = [], [], [], 0
         for k in range(len(rs)):
-            s = rs.row(k, ["frame_id", "depth", "gravity_cam", "gravity_accel_cam", "gravity_accel_angle_deg", "quality"])
+            s = rs.row(
+                k, ["frame_id", "depth", "gravity_cam", "gravity_accel_cam", "gravity_accel_angle_deg", "quality"]
+            )
             fid = str(s["frame_id"])
             i = gt.index[fid]
             z = gt.depth_true(fid)
@@ -69,15 +79,25 @@ def main() -> None:
             g_rec.append(angle_deg(s["gravity_cam"], gt.gravity_cam[i]))
             between.append(float(s["gravity_accel_angle_deg"]))
             flagged += "accel_disagrees" in s["quality"]
-    print(f"{sync_n} depth frames in {args.scenes} synthetic raw scenes (seed {args.seed}); {len(rs)} records, "
-          f"{len(summary.skipped)} skipped")
+    print(
+        f"{sync_n} depth frames in {args.scenes} synthetic raw scenes (seed {args.seed}); {len(rs)} records, "
+        f"{len(summary.skipped)} skipped"
+    )
     print(f"synchronisation: {sync_ok}/{sync_n} frames took the true nearest colour and accelerometer records")
-    print(f"registered depth: {100 * within_1cm / both_n:.2f}% of pixels within 1 cm of the truth, "
-          f"{100 * within_step / both_n:.2f}% within the disparity's rounding; coverage {100 * both_n / true_n:.1f}% "
-          "of the colour camera's pixels")
-    for name, v in (("accelerometer", g_accel), ("recorded (Gupta + floor)", g_rec), ("accelerometer vs recorded", between)):
+    print(
+        f"registered depth: {100 * within_1cm / both_n:.2f}% of pixels within 1 cm of the truth, "
+        f"{100 * within_step / both_n:.2f}% within the disparity's rounding; coverage {100 * both_n / true_n:.1f}% "
+        "of the colour camera's pixels"
+    )
+    for name, v in (
+        ("accelerometer", g_accel),
+        ("recorded (Gupta + floor)", g_rec),
+        ("accelerometer vs recorded", between),
+    ):
         v = np.asarray(v)
-        print(f"gravity, {name}: median {np.median(v):.3f} deg, p95 {np.percentile(v, 95):.3f} deg, max {v.max():.3f} deg")
+        print(
+            f"gravity, {name}: median {np.median(v):.3f} deg, p95 {np.percentile(v, 95):.3f} deg, max {v.max():.3f} deg"
+        )
     print(f"frames flagged accel_disagrees (> 5 deg): {flagged} of {len(rs)}")
 
 

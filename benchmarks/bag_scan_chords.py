@@ -104,26 +104,43 @@ def main() -> None:
         tmp = Path(tmp)
         paths = synth_bag(tmp / "bag", ("ros1",), seconds=2.0, seed=args.seed, size=(160, 120))
         old = tmp / "before-tree"
-        r = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.before],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.before],
+            capture_output=True,
+            text=True,
+        )
         if r.returncode:
             sys.exit(f"--before {args.before}: {r.stderr.strip() or 'git worktree add failed'}")
         try:
             print(f"seed {args.seed}, grid {args.resolution_deg} deg, every second frame of a 2 s drive")
             for name, root in ((args.before, old), ("today", REPO)):
-                p = subprocess.run([sys.executable, "-c", CHILD, str(root), str(paths["ros1"]),
-                                    str(paths["ground_truth"]), str(args.resolution_deg)], capture_output=True,
-                                   text=True)
+                p = subprocess.run(
+                    [
+                        sys.executable,
+                        "-c",
+                        CHILD,
+                        str(root),
+                        str(paths["ros1"]),
+                        str(paths["ground_truth"]),
+                        str(args.resolution_deg),
+                    ],
+                    capture_output=True,
+                    text=True,
+                )
                 if p.returncode:
                     sys.exit(f"the {name} tree failed:\n{p.stderr[-3000:]}")
                 res = json.loads(p.stdout.strip().splitlines()[-1])
                 on, finite = res["on_surface"], res["finite"]
-                print(f"{name}: finite grid bearings within 1 % of the true surface {on}/{finite} "
-                      f"({100 * on / finite:.2f} %)")
+                print(
+                    f"{name}: finite grid bearings within 1 % of the true surface {on}/{finite} "
+                    f"({100 * on / finite:.2f} %)"
+                )
                 for thr, (t, f, c, off) in res["thresholds"].items():
-                    print(f"  between returns > {float(thr):.0%} apart: {t} bearings; a range {f}; on the chord {c} "
-                          f"({100 * c / max(t, 1):.1f} %); off the true surface by > 2 % {off} "
-                          f"({100 * off / max(t, 1):.1f} %)")
+                    print(
+                        f"  between returns > {float(thr):.0%} apart: {t} bearings; a range {f}; on the chord {c} "
+                        f"({100 * c / max(t, 1):.1f} %); off the true surface by > 2 % {off} "
+                        f"({100 * off / max(t, 1):.1f} %)"
+                    )
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(old)], capture_output=True)
 

@@ -107,8 +107,10 @@ def _closeness(a: np.ndarray, b: np.ndarray) -> str:
     va, vb = a > 0, b > 0
     both = va & vb
     rel = np.abs(a[both].astype(np.float64) - b[both]) / a[both]
-    return (f"valid in the same pixels {100 * np.mean(va == vb):.4f} %; of those, {100 * np.mean(rel <= 1e-6):.4f} % "
-            f"within 1e-6 relative (float32 rounding), max difference {1000 * np.abs(a[both] - b[both]).max():.2f} mm")
+    return (
+        f"valid in the same pixels {100 * np.mean(va == vb):.4f} %; of those, {100 * np.mean(rel <= 1e-6):.4f} % "
+        f"within 1e-6 relative (float32 rounding), max difference {1000 * np.abs(a[both] - b[both]).max():.2f} mm"
+    )
 
 
 def _predict(bag: Path, records: Path, tmp: Path) -> float:
@@ -119,8 +121,10 @@ def _predict(bag: Path, records: Path, tmp: Path) -> float:
     from laserline.sources.bag.options import BagOptions, BagTopics
     from laserline.tasks.predict_bag import predict_bag
 
-    options = BagOptions(BagTopics("/camera/color/image_raw", "/scan", depth="/camera/depth/image_rect_raw",
-                                   imu="/imu/data"), floor_frame="base_link")
+    options = BagOptions(
+        BagTopics("/camera/color/image_raw", "/scan", depth="/camera/depth/image_rect_raw", imu="/imu/data"),
+        floor_frame="base_link",
+    )
     ck = train([str(records)], tmp / "model", CONFIGS["tiny"], iters=2, progress=False)
     t = time.process_time()
     result = predict_bag(ck, [bag], options, tmp / "pred")
@@ -144,13 +148,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         old = tmp / "before-tree"
-        r = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.before],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.before],
+            capture_output=True,
+            text=True,
+        )
         if r.returncode:
             sys.exit(f"--before {args.before}: {r.stderr.strip() or 'git worktree add failed'}")
         try:
-            print(f"one thread per process; frames/s per CPU second; {args.before} (before) and today's tree, "
-                  f"best of {args.repeats} alternating run(s)")
+            print(
+                f"one thread per process; frames/s per CPU second; {args.before} (before) and today's tree, "
+                f"best of {args.repeats} alternating run(s)"
+            )
             for size in args.sizes.split(","):
                 w, h = (int(v) for v in size.split("x"))
                 paths = synth_bag(tmp / f"bags-{size}", formats, seconds=args.seconds, seed=args.seed, size=(w, h))
@@ -159,18 +168,23 @@ def main() -> None:
                     for rep in range(args.repeats):
                         for name, root in (("before", old), ("today", REPO)):
                             runs[name].append(_run_child(root, paths[fmt], tmp / f"{size}-{fmt}-{name}-{rep}"))
-                    best = {k: v[0] | {m: min(r[m] for r in v) for m in ("read_s", "frames_s", "prep_s")}
-                            for k, v in runs.items()}
+                    best = {
+                        k: v[0] | {m: min(r[m] for r in v) for m in ("read_s", "frames_s", "prep_s")}
+                        for k, v in runs.items()
+                    }
                     n, b, a = best["today"]["frames"], best["before"], best["today"]
                     assert b["frames"] == n and a["samples"] == b["samples"] == n, (a, b)
-                    print(f"{size} {fmt}: {n} frames | read only {n / a['read_s']:6.1f} frames/s | frames "
-                          f"{n / b['frames_s']:6.1f} -> {n / a['frames_s']:6.1f} frames/s "
-                          f"({b['frames_s'] / a['frames_s']:.1f}x) | prep-bag {n / b['prep_s']:6.1f} -> "
-                          f"{n / a['prep_s']:6.1f} frames/s ({b['prep_s'] / a['prep_s']:.1f}x)")
+                    print(
+                        f"{size} {fmt}: {n} frames | read only {n / a['read_s']:6.1f} frames/s | frames "
+                        f"{n / b['frames_s']:6.1f} -> {n / a['frames_s']:6.1f} frames/s "
+                        f"({b['frames_s'] / a['frames_s']:.1f}x) | prep-bag {n / b['prep_s']:6.1f} -> "
+                        f"{n / a['prep_s']:6.1f} frames/s ({b['prep_s'] / a['prep_s']:.1f}x)"
+                    )
                     depth_b = np.load(tmp / f"{size}-{fmt}-before-0" / "depth.npy")
                     depth_a = np.load(tmp / f"{size}-{fmt}-today-0" / "depth.npy")
-                    print(f"  registered depth, today against before (every 10th frame): "
-                          f"{_closeness(depth_b, depth_a)}")
+                    print(
+                        f"  registered depth, today against before (every 10th frame): {_closeness(depth_b, depth_a)}"
+                    )
                     if args.predict:
                         records = tmp / f"{size}-{fmt}-today-0" / "records"
                         fps = _predict(paths[fmt], records, tmp / f"pred-{size}-{fmt}")

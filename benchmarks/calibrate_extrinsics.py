@@ -56,11 +56,21 @@ def run_one(work: Path, seed: int, name: str, error, seconds: float, size, every
     scale = np.array([180 / math.pi] * 3 + [1000.0] * 3)
     err = correction_of_mount(T_true, est.T_parent_laser) * scale
     tf_err = correction_of_mount(T_true, T_tf) * scale
-    ok = all(abs(e) <= tol or (a in MAY_BE_UNOBSERVABLE and a in est.unobservable)
-             for a, e, tol in zip(AXES, err, TOLERANCE))
-    return {"seed": seed, "name": name, "err": err, "tf_err": tf_err, "unobservable": est.unobservable,
-            "before": est.residual_before_m[0], "after": est.residual_after_m[0], "cpu_per_s": cpu / seconds,
-            "frames": run.frames_used, "ok": ok}
+    ok = all(
+        abs(e) <= tol or (a in MAY_BE_UNOBSERVABLE and a in est.unobservable) for a, e, tol in zip(AXES, err, TOLERANCE)
+    )
+    return {
+        "seed": seed,
+        "name": name,
+        "err": err,
+        "tf_err": tf_err,
+        "unobservable": est.unobservable,
+        "before": est.residual_before_m[0],
+        "after": est.residual_after_m[0],
+        "cpu_per_s": cpu / seconds,
+        "frames": run.frames_used,
+        "ok": ok,
+    }
 
 
 def main() -> None:
@@ -73,8 +83,10 @@ def main() -> None:
     args = ap.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     seeds = [int(s) for s in args.seeds.split(",")]
-    print(f"{args.seconds:g} s bags at {args.size}, every {args.every}th frame; errors of the estimate against the "
-          f"true mount (the TF's own in brackets): roll, pitch, yaw deg; x, y, z mm")
+    print(
+        f"{args.seconds:g} s bags at {args.size}, every {args.every}th frame; errors of the estimate against the "
+        f"true mount (the TF's own in brackets): roll, pitch, yaw deg; x, y, z mm"
+    )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
@@ -82,17 +94,24 @@ def main() -> None:
                 r = run_one(Path(tmp), seed, name, PERTURBATIONS[name], args.seconds, size, args.every)
                 rows.append(r)
                 errs = "  ".join(f"{e:+7.3f} [{t:+6.2f}]" for e, t in zip(r["err"], r["tf_err"]))
-                print(f"seed {seed} {name:9s} {errs}  unobservable {','.join(r['unobservable']) or '-':14s} "
-                      f"residual {r['before'] * 1000:5.1f} -> {r['after'] * 1000:4.2f} mm  {r['frames']} frames  "
-                      f"{r['cpu_per_s']:.2f} CPU s per bag s  {'ok' if r['ok'] else 'FAIL'}", flush=True)
+                print(
+                    f"seed {seed} {name:9s} {errs}  unobservable {','.join(r['unobservable']) or '-':14s} "
+                    f"residual {r['before'] * 1000:5.1f} -> {r['after'] * 1000:4.2f} mm  {r['frames']} frames  "
+                    f"{r['cpu_per_s']:.2f} CPU s per bag s  {'ok' if r['ok'] else 'FAIL'}",
+                    flush=True,
+                )
     errs = np.array([r["err"] for r in rows])
     unobs = [r["unobservable"] for r in rows]
     for k, a in enumerate(("roll", "pitch", "yaw", "x", "y", "z")):
         solved = [abs(errs[i, k]) for i in range(len(rows)) if a not in unobs[i]]
-        print(f"{a:5s}: solved in {len(solved)}/{len(rows)} runs, max |error| "
-              f"{max(solved) if solved else float('nan'):.3f} {'deg' if k < 3 else 'mm'}")
-    print(f"passed {sum(r['ok'] for r in rows)}/{len(rows)}; CPU s per bag s: median "
-          f"{np.median([r['cpu_per_s'] for r in rows]):.2f}")
+        print(
+            f"{a:5s}: solved in {len(solved)}/{len(rows)} runs, max |error| "
+            f"{max(solved) if solved else float('nan'):.3f} {'deg' if k < 3 else 'mm'}"
+        )
+    print(
+        f"passed {sum(r['ok'] for r in rows)}/{len(rows)}; CPU s per bag s: median "
+        f"{np.median([r['cpu_per_s'] for r in rows]):.2f}"
+    )
 
 
 if __name__ == "__main__":

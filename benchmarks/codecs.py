@@ -5,7 +5,8 @@
 Prepares synthetic NYU frames (640x480, with a 320x256 resized copy) and KITTI street frames
 (1242x375), reads their columns back, and writes each column alone, one sample per chunk as the
 shard writer does, with each codec into an in-memory HDF5 file (best of 3, one core), then reads
-it back sample by sample (CPU time: the machine may be shared). Codecs: none, deflate (gzip) levels 1 and 4, lzf (not reproducible:
+it back sample by sample (CPU time: the machine may be shared). Codecs: none, deflate (gzip) levels
+1 and 4, lzf (not reproducible:
 see records/writer.py), and hdf5plugin's Zstandard, LZ4, Blosc (lz4 / zstd, byte shuffle) and
 Blosc2, each with and without HDF5's byte shuffle where that applies. The columns' chosen codecs
 are records.writer.CODECS / records.schema.Column.codec_name.
@@ -77,15 +78,37 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         synth_nyu(tmp / "nyu", frames=args.frames, seed=0)
-        prep_nyu(tmp / "nyu" / "nyu_depth_v2_labeled.mat", tmp / "nyu-rec",
-                 NyuPrepOptions(shard_size=args.frames, sizes=(Size(320, 256),)), progress=False)
+        prep_nyu(
+            tmp / "nyu" / "nyu_depth_v2_labeled.mat",
+            tmp / "nyu-rec",
+            NyuPrepOptions(shard_size=args.frames, sizes=(Size(320, 256),)),
+            progress=False,
+        )
         synth_kitti(tmp / "kitti", frames=args.frames, seed=0)
-        prep_kitti(tmp / "kitti", tmp / "kitti-rec", kitti_frames(tmp / "kitti", date="2011_09_26", drive="1"),
-                   KittiPrepOptions(shard_size=args.frames), progress=False)
+        prep_kitti(
+            tmp / "kitti",
+            tmp / "kitti-rec",
+            kitti_frames(tmp / "kitti", date="2011_09_26", drive="1"),
+            KittiPrepOptions(shard_size=args.frames),
+            progress=False,
+        )
         sets = {
-            "NYU": columns(tmp / "nyu-rec" / "shard-00000.h5", ["rgb", "depth", "raw_depth", "reference", "rgb_320x256",
-                                                                 "depth_320x256", "raw_depth_320x256", "reference_320x256"]),
-            "KITTI": columns(tmp / "kitti-rec" / "shard-00000.h5", ["rgb", "depth", "raw_depth", "reference", "laser_pixels"]),
+            "NYU": columns(
+                tmp / "nyu-rec" / "shard-00000.h5",
+                [
+                    "rgb",
+                    "depth",
+                    "raw_depth",
+                    "reference",
+                    "rgb_320x256",
+                    "depth_320x256",
+                    "raw_depth_320x256",
+                    "reference_320x256",
+                ],
+            ),
+            "KITTI": columns(
+                tmp / "kitti-rec" / "shard-00000.h5", ["rgb", "depth", "raw_depth", "reference", "laser_pixels"]
+            ),
         }
     print(f"per sample, best of 3, CPU time of one core: write ms / read ms / kB ({args.frames} samples a column)")
     for dataset, cols in sets.items():

@@ -33,7 +33,8 @@ REPO = Path(__file__).resolve().parents[1]
 CHILD = r"""
 import hashlib, importlib.util, json, sys, time
 from pathlib import Path
-root, data, out, frames, shared = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4]), Path(sys.argv[5])
+root, data, out, shared = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[5])
+frames = int(sys.argv[4])
 sys.path.insert(0, str(root))
 import laserline
 assert Path(laserline.__file__).resolve().is_relative_to(root.resolve()), laserline.__file__
@@ -92,16 +93,31 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         old = tmp / "old-tree"
-        r = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.commit],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(old), args.commit],
+            capture_output=True,
+            text=True,
+        )
         if r.returncode:
             sys.exit(f"--commit {args.commit}: {r.stderr.strip() or 'git worktree add failed'}")
         try:
             results = {}
             for name, root in (("commit", old), ("today", REPO)):
                 out = tmp / f"out-{name}"
-                r = subprocess.run([sys.executable, "-c", CHILD, str(root), str(tmp / "data"), str(out), str(args.frames),
-                                    str(shared)], capture_output=True, text=True)
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-c",
+                        CHILD,
+                        str(root),
+                        str(tmp / "data"),
+                        str(out),
+                        str(args.frames),
+                        str(shared),
+                    ],
+                    capture_output=True,
+                    text=True,
+                )
                 if r.returncode:
                     sys.exit(f"prep with the {name} tree failed:\n{r.stderr[-2000:]}")
                 results[name] = json.loads(r.stdout.strip().splitlines()[-1])
@@ -110,11 +126,16 @@ def main() -> None:
     a, b = results["commit"]["shards"], results["today"]["shards"]
     differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     groups = sorted({k.split("/")[0] for k in a})
-    print(f"{len(a)} shards ({', '.join(groups)}{'' if shared.exists() else '; no ../shared: the KITTI fixture left out'}) "
-          f"from {args.commit} and {len(b)} from today's tree")
+    print(
+        f"{len(a)} shards ({', '.join(groups)}"
+        f"{'' if shared.exists() else '; no ../shared: the KITTI fixture left out'}) "
+        f"from {args.commit} and {len(b)} from today's tree"
+    )
     print(f"identical bytes: {not differ}" + (f"; differ: {', '.join(differ)}" if differ else ""))
-    print(f"CPU of the prep runs (one run each, indicative): {args.commit} {results['commit']['cpu_s']:.1f} s, "
-          f"today {results['today']['cpu_s']:.1f} s")
+    print(
+        f"CPU of the prep runs (one run each, indicative): {args.commit} {results['commit']['cpu_s']:.1f} s, "
+        f"today {results['today']['cpu_s']:.1f} s"
+    )
     sys.exit(1 if differ else 0)
 
 

@@ -47,9 +47,11 @@ def inputs(mb: int) -> None:
         t0 = time.perf_counter()
         again = identify_inputs({"mat": big}, tmp)
         again_s = time.perf_counter() - t0
-        print(f"inputs: {mb} MiB file; reading it alone {read_s:.2f} s ({mb / read_s:.0f} MiB/s); first run: "
-              f"{first.hashed_bytes / 2**20:.0f} MiB hashed in {first_s:.2f} s ({mb / first_s:.0f} MiB/s, "
-              f"{first_s / read_s:.1f}x the read); resume: {again.hashed_bytes} bytes read, {1000 * again_s:.2f} ms")
+        print(
+            f"inputs: {mb} MiB file; reading it alone {read_s:.2f} s ({mb / read_s:.0f} MiB/s); first run: "
+            f"{first.hashed_bytes / 2**20:.0f} MiB hashed in {first_s:.2f} s ({mb / first_s:.0f} MiB/s, "
+            f"{first_s / read_s:.1f}x the read); resume: {again.hashed_bytes} bytes read, {1000 * again_s:.2f} ms"
+        )
 
 
 def checkpoint(config_name: str) -> None:
@@ -77,8 +79,10 @@ def checkpoint(config_name: str) -> None:
     t0 = time.perf_counter()
     non_finite_tensors(ck)
     finite_s = time.perf_counter() - t0
-    print(f"checkpoint ({config_name}: {n_bytes / 1e6:.0f} MB of weights and buffers, Adam's moments beside): "
-          f"torch.save to memory {save_s:.2f} s; checkpoint_sha256 {hash_s:.2f} s; finiteness check {finite_s:.2f} s")
+    print(
+        f"checkpoint ({config_name}: {n_bytes / 1e6:.0f} MB of weights and buffers, Adam's moments beside): "
+        f"torch.save to memory {save_s:.2f} s; checkpoint_sha256 {hash_s:.2f} s; finiteness check {finite_s:.2f} s"
+    )
 
 
 def main() -> None:

@@ -44,8 +44,9 @@ def measure(records: Path, config: str, workers: int, batches: int) -> tuple[flo
     data = RecordsDataset([records], cfg.size, Augmentation(), verify=False)
     batch = min(cfg.batch, len(data))
     skip = max(1, 4 * workers)
-    loader = training_loader(data, batch, 0, 0, skip + batches, DistEnv(), workers,
-                             pin_memory=torch.cuda.is_available())
+    loader = training_loader(
+        data, batch, 0, 0, skip + batches, DistEnv(), workers, pin_memory=torch.cuda.is_available()
+    )
     t0 = time.perf_counter()
     it = iter(loader)
     next(it)
@@ -75,8 +76,10 @@ def main() -> None:
         if args.gpu_samples_per_s:
             print(f"GPU rate: {args.gpu_samples_per_s:.1f} samples/s (given, --gpu-samples-per-s)")
         else:
-            print(f"GPU rate: no GPU measured here; the paper's {PAPER_FRAMES} frames in {PAPER_HOURS:g} h = "
-                  f"{PAPER_RATE_PER_EPOCH:.2f} samples/s per epoch trained in that time")
+            print(
+                f"GPU rate: no GPU measured here; the paper's {PAPER_FRAMES} frames in {PAPER_HOURS:g} h = "
+                f"{PAPER_RATE_PER_EPOCH:.2f} samples/s per epoch trained in that time"
+            )
         for name in args.configs:
             cfg = CONFIGS[name]
             for w in args.workers:
@@ -85,8 +88,10 @@ def main() -> None:
                     vs = f"{rate / args.gpu_samples_per_s:.2f}x the GPU's rate"
                 else:
                     vs = f"feeds {rate / PAPER_RATE_PER_EPOCH:.0f} epochs of 80 k in 33 h"
-                print(f"{name:<6} {cfg.size:>8} batch {cfg.batch:>2}  workers {w}: {rate:8.1f} samples/s "
-                      f"(start {start_s:.2f} s)  {vs}")
+                print(
+                    f"{name:<6} {cfg.size:>8} batch {cfg.batch:>2}  workers {w}: {rate:8.1f} samples/s "
+                    f"(start {start_s:.2f} s)  {vs}"
+                )
 
 
 if __name__ == "__main__":

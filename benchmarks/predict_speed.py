@@ -9,12 +9,14 @@ input size is the config's training size (tiny 64x48, small and paper 320x256), 
 runs it, and its ``export-model`` at that size.
 
 - network alone: one image of each --sizes (the network's input at that size), batch 1, the best of
-  --repeats (or of those that fit in 3 s, at least one) after a warm-up; torch eager with 1 and 2 threads, ONNX Runtime (a --dynamic-size export)
+  --repeats (or of those that fit in 3 s, at least one) after a warm-up; torch eager with 1 and 2
+  threads, ONNX Runtime (a --dynamic-size export)
   with 1 and 2 threads. Wall-clock frames/s.
 - predict --bag: a synthetic bag (laserline.synth.bag, 30 Hz colour, 40 Hz laser, TF) per --sizes;
   frames/s as predict_bag reports it (every frame read, decoded, its reference rendered, the network,
   both PNGs written), in a fresh process per run: --before's tree (checked out in a temporary git
-  worktree; torch, its own defaults, and with torch on 1 thread), today's tree with --checkpoint and with --onnx (its defaults:
+  worktree; torch, its own defaults, and with torch on 1 thread), today's tree with --checkpoint
+  and with --onnx (its defaults:
   the network on every core but one, frames and PNGs in threads of their own).
 
 The machine may be shared: every row is measured in this run, old and new alternating per size.
@@ -75,8 +77,16 @@ def make_models(configs: list[str], folder: Path) -> dict[str, tuple[Path, Path,
         cfg = CONFIGS[name]
         torch.manual_seed(0)
         net = LaserlineNet(replace(cfg.net, bin_min=-1.0, bin_max=1.0)).eval()
-        meta = CheckpointMeta(net.config, replace(cfg, net=net.config), 0, (), (), RecordsExpectation(None, None,
-                              cfg.size), ReferenceSpec(None), "laser")
+        meta = CheckpointMeta(
+            net.config,
+            replace(cfg, net=net.config),
+            0,
+            (),
+            (),
+            RecordsExpectation(None, None, cfg.size),
+            ReferenceSpec(None),
+            "laser",
+        )
         ck = save_checkpoint(Checkpoint(meta, net.state_dict(), None), folder / f"{name}.pt")
         fixed = export_onnx(ck, folder / f"{name}.onnx").path
         dynamic = export_onnx(ck, folder / f"{name}_dynamic.onnx", Size.parse(cfg.size), dynamic_size=True).path
@@ -112,10 +122,13 @@ def network_fps(models: dict, sizes: list[str], repeats: int, budget_s: float = 
                     while len(times) < repeats and (len(times) < 1 or sum(times) < budget_s):
                         times.append(_timed(p.predict, rgb, ref, (size.height, size.width)))
                     best = min(times)
-                    rows.append({"config": name, "size": text, "backend": backend, "threads": threads,
-                                 "fps": 1.0 / best})
-                    print(f"network  {name:<6} {text:<8} {backend:<12} {threads} thread(s) {1.0 / best:8.2f} frames/s",
-                          flush=True)
+                    rows.append(
+                        {"config": name, "size": text, "backend": backend, "threads": threads, "fps": 1.0 / best}
+                    )
+                    print(
+                        f"network  {name:<6} {text:<8} {backend:<12} {threads} thread(s) {1.0 / best:8.2f} frames/s",
+                        flush=True,
+                    )
     torch.set_num_threads(os.cpu_count() or 1)
     return rows
 
@@ -130,8 +143,11 @@ def bag_fps(root: Path, model: Path, bag: Path, limit: int, work: Path, torch_th
     """predict_bag's frames/s in a fresh process of ``root``'s tree (``torch_threads`` set first
     where not 0)."""
     out = Path(tempfile.mkdtemp(dir=work))
-    r = subprocess.run([sys.executable, "-c", CHILD, str(root), str(model), str(bag), str(out / "p"), str(limit),
-                        str(torch_threads)], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-c", CHILD, str(root), str(model), str(bag), str(out / "p"), str(limit), str(torch_threads)],
+        capture_output=True,
+        text=True,
+    )
     if r.returncode:
         sys.exit(f"predict_bag in {root} failed:\n{r.stderr[-3000:]}")
     res = json.loads(r.stdout.strip().splitlines()[-1])
@@ -154,8 +170,11 @@ def main() -> None:
 
     configs, sizes = args.configs.split(","), args.sizes.split(",")
     frames = {k: int(v) for k, v in (item.split("=") for item in args.frames.split(","))}
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
-          f"{os.getloadavg()[0]:.1f} at the start (shared machine: compare rows of this run only)", flush=True)
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
+        f"{os.getloadavg()[0]:.1f} at the start (shared machine: compare rows of this run only)",
+        flush=True,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         models = make_models(configs, work)
@@ -169,8 +188,10 @@ def main() -> None:
                     ck, fixed, _ = models[name]
                     runs = [("torch", REPO, ck, 0), ("onnxruntime", REPO, fixed, 0)]
                     if old_root is not None:
-                        runs[:0] = [(f"torch @{old_rev}", old_root, ck, 0),
-                                    (f"torch @{old_rev}, 1 thread", old_root, ck, 1)]
+                        runs[:0] = [
+                            (f"torch @{old_rev}", old_root, ck, 0),
+                            (f"torch @{old_rev}, 1 thread", old_root, ck, 1),
+                        ]
                     for label, root, model, threads in runs:
                         fps = bag_fps(root, model, bag, frames.get(name, 10), work, threads)
                         bag_rows.append({"config": name, "size": text, "run": label, "fps": fps})

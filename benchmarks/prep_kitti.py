@@ -21,8 +21,16 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _compare import (BEFORE_ISSUE11, REPO, bytes_per_sample, compare_answers, median_stages, older_tree, run_child,
-                      stage_table)
+from _compare import (
+    BEFORE_ISSUE11,
+    REPO,
+    bytes_per_sample,
+    compare_answers,
+    median_stages,
+    older_tree,
+    run_child,
+    stage_table,
+)
 
 
 def main() -> None:
@@ -33,9 +41,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--before", default=BEFORE_ISSUE11, help="the older commit to compare with (any git revision)")
-    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
-                    help="what the one-worker runs count: each process's CPU time (default; robust to other jobs "
-                         "on the machine, leaves out waiting for the disk) or wall time")
+    ap.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        default="cpu",
+        help="what the one-worker runs count: each process's CPU time (default; robust to other jobs "
+        "on the machine, leaves out waiting for the disk) or wall time",
+    )
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     from laserline.synth.streets import synth_kitti
@@ -48,28 +60,38 @@ def main() -> None:
             runs: dict[str, list[dict]] = {"before": [], "today": [], "io": []}
             for rep in range(args.repeats):
                 for name, root in (("before", old), ("today", REPO)):
-                    runs[name].append(run_child(root, "kitti", tmp / "data", tmp / f"{name}-{rep}", args.clock, 1,
-                                                args.shard_size))
-                runs["io"].append(run_child(REPO, "io-kitti", tmp / "data", tmp / f"io-{rep}", args.clock, 1,
-                                            args.shard_size))
+                    runs[name].append(
+                        run_child(root, "kitti", tmp / "data", tmp / f"{name}-{rep}", args.clock, 1, args.shard_size)
+                    )
+                runs["io"].append(
+                    run_child(REPO, "io-kitti", tmp / "data", tmp / f"io-{rep}", args.clock, 1, args.shard_size)
+                )
         many = run_child(REPO, "kitti", tmp / "data", tmp / "many", "wall", args.workers, args.shard_size)
         answers = compare_answers(tmp / "before-0", tmp / "today-0")
         size = {name: bytes_per_sample(tmp / f"{name}-0", runs[name][0]["samples"]) for name in ("before", "today")}
     before, after = (median_stages([r["stages"] for r in runs[k]]) for k in ("before", "today"))
     total_b, total_a = (statistics.median(r["total_s"] for r in runs[k]) for k in ("before", "today"))
     io = statistics.median(r["io_s"] for r in runs["io"])
-    print(f"{n} synthetic street frames at 1242x375, ring collapse, 0.2 deg bins, {os.cpu_count()} cores, "
-          f"{args.repeats} interleaved repeats, {args.clock} time, one thread; before = {rev}"
-          f"{'' if rev == args.before else f' ({args.before})'}, after = today's tree")
+    print(
+        f"{n} synthetic street frames at 1242x375, ring collapse, 0.2 deg bins, {os.cpu_count()} cores, "
+        f"{args.repeats} interleaved repeats, {args.clock} time, one thread; before = {rev}"
+        f"{'' if rev == args.before else f' ({args.before})'}, after = today's tree"
+    )
     print("\n".join(stage_table(before, after, n)))
-    print(f"one worker, {args.clock}: before {1000 * total_b / n:.0f} ms per frame, after {1000 * total_a / n:.0f} ms "
-          f"(goal <= 60 ms per frame per core: {total_a / n / 0.060:.2f} of it)")
-    print(f"I/O only (today's tree): {1000 * io / n:.0f} ms per frame; prep / I/O: before {total_b / io:.1f}x, "
-          f"after {total_a / io:.1f}x")
+    print(
+        f"one worker, {args.clock}: before {1000 * total_b / n:.0f} ms per frame, after {1000 * total_a / n:.0f} ms "
+        f"(goal <= 60 ms per frame per core: {total_a / n / 0.060:.2f} of it)"
+    )
+    print(
+        f"I/O only (today's tree): {1000 * io / n:.0f} ms per frame; prep / I/O: before {total_b / io:.1f}x, "
+        f"after {total_a / io:.1f}x"
+    )
     print(f"disk per sample: before {size['before'] / 1e6:.3f} MB, after {size['today'] / 1e6:.3f} MB")
     print(f"answers, after vs before: {answers.line('before', 'after')}")
-    print(f"{args.workers} workers (today): {n / many['total_s']:.2f} frames/s "
-          f"({1000 * many['total_s'] / n:.0f} ms per frame wall)")
+    print(
+        f"{args.workers} workers (today): {n / many['total_s']:.2f} frames/s "
+        f"({1000 * many['total_s'] / n:.0f} ms per frame wall)"
+    )
 
 
 if __name__ == "__main__":

@@ -53,7 +53,9 @@ def main() -> None:
     ap.add_argument("--shard-size", type=int, default=8)
     ap.add_argument("--dask", action="store_true", help="also time a local Dask cluster of --workers workers")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--cluster-workers", type=int, default=16, help="Dask workers of one core each, for the 50k projection")
+    ap.add_argument(
+        "--cluster-workers", type=int, default=16, help="Dask workers of one core each, for the 50k projection"
+    )
     args = ap.parse_args()
     logging.getLogger("distributed").setLevel(logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,11 +66,22 @@ def main() -> None:
         n, t_read, t_reg = read_and_register(root)
         opts = NyuPrepOptions(split="all", shard_size=args.shard_size)
         one = prep_nyu_raw(root, mat, tmp / "one", opts, NyuRawOptions(), splits, workers=1, progress=False)
-        many = prep_nyu_raw(root, mat, tmp / "many", opts, NyuRawOptions(), splits, workers=args.workers, progress=False)
+        many = prep_nyu_raw(
+            root, mat, tmp / "many", opts, NyuRawOptions(), splits, workers=args.workers, progress=False
+        )
         dask = None
         if args.dask:
-            dask = prep_nyu_raw(root, mat, tmp / "dask", opts, NyuRawOptions(), splits, workers=args.workers,
-                                progress=False, executor="dask")
+            dask = prep_nyu_raw(
+                root,
+                mat,
+                tmp / "dask",
+                opts,
+                NyuRawOptions(),
+                splits,
+                workers=args.workers,
+                progress=False,
+                executor="dask",
+            )
         written_mb = sum(p.stat().st_size for p in (tmp / "one").rglob("*.h5")) / 1e6 / max(1, one.samples_written)
         read_mb = sum(p.stat().st_size for p in root.rglob("*") if p.is_file() and p.suffix != ".mat") / 1e6 / n
     done = one.samples_written
@@ -78,22 +91,33 @@ def main() -> None:
             stages[k] = 1000 * v / done
     total_ms = 1000 * one.wall_s / n
     print(f"{n} synthetic raw frames ({args.scenes} scenes), 640x480, laser 0.80 m, {os.cpu_count()} cores")
-    print("per frame, one core (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items())
-          + f"; one worker's wall time {total_ms:.0f} ms = {1000 / total_ms:.2f} frames/s per core")
-    print("frames per second per core by stage: " + ", ".join(f"{k} {1000 / v:.0f}" for k, v in stages.items() if v > 0))
-    print(f"baseline, reading the raw files only: {stages['read']:.1f} ms per frame; whole prep / read = "
-          f"{total_ms / stages['read']:.1f}x")
+    print(
+        "per frame, one core (ms): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in stages.items())
+        + f"; one worker's wall time {total_ms:.0f} ms = {1000 / total_ms:.2f} frames/s per core"
+    )
+    print(
+        "frames per second per core by stage: " + ", ".join(f"{k} {1000 / v:.0f}" for k, v in stages.items() if v > 0)
+    )
+    print(
+        f"baseline, reading the raw files only: {stages['read']:.1f} ms per frame; whole prep / read = "
+        f"{total_ms / stages['read']:.1f}x"
+    )
     fps_many = n / many.wall_s
     print(f"{args.workers} worker processes: {fps_many:.2f} frames/s ({fps_many / (1000 / total_ms):.2f}x one worker)")
     if dask is not None:
         print(f"local Dask cluster, {args.workers} workers: {n / dask.wall_s:.2f} frames/s (start-up included)")
     h = 50000 * total_ms / 1000 / 3600
-    print(f"50,000 frames: {50000 / fps_many / 3600:.1f} h on this machine ({args.workers} workers, measured rate); "
-          f"{h:.1f} core-hours; {h / args.cluster_workers:.2f} h on {args.cluster_workers} Dask workers of one core each "
-          f"(storage shared and not contended)")
+    print(
+        f"50,000 frames: {50000 / fps_many / 3600:.1f} h on this machine ({args.workers} workers, measured rate); "
+        f"{h:.1f} core-hours; {h / args.cluster_workers:.2f} h on {args.cluster_workers} Dask workers of one core each "
+        f"(storage shared and not contended)"
+    )
     rate = args.cluster_workers * 1000 / total_ms  # frames/s of the cluster
-    print(f"storage that assumes: {written_mb:.2f} MB written and {read_mb:.2f} MB of raw files read per frame, so "
-          f"{written_mb * rate:.0f} MB/s out and {read_mb * rate:.0f} MB/s in for {args.cluster_workers} workers")
+    print(
+        f"storage that assumes: {written_mb:.2f} MB written and {read_mb:.2f} MB of raw files read per frame, so "
+        f"{written_mb * rate:.0f} MB/s out and {read_mb * rate:.0f} MB/s in for {args.cluster_workers} workers"
+    )
 
 
 if __name__ == "__main__":

@@ -11,8 +11,8 @@ import cProfile
 import pstats
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import cv2
 from threadpoolctl import threadpool_limits
@@ -46,11 +46,20 @@ def main() -> None:
         synth_kitti(tmp / "kitti", frames=args.frames, seed=0)
         frames = kitti_frames(tmp / "kitti", date="2011_09_26", drive="1")
         mat = tmp / "nyu" / "nyu_depth_v2_labeled.mat"
-        profile("NYU", args.frames, args.top,
-                lambda: prep_nyu(mat, tmp / "n", NyuPrepOptions(shard_size=16), workers=1, progress=False))
-        profile("KITTI", args.frames, args.top,
-                lambda: prep_kitti(tmp / "kitti", tmp / "k", frames, KittiPrepOptions(shard_size=16), workers=1,
-                                   progress=False))
+        profile(
+            "NYU",
+            args.frames,
+            args.top,
+            lambda: prep_nyu(mat, tmp / "n", NyuPrepOptions(shard_size=16), workers=1, progress=False),
+        )
+        profile(
+            "KITTI",
+            args.frames,
+            args.top,
+            lambda: prep_kitti(
+                tmp / "kitti", tmp / "k", frames, KittiPrepOptions(shard_size=16), workers=1, progress=False
+            ),
+        )
 
 
 if __name__ == "__main__":

@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from laserline.geometry.gravity import height_above_floor
 from laserline.geometry.camera import PinholeCamera
-from laserline.geometry.gravity import R_level_cam_from_gravity, ray_rise
+from laserline.geometry.gravity import R_level_cam_from_gravity, height_above_floor, ray_rise
 from laserline.records import RecordSet
 from laserline.sources.nyu.prep import NyuPrepOptions, overlay_dir_name, prep_nyu
 from laserline.synth.nyu import GroundTruth, synth_nyu
@@ -40,8 +39,9 @@ def nearest_plane_at_hit(singles: np.ndarray, heights_m: list[float], hit_height
     return np.take_along_axis(singles, k[None], axis=0)[0]
 
 
-def nearest_plane_with_steps(singles: np.ndarray, heights_m: list[float], hit_height_m: np.ndarray,
-                             camera_height_m: float, rise: np.ndarray) -> np.ndarray:
+def nearest_plane_with_steps(
+    singles: np.ndarray, heights_m: list[float], hit_height_m: np.ndarray, camera_height_m: float, rise: np.ndarray
+) -> np.ndarray:
     """Two lasers: the nearest-plane rule with the step at the halfway height m as a candidate,
     where the ray passes from in front of one surface to behind the other as it crosses m."""
     order = np.argsort(heights_m)
@@ -51,8 +51,9 @@ def nearest_plane_with_steps(singles: np.ndarray, heights_m: list[float], hit_he
     with np.errstate(divide="ignore", invalid="ignore"):
         t_m = (m - camera_height_m) / rise
     step = (t_m > 0) & (((rise < 0) & (t_hi > t_m) & (t_lo < t_m)) | ((rise > 0) & (t_lo > t_m) & (t_hi < t_m)))
-    cost = np.concatenate([np.abs(hit_height_m - np.asarray(heights_m)[:, None, None]),
-                           np.where(step, 0.5 * (hi - lo), np.inf)[None]])
+    cost = np.concatenate(
+        [np.abs(hit_height_m - np.asarray(heights_m)[:, None, None]), np.where(step, 0.5 * (hi - lo), np.inf)[None]]
+    )
     cands = np.concatenate([singles, np.where(step, t_m, np.inf)[None]])
     return np.clip(np.take_along_axis(cands, cost.argmin(axis=0)[None], axis=0)[0], 0.1, MAX_DEPTH_M)
 
@@ -68,41 +69,74 @@ def main() -> None:
     heights = [float(h) for h in args.heights.split(",")]
 
     with tempfile.TemporaryDirectory() as tmp:
-        data = args.data or synth_nyu(Path(tmp) / "synth", frames=args.frames, seed=args.seed, laser_heights_m=tuple(heights))
+        data = args.data or synth_nyu(
+            Path(tmp) / "synth", frames=args.frames, seed=args.seed, laser_heights_m=tuple(heights)
+        )
         out = Path(tmp) / "records"
-        summary = prep_nyu(data / "nyu_depth_v2_labeled.mat", out,
-                           NyuPrepOptions(heights_m=tuple(heights), combine_lasers=True), workers=args.workers, progress=False)
+        summary = prep_nyu(
+            data / "nyu_depth_v2_labeled.mat",
+            out,
+            NyuPrepOptions(heights_m=tuple(heights), combine_lasers=True),
+            workers=args.workers,
+            progress=False,
+        )
         truth = GroundTruth(data / "ground_truth.h5")
         base = RecordSet(out)
         overlays = [RecordSet(out / overlay_dir_name(h)) for h in heights[1:]]
         two = len(heights) == 2
-        names = [f"{h:.2f} m alone" for h in heights] + ["nearest plane at hit"] + ["  + steps"] * two + ["combined (laserline)"]
+        names = (
+            [f"{h:.2f} m alone" for h in heights]
+            + ["nearest plane at hit"]
+            + ["  + steps"] * two
+            + ["combined (laserline)"]
+        )
         sq = np.zeros((len(names), len(BANDS_M) - 1))
         count = np.zeros(len(BANDS_M) - 1, np.int64)
         empty = 0
         for i in range(len(base)):
-            s = base.row(i, ["depth", "intrinsics", "reference", "reference_combined", "frame_id", "gravity_cam",
-                                "camera_height_m"])
+            s = base.row(
+                i,
+                [
+                    "depth",
+                    "intrinsics",
+                    "reference",
+                    "reference_combined",
+                    "frame_id",
+                    "gravity_cam",
+                    "camera_height_m",
+                ],
+            )
             j = int(s["frame_id"]) - 1  # NYU frame ids are 1-based
             depth = s["depth"].astype(np.float64)
             valid = (depth > 0) & (depth <= MAX_DEPTH_M)
-            true_h = height_above_floor(s["depth"], s["intrinsics"], truth.data["gravity_cam"][j],
-                                        float(truth.data["camera_height_m"][j]))
-            lasers = [(s["reference"], True)] + [(o.row(i, ["reference"])["reference"],
-                                                  bool(o.row(i, ["laser_valid"])["laser_valid"])) for o in overlays]
+            true_h = height_above_floor(
+                s["depth"], s["intrinsics"], truth.data["gravity_cam"][j], float(truth.data["camera_height_m"][j])
+            )
+            lasers = [(s["reference"], True)] + [
+                (o.row(i, ["reference"])["reference"], bool(o.row(i, ["laser_valid"])["laser_valid"])) for o in overlays
+            ]
             empty += sum(not ok for _, ok in lasers)
             singles = np.stack([r.astype(np.float64) for r, _ in lasers])
             # the records' own gravity and camera height place each single reference's hit point
-            hit_h = np.stack([height_above_floor(r, s["intrinsics"], s["gravity_cam"], float(s["camera_height_m"]))
-                              for r, _ in lasers])
+            hit_h = np.stack(
+                [
+                    height_above_floor(r, s["intrinsics"], s["gravity_cam"], float(s["camera_height_m"]))
+                    for r, _ in lasers
+                ]
+            )
             ok_k = [k for k, (_, ok) in enumerate(lasers) if ok]
             alt = nearest_plane_at_hit(singles[ok_k], [heights[k] for k in ok_k], hit_h[ok_k])
             others = [alt]
             if two:
-                rise = ray_rise(PinholeCamera.from_matrix(s["intrinsics"], depth.shape[1], depth.shape[0]),
-                                R_level_cam_from_gravity(np.asarray(s["gravity_cam"], np.float64)))
-                others.append(alt if len(ok_k) < 2 else
-                              nearest_plane_with_steps(singles, heights, hit_h, float(s["camera_height_m"]), rise))
+                rise = ray_rise(
+                    PinholeCamera.from_matrix(s["intrinsics"], depth.shape[1], depth.shape[0]),
+                    R_level_cam_from_gravity(np.asarray(s["gravity_cam"], np.float64)),
+                )
+                others.append(
+                    alt
+                    if len(ok_k) < 2
+                    else nearest_plane_with_steps(singles, heights, hit_h, float(s["camera_height_m"]), rise)
+                )
             maps = list(singles) + others + [s["reference_combined"].astype(np.float64)]
             for b in range(len(BANDS_M) - 1):
                 m = valid & (true_h >= BANDS_M[b]) & (true_h < BANDS_M[b + 1])
@@ -114,16 +148,21 @@ def main() -> None:
 
     band_names = [f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f"> {lo:g} m" for lo, hi in zip(BANDS_M[:-1], BANDS_M[1:])]
     source = f"set {args.data}" if args.data else f"synth_nyu seed {args.seed}"
-    print(f"{summary.samples_written} frames ({source}), lasers at {', '.join(f'{h:g}' for h in heights)} m"
-          f" ({empty} empty overlay scans); rms (m) against the exact depth, pixel-pooled, by true height above the floor")
+    print(
+        f"{summary.samples_written} frames ({source}), lasers at {', '.join(f'{h:g}' for h in heights)} m"
+        f" ({empty} empty overlay scans); rms (m) against the exact depth, pixel-pooled, by true height above the floor"
+    )
     head = f"{'reference':<24}" + "".join(f"{n:>12}" for n in band_names) + f"{'all':>10}"
     print(head + "\n" + "-" * len(head))
     print(f"{'pixels':<24}" + "".join(f"{c:>12d}" for c in count) + f"{count.sum():>10d}")
     for k, name in enumerate(names):
         print(f"{name:<24}" + "".join(f"{v:>12.3f}" for v in rms[k]) + f"{all_rms[k]:>10.3f}")
     best_single = rms[: len(heights)].min(axis=0)
-    print(f"{'combined / best single':<24}" + "".join(f"{v:>12.3f}" for v in rms[-1] / best_single)
-          + f"{all_rms[-1] / all_rms[: len(heights)].min():>10.3f}")
+    print(
+        f"{'combined / best single':<24}"
+        + "".join(f"{v:>12.3f}" for v in rms[-1] / best_single)
+        + f"{all_rms[-1] / all_rms[: len(heights)].min():>10.3f}"
+    )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,8 @@ def main() -> None:
             f = reader.frame(i)
             geom = frame_geometry(f.depth_m, f.raw_depth_m, f.camera)
             ls = ReferenceSpec(SENSOR_PRESETS["paper"]).simulate_lasers(
-                f.depth_m, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m, f.frame_id, (0.8,))[0]
+                f.depth_m, f.camera, geom.gravity.gravity_cam, geom.floor.camera_height_m, f.frame_id, (0.8,)
+            )[0]
             if ls is None:
                 continue
             scan, R = ls.scan_filtered, R_level_cam_from_gravity(np.float32(geom.gravity.gravity_cam))
@@ -67,9 +68,15 @@ def main() -> None:
     print(f"{frames} frames, {pixels} pixels at 640x480")
     print(f"max |closed form - ray cast| = {1000 * worst:.4f} mm over all pixels")
     per = frames * args.repeat
-    print(f"closed form {1000 * t_closed / per:.1f} ms/frame; open3d ray cast {1000 * t_cast / per:.1f} ms/frame with its "
-          f"scene build ({1000 * t_build / per:.1f} ms), {1000 * (t_cast - t_build) / per:.1f} ms without")
-    print(f"ratio ray cast / closed form: {t_cast / t_closed:.1f}x (build included), {(t_cast - t_build) / t_closed:.1f}x (cast only)")
+    print(
+        f"closed form {1000 * t_closed / per:.1f} ms/frame; "
+        f"open3d ray cast {1000 * t_cast / per:.1f} ms/frame with its "
+        f"scene build ({1000 * t_build / per:.1f} ms), {1000 * (t_cast - t_build) / per:.1f} ms without"
+    )
+    print(
+        f"ratio ray cast / closed form: {t_cast / t_closed:.1f}x (build included), "
+        f"{(t_cast - t_build) / t_closed:.1f}x (cast only)"
+    )
 
 
 if __name__ == "__main__":

@@ -36,12 +36,21 @@ def main() -> None:
         synth_kitti(tmp / "kitti", frames=args.frames, seed=1)
         mat = tmp / "nyu" / "nyu_depth_v2_labeled.mat"
         frames = kitti_frames(tmp / "kitti", date="2011_09_26", drive="1")
-        runs = {"nyu": lambda out, **kw: prep_nyu(mat, out, NyuPrepOptions(shard_size=8, heights_m=(0.8, 0.4)), progress=False, **kw),
-                "kitti": lambda out, **kw: prep_kitti(tmp / "kitti", out, frames, KittiPrepOptions(shard_size=8), progress=False, **kw)}
+        runs = {
+            "nyu": lambda out, **kw: prep_nyu(
+                mat, out, NyuPrepOptions(shard_size=8, heights_m=(0.8, 0.4)), progress=False, **kw
+            ),
+            "kitti": lambda out, **kw: prep_kitti(
+                tmp / "kitti", out, frames, KittiPrepOptions(shard_size=8), progress=False, **kw
+            ),
+        }
         for name, run in runs.items():
             sets = {}
-            for label, kw in (("1 worker", dict(workers=1)), ("2 workers", dict(workers=2)),
-                              ("dask, 2 workers", dict(workers=2, executor="dask"))):
+            for label, kw in (
+                ("1 worker", dict(workers=1)),
+                ("2 workers", dict(workers=2)),
+                ("dask, 2 workers", dict(workers=2, executor="dask")),
+            ):
                 out = tmp / f"{name}-{label.replace(' ', '').replace(',', '')}"
                 s = run(out, **kw)
                 sets[label] = (digest(out), (out / "manifest.json").read_text(), s.samples_written, out)
@@ -49,8 +58,10 @@ def main() -> None:
             same = all(v[0] == ref[0] and v[1] == ref[1] for v in sets.values())
             m = Manifest.load(ref[3])
             size = sum(p.stat().st_size for p in ref[3].rglob("*.h5")) / ref[2]
-            print(f"{name}: {ref[2]} samples, {len(ref[0])} shard files (overlays included); identical bytes and "
-                  f"manifests across {', '.join(sets)}: {same}; {size / 1e6:.3f} MB per sample")
+            print(
+                f"{name}: {ref[2]} samples, {len(ref[0])} shard files (overlays included); identical bytes and "
+                f"manifests across {', '.join(sets)}: {same}; {size / 1e6:.3f} MB per sample"
+            )
             print(f"  codecs: {dict(m.codecs)}")
 
 

@@ -54,8 +54,12 @@ def main() -> None:
             w, h = (int(x) for x in cfg.size.split("x"))
             net = LaserlineNet(cfg.net).to(args.device).train()
             opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-            fake = {"rgb": torch.randn(cfg.batch, 3, h, w), "reference": torch.rand(cfg.batch, 1, h, w) * 5,
-                    "depth": torch.rand(cfg.batch, 1, h, w) * 5, "valid": torch.ones(cfg.batch, 1, h, w, dtype=torch.bool)}
+            fake = {
+                "rgb": torch.randn(cfg.batch, 3, h, w),
+                "reference": torch.rand(cfg.batch, 1, h, w) * 5,
+                "depth": torch.rand(cfg.batch, 1, h, w) * 5,
+                "valid": torch.ones(cfg.batch, 1, h, w, dtype=torch.bool),
+            }
             step(net, opt, fake, args.device)  # warm-up
             t0 = time.perf_counter()
             for _ in range(args.steps):
@@ -67,7 +71,7 @@ def main() -> None:
             loader = DataLoader(data, batch_size=cfg.batch, shuffle=True, drop_last=True)
             t0 = time.perf_counter()
             n = 0
-            for batch in loader:
+            for _ in loader:
                 n += 1
             data_s = (time.perf_counter() - t0) / max(n, 1)
             t0 = time.perf_counter()
@@ -76,9 +80,12 @@ def main() -> None:
                 step(net, opt, batch, args.device)
                 m += 1
             both_s = (time.perf_counter() - t0) / max(m, 1)
-            print(f"{name}: ResNet-{cfg.net.depth}, {cfg.size}, batch {cfg.batch}: model {cfg.batch / model_s:.2f} samples/s, "
-                  f"data alone {cfg.batch / data_s:.1f} samples/s, together {cfg.batch / both_s:.2f} samples/s "
-                  f"(together / model = {model_s / both_s:.2f})")
+            print(
+                f"{name}: ResNet-{cfg.net.depth}, {cfg.size}, batch {cfg.batch}: "
+                f"model {cfg.batch / model_s:.2f} samples/s, "
+                f"data alone {cfg.batch / data_s:.1f} samples/s, together {cfg.batch / both_s:.2f} samples/s "
+                f"(together / model = {model_s / both_s:.2f})"
+            )
 
 
 if __name__ == "__main__":

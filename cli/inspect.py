@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from . import main
 from laserline.records.manifest import PER_SHARD_IMAGE_SIZE, Manifest
 
+from . import main
 from .options import parse_number_list
 
 
@@ -27,7 +27,8 @@ def manifest_lines(manifest: Manifest) -> list[str]:
     image = PER_SHARD_IMAGE_SIZE if m.image_size_per_shard else (None if m.image_size is None else list(m.image_size))
     sizes = [str(s) for s in m.sizes or ()]
     lines = [
-        f"dataset {m.dataset}  split {m.split}  kind {m.kind}  schema {m.schema_version}  laserline {m.laserline_version}",
+        f"dataset {m.dataset}  split {m.split}  kind {m.kind}  schema {m.schema_version}  "
+        f"laserline {m.laserline_version}",
         f"samples {m.samples} in {len(m.shards)} shard(s); image {image}; resized copies {sizes or 'none'}",
         f"laser height {m.laser_height_m} m; overlays {list(m.overlays or ()) or 'none'}",
     ]
@@ -63,8 +64,12 @@ def is_bag(path: Path) -> bool:
 @main.command("inspect")
 @click.argument("records", type=click.Path(exists=True, path_type=Path))
 @click.option("--samples", default="0", show_default=True, help="Sample numbers to preview, e.g. 0,3,5-7.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Where to write PNGs (default RECORDS/previews).")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where to write PNGs (default RECORDS/previews).",
+)
 @click.option("--overlay", default=None, help="Overlay set to preview (e.g. laser-0.40m).")
 @click.option("--verify/--no-verify", default=False, help="Check every shard's sha256 first.")
 def inspect_cmd(records: Path, samples: str, out: Path | None, overlay: str | None, verify: bool) -> None:

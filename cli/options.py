@@ -33,12 +33,15 @@ def sensor_from_option(value: str) -> SensorModel:
     given: set[str] = set()
     for part in value.split(","):
         if "=" not in part:
-            raise click.BadParameter(f"{value!r}: a preset ({', '.join(SENSOR_PRESETS)}) or key=value,... pairs",
-                                     param_hint="--sensor")
+            raise click.BadParameter(
+                f"{value!r}: a preset ({', '.join(SENSOR_PRESETS)}) or key=value,... pairs", param_hint="--sensor"
+            )
         k, v = (x.strip() for x in part.split("=", 1))
         if k not in fields or k == "name":
-            raise click.BadParameter(f"unknown sensor field {k!r}; fields: {', '.join(f for f in fields if f != 'name')}",
-                                     param_hint="--sensor")
+            raise click.BadParameter(
+                f"unknown sensor field {k!r}; fields: {', '.join(f for f in fields if f != 'name')}",
+                param_hint="--sensor",
+            )
         if k in given:
             raise click.BadParameter(f"{k} is given twice", param_hint="--sensor")
         given.add(k)
@@ -55,7 +58,7 @@ def sensor_from_option(value: str) -> SensorModel:
 
 
 def parse_number_list(text: str, param_hint: str) -> list[int]:
-    """"1,5-9, 12" -> [1, 5, 6, 7, 8, 9, 12]; a bad part is a click error naming the option."""
+    """ "1,5-9, 12" -> [1, 5, 6, 7, 8, 9, 12]; a bad part is a click error naming the option."""
     if not text.strip():
         raise click.BadParameter("is empty: give numbers or ranges, e.g. 1,5-9", param_hint=param_hint)
     out: list[int] = []
@@ -90,12 +93,14 @@ def report_prep(summary) -> None:
     for line in summary.lines():
         click.echo(line)
     if summary.samples_written == 0:
-        raise LaserlineError(f"no sample was written: all {summary.frames_requested} frame(s) were skipped "
-                             f"(reasons above and in {summary.out / 'manifest.json'})")
+        raise LaserlineError(
+            f"no sample was written: all {summary.frames_requested} frame(s) were skipped "
+            f"(reasons above and in {summary.out / 'manifest.json'})"
+        )
 
 
 def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
-    """"0.1:2.1:0.2" (start:stop:step metres, stop included) or "0.4,0.8,1.2" -> heights in metres."""
+    """ "0.1:2.1:0.2" (start:stop:step metres, stop included) or "0.4,0.8,1.2" -> heights in metres."""
     import numpy as np
 
     try:
@@ -107,7 +112,9 @@ def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
         else:
             hs = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise click.BadParameter(f"{text!r} is not start:stop:step or a list h1,h2,... (metres)", param_hint=param_hint) from None
+        raise click.BadParameter(
+            f"{text!r} is not start:stop:step or a list h1,h2,... (metres)", param_hint=param_hint
+        ) from None
     if not hs or not all(0 < h <= 10 for h in hs):
         raise click.BadParameter(f"{text!r}: heights must be in (0, 10] m", param_hint=param_hint)
     if len(hs) > 200:
@@ -116,10 +123,19 @@ def parse_heights(text: str, param_hint: str = "--heights") -> list[float]:
 
 
 EXECUTOR_OPTIONS = (
-    click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
-                 help="dask: run the per-shard tasks on a Dask cluster (pip install -e '.[dist]')."),
-    click.option("--scheduler", default=None, help="With --executor dask: the scheduler address (default: a local "
-                 "cluster of --workers processes). Workers must see --out and the inputs at the same paths."),
+    click.option(
+        "--executor",
+        type=click.Choice(["process", "dask"]),
+        default="process",
+        show_default=True,
+        help="dask: run the per-shard tasks on a Dask cluster (pip install -e '.[dist]').",
+    ),
+    click.option(
+        "--scheduler",
+        default=None,
+        help="With --executor dask: the scheduler address (default: a local "
+        "cluster of --workers processes). Workers must see --out and the inputs at the same paths.",
+    ),
 )
 
 

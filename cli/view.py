@@ -15,22 +15,41 @@ from .options import check_device
 
 @main.command("view")
 @click.option("--records", type=click.Path(exists=True, file_okay=False), default=None, help="A record set ...")
-@click.option("--bag", "bags", type=click.Path(exists=True, path_type=Path), multiple=True,
-              help="... or robot bags (repeatable; the topic options of predict --bag) ...")
-@click.option("--predictions", type=click.Path(exists=True, file_okay=False), default=None,
-              help="... or the output folder of laserline predict.")
-@click.option("--checkpoint", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="With --records or --bag: also the prediction of a checkpoint ...")
-@click.option("--onnx", "onnx_model", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="... or of an exported model (laserline export-model).")
+@click.option(
+    "--bag",
+    "bags",
+    type=click.Path(exists=True, path_type=Path),
+    multiple=True,
+    help="... or robot bags (repeatable; the topic options of predict --bag) ...",
+)
+@click.option(
+    "--predictions",
+    type=click.Path(exists=True, file_okay=False),
+    default=None,
+    help="... or the output folder of laserline predict.",
+)
+@click.option(
+    "--checkpoint",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="With --records or --bag: also the prediction of a checkpoint ...",
+)
+@click.option(
+    "--onnx",
+    "onnx_model",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="... or of an exported model (laserline export-model).",
+)
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="The recording (.rrd).")
 @click.option("--limit", type=click.IntRange(1), default=None, help="Only the first N frames.")
 @click.option("--refine/--no-refine", default=True, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--spawn", is_flag=True, help="Open the recording in Rerun's viewer where one is installed.")
 @bag_topic_options
-def view_cmd(records, bags, predictions, checkpoint, onnx_model, out, limit, refine, device, spawn,
-             **topic_options) -> None:
+def view_cmd(
+    records, bags, predictions, checkpoint, onnx_model, out, limit, refine, device, spawn, **topic_options
+) -> None:
     """Per frame on one timeline (stamps for bags, the index otherwise): the image with its
     pinhole camera, ground-truth depth, reference and prediction as depth images, the laser's
     returns and its extruded surface in 3D in the level frame, the obstacle maps and, for bags,

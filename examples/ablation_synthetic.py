@@ -62,10 +62,18 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=600, help="synthetic frames in all (train and test rooms)")
     ap.add_argument("--iters", type=int, default=4000, help="training iterations per row (tiny config)")
     ap.add_argument("--scale-range", type=float, nargs=2, default=(0.6, 1.6))
-    ap.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
-                    help="the paper's online augmentation (the tiny config's own default is off, for its short runs)")
-    ap.add_argument("--lr-schedule", default="poly", choices=["constant", "poly", "step"],
-                    help="the tiny config's own is constant (best for its short runs); poly for longer ones")
+    ap.add_argument(
+        "--augment",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the paper's online augmentation (the tiny config's own default is off, for its short runs)",
+    )
+    ap.add_argument(
+        "--lr-schedule",
+        default="poly",
+        choices=["constant", "poly", "step"],
+        help="the tiny config's own is constant (best for its short runs); poly for longer ones",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
@@ -77,13 +85,24 @@ def main() -> None:
         synth_nyu(synth, args.frames, args.seed, frames_per_room=3, scale_range=tuple(args.scale_range), progress=True)
     mat, splits = synth / "nyu_depth_v2_labeled.mat", synth / "splits.mat"
     for split in ("train", "test"):
-        s = prep_nyu(mat, out / split, NyuPrepOptions(split=split, sizes=((64, 48),), shard_size=32), splits, workers=args.workers)
+        s = prep_nyu(
+            mat,
+            out / split,
+            NyuPrepOptions(split=split, sizes=((64, 48),), shard_size=32),
+            splits,
+            workers=args.workers,
+        )
         print(f"{split}: {s.samples_written} samples")
     results: dict[str, dict] = {"reference alone": reference_alone(out / "test")}
     for name, (use_ref, skip, regression, _) in ROWS.items():
         cfg = CONFIGS["tiny"]
-        cfg = replace(cfg, net=replace(cfg.net, use_reference=use_ref, global_skip=skip), regression=regression,
-                      lr_schedule=args.lr_schedule, augment=args.augment)
+        cfg = replace(
+            cfg,
+            net=replace(cfg.net, use_reference=use_ref, global_skip=skip),
+            regression=regression,
+            lr_schedule=args.lr_schedule,
+            augment=args.augment,
+        )
         run = out / "runs" / name.replace(" ", "").replace(",", "_").replace("+", "-")
         ck = run / "checkpoint.pt"
         if not ck.exists():
@@ -94,14 +113,18 @@ def main() -> None:
             results["rgb+ref+skip+refine"] = evaluate_checkpoint(ck, out / "test", refine=True)
     table = format_table(results)
     ratio = results["rgb+ref+skip"]["rms"] / results["rgb"]["rms"]
-    text = (f"{results['rgb']['images']} test images; {results['rgb']['protocol']}; tiny config, {args.iters} iterations, "
-            f"{args.lr_schedule} rate, augmentation {'on' if args.augment else 'off'}; {args.frames} frames; "
-            f"room scale {args.scale_range[0]}..{args.scale_range[1]}\n{table}\n"
-            f"rms(rgb+ref+skip) / rms(rgb) = {ratio:.3f}  (the laser must pay: <= 0.5)\n"
-            f"{time.perf_counter() - t0:.0f} s in all")
+    text = (
+        f"{results['rgb']['images']} test images; {results['rgb']['protocol']}; tiny config, {args.iters} iterations, "
+        f"{args.lr_schedule} rate, augmentation {'on' if args.augment else 'off'}; {args.frames} frames; "
+        f"room scale {args.scale_range[0]}..{args.scale_range[1]}\n{table}\n"
+        f"rms(rgb+ref+skip) / rms(rgb) = {ratio:.3f}  (the laser must pay: <= 0.5)\n"
+        f"{time.perf_counter() - t0:.0f} s in all"
+    )
     print(text)
     (out / "table.txt").write_text(text + "\n")
-    (out / "table.json").write_text(json.dumps({k: {m: v for m, v in r.items()} for k, r in results.items()}, indent=2, default=str) + "\n")
+    (out / "table.json").write_text(
+        json.dumps({k: {m: v for m, v in r.items()} for k, r in results.items()}, indent=2, default=str) + "\n"
+    )
 
 
 if __name__ == "__main__":

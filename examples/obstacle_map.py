@@ -111,8 +111,13 @@ class SyntheticTruth:
         t = scene.cast(origin, dirs)["t_hit"]
         r = np.where(np.isfinite(t), t, np.nan)  # unit beams: t is the range in the level plane
         r = apply_sensor_noise(r, self.spec.sensor, self.spec.noise_rng(frame_id, height_m))
-        return LaserScan(float(theta[0]), float(theta[1] - theta[0]), r,
-                         np.array([0.0, 0.0, height_m - float(s["camera_height_m"])]), height_m)
+        return LaserScan(
+            float(theta[0]),
+            float(theta[1] - theta[0]),
+            r,
+            np.array([0.0, 0.0, height_m - float(s["camera_height_m"])]),
+            height_m,
+        )
 
     def kinds_of_pixels(self, frame_id: str, flat_pixels: np.ndarray) -> list[str]:
         k = self._frame(frame_id)
@@ -159,8 +164,11 @@ def recovered(out: Path, laser: str, tolerance_m: float) -> dict[str, tuple[int,
             for s in (k for k in f if k.startswith("model_")):
                 r = f[s]["ranges_m"][()]
                 n = int(missed.sum())
-                result[s] = (n, float((missed & (r <= t + tolerance_m)).sum() / max(n, 1)),
-                             float((missed & (np.abs(r - t) <= tolerance_m)).sum() / max(n, 1)))
+                result[s] = (
+                    n,
+                    float((missed & (r <= t + tolerance_m)).sum() / max(n, 1)),
+                    float((missed & (np.abs(r - t) <= tolerance_m)).sum() / max(n, 1)),
+                )
     return result
 
 
@@ -176,17 +184,53 @@ def main() -> None:
     t0 = time.perf_counter()
     data, train_r, test_r = out / "synth", out / "records-train", out / "records-test"
     if not (a.reuse and (data / "ground_truth.h5").exists()):
-        laserline("synth", "nyu", "--out", str(data), "--frames", str(a.frames), "--seed", str(a.seed), "--frames-per-room", "2")
+        laserline(
+            "synth",
+            "nyu",
+            "--out",
+            str(data),
+            "--frames",
+            str(a.frames),
+            "--seed",
+            str(a.seed),
+            "--frames-per-room",
+            "2",
+        )
     for split, target in (("train", train_r), ("test", test_r)):
         if not (a.reuse and (target / "manifest.json").exists()):
-            laserline("prep-nyu", "--mat", str(data / "nyu_depth_v2_labeled.mat"), "--splits", str(data / "splits.mat"),
-                      "--split", split, "--size", "64x48", "--out", str(target))
+            laserline(
+                "prep-nyu",
+                "--mat",
+                str(data / "nyu_depth_v2_labeled.mat"),
+                "--splits",
+                str(data / "splits.mat"),
+                "--split",
+                split,
+                "--size",
+                "64x48",
+                "--out",
+                str(target),
+            )
     checkpoints = []
     for name, kind in (("rgb", "rgb"), ("rgbref", "rgb+ref")):
         ck = out / f"tiny-{name}" / "checkpoint.pt"
         if not (a.reuse and ck.exists()):
-            laserline("train", "--records", str(train_r), "--config", "tiny", "--input", kind, "--iters", str(a.iters),
-                      "--save-every", "0", "--out", str(ck.parent), "--overwrite")
+            laserline(
+                "train",
+                "--records",
+                str(train_r),
+                "--config",
+                "tiny",
+                "--input",
+                kind,
+                "--iters",
+                str(a.iters),
+                "--save-every",
+                "0",
+                "--out",
+                str(ck.parent),
+                "--overwrite",
+            )
         checkpoints.append(ck)
     protocol = ObstacleProtocol()
     truth = SyntheticTruth(data, test_r)
@@ -197,24 +241,39 @@ def main() -> None:
         results[variant] = (run, misses_by_kind(target, truth, protocol.tolerance_m))
     lines = [f"{len(results['exact'][0].samples)} test frames of {test_r}; {results['exact'][0].protocol}", ""]
     for variant, (run, _) in results.items():
-        lines += [f"lasers {variant}:", "",
-                  "| source | range MAE m | RMSE m | unsafe miss | (no return) | seen | false alarm | grid P | grid R | IoU |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"lasers {variant}:",
+            "",
+            "| source | range MAE m | RMSE m | unsafe miss | (no return) | seen | false alarm "
+            "| grid P | grid R | IoU |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in run.summary:
             no_ret = r["unsafe_no_return"] / r["truth_obstacle_bins"] if r["truth_obstacle_bins"] else float("nan")
-            lines.append(f"| {r['source']} | {r['range_mae_m']:.3f} | {r['range_rmse_m']:.3f} | {r['unsafe_miss_rate']:.3f} | "
-                         f"{no_ret:.3f} | {r['seen_rate']:.3f} | {r['false_alarm_rate']:.3f} | {r['grid_precision']:.3f} | "
-                         f"{r['grid_recall']:.3f} | {r['grid_iou']:.3f} |")
+            lines.append(
+                f"| {r['source']} | {r['range_mae_m']:.3f} | {r['range_rmse_m']:.3f} | {r['unsafe_miss_rate']:.3f} | "
+                f"{no_ret:.3f} | {r['seen_rate']:.3f} | {r['false_alarm_rate']:.3f} | {r['grid_precision']:.3f} | "
+                f"{r['grid_recall']:.3f} | {r['grid_iou']:.3f} |"
+            )
         lines.append("")
     _, kinds = results["exact"]
     sources = [s for s in kinds if s != "truth"]
-    lines += ["unsafe misses per kind of furniture (lasers exact; share of the truth's obstacle bearings on that kind):", "",
-              "| nearest obstacle on | truth bins | " + " | ".join(sources) + " |", "|---|---|" + "---|" * len(sources)]
+    lines += [
+        "unsafe misses per kind of furniture (lasers exact; share of the truth's obstacle bearings on that kind):",
+        "",
+        "| nearest obstacle on | truth bins | " + " | ".join(sources) + " |",
+        "|---|---|" + "---|" * len(sources),
+    ]
     for kind, n in kinds["truth"].most_common():
         lines.append(f"| {kind} | {n} | " + " | ".join(f"{kinds[s][kind] / n:.2f}" for s in sources) + " |")
-    lines += ["", "what the models recover where the records' own laser (0.8 m, the rgb+ref model's input) misses "
-              "(lasers exact):", "", "| model | bins the 0.8 m laser misses | not missed by the model | seen within tau |",
-              "|---|---|---|---|"]
+    lines += [
+        "",
+        "what the models recover where the records' own laser (0.8 m, the rgb+ref model's input) misses "
+        "(lasers exact):",
+        "",
+        "| model | bins the 0.8 m laser misses | not missed by the model | seen within tau |",
+        "|---|---|---|---|",
+    ]
     for s, (n, not_missed, seen) in recovered(out / "obstacles-exact", "laser_0.80m", protocol.tolerance_m).items():
         lines.append(f"| {s} | {n} | {not_missed:.2f} | {seen:.2f} |")
     lines += ["", f"total time {time.perf_counter() - t0:.0f} s"]

@@ -16,7 +16,9 @@ from laserline.sources.nyu_raw.prep import NyuRawOptions, prep_nyu_raw
 
 def main(raw_root: str, mat: str, splits: str, out: str, sample: str = "50000") -> None:
     options = NyuPrepOptions(split="train", heights_m=(0.8,), sizes=((320, 256),), shard_size=64)
-    summary = prep_nyu_raw(raw_root, mat, Path(out) / "train-raw", options, NyuRawOptions(sample=int(sample)), splits, workers=2)
+    summary = prep_nyu_raw(
+        raw_root, mat, Path(out) / "train-raw", options, NyuRawOptions(sample=int(sample)), splits, workers=2
+    )
     print("\n".join(summary.lines()))
 
 

@@ -16,16 +16,25 @@ import json
 import os
 import re
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 
 from .errors import LaserlineError, OutputDirectoryError
 
-__all__ = ["make_output_dir", "removed_if_failed", "write_image", "write_bytes_replacing", "MARKER_NAME",
-           "OutputFolder", "output_folder", "check_output_folder", "folder_command"]
+__all__ = [
+    "make_output_dir",
+    "removed_if_failed",
+    "write_image",
+    "write_bytes_replacing",
+    "MARKER_NAME",
+    "OutputFolder",
+    "output_folder",
+    "check_output_folder",
+    "folder_command",
+]
 
 MARKER_NAME = ".laserline-output.jsonl"
 # files a job may leave in an otherwise empty output directory (its lock, an output folder's marker)
@@ -113,14 +122,19 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     try:
         write_bytes_replacing(path, buf.tobytes())
     except OSError as exc:
-        raise LaserlineError(f"{path}: the image could not be written (disk full, no permission, or not a writable "
-                             f"path: {exc.strerror or exc})") from None
+        raise LaserlineError(
+            f"{path}: the image could not be written (disk full, no permission, or not a writable "
+            f"path: {exc.strerror or exc})"
+        ) from None
     if not path.is_file() or path.stat().st_size != len(buf):
-        raise LaserlineError(f"{path}: the image could not be written (disk full, no permission, or not a writable path)")
+        raise LaserlineError(
+            f"{path}: the image could not be written (disk full, no permission, or not a writable path)"
+        )
     return path
 
 
 # -- command output folders ---------------------------------------------------------------------
+
 
 def _read_marker(folder: Path) -> list[dict] | None:
     """The marker's records (JSON lines; a last line cut short by a kill is dropped); None where
@@ -139,8 +153,9 @@ def _read_marker(folder: Path) -> list[dict] | None:
         except json.JSONDecodeError:
             if n == len(lines) - 1:
                 break  # a line a killed run did not finish
-            raise OutputDirectoryError(f"{p}: line {n + 1} of the output marker is not JSON; choose another "
-                                       f"folder") from None
+            raise OutputDirectoryError(
+                f"{p}: line {n + 1} of the output marker is not JSON; choose another folder"
+            ) from None
         if isinstance(row, dict):
             rows.append(row)
     if not rows or not isinstance(rows[0].get("command"), str):
@@ -162,8 +177,9 @@ def _content(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name not in _HOUSEKEEPING)
 
 
-def check_output_folder(path: str | os.PathLike, command: str, option: str = "--out",
-                        recognise: Callable[[Path], bool] | None = None) -> None:
+def check_output_folder(
+    path: str | os.PathLike, command: str, option: str = "--out", recognise: Callable[[Path], bool] | None = None
+) -> None:
     """Refuse (OutputDirectoryError naming the option) an output folder ``command`` may not write:
     a file, a folder marked as another command's output, or a non-empty folder without a marker
     (unless ``recognise(folder)`` says it is an earlier output of ours, written before markers).
@@ -175,14 +191,18 @@ def check_output_folder(path: str | os.PathLike, command: str, option: str = "--
         raise OutputDirectoryError(f"{option} {p}: exists and is not a directory")
     owner = folder_command(p)
     if owner is not None and owner != command:
-        raise OutputDirectoryError(f"{option} {p}: holds the output of `laserline {owner}`, not of "
-                                   f"`laserline {command}`; choose another folder")
+        raise OutputDirectoryError(
+            f"{option} {p}: holds the output of `laserline {owner}`, not of "
+            f"`laserline {command}`; choose another folder"
+        )
     if owner is None:
         content = _content(p)
         if content and not (recognise is not None and recognise(p)):
             shown = ", ".join(content[:5]) + (f" and {len(content) - 5} more" if len(content) > 5 else "")
-            raise OutputDirectoryError(f"{option} {p}: not empty and not an earlier {command} output (holds {shown}; "
-                                       f"nothing in it was changed); choose a new or empty folder")
+            raise OutputDirectoryError(
+                f"{option} {p}: not empty and not an earlier {command} output (holds {shown}; "
+                f"nothing in it was changed); choose a new or empty folder"
+            )
 
 
 class OutputFolder:
@@ -256,8 +276,13 @@ def _remove_stale_temporaries(folder: Path, rows: list[dict] | None) -> None:
 
 
 @contextmanager
-def output_folder(path: str | os.PathLike, command: str, option: str = "--out", replace: bool = True,
-                  recognise: Callable[[Path], bool] | None = None) -> Iterator[OutputFolder]:
+def output_folder(
+    path: str | os.PathLike,
+    command: str,
+    option: str = "--out",
+    replace: bool = True,
+    recognise: Callable[[Path], bool] | None = None,
+) -> Iterator[OutputFolder]:
     """Hold ``path`` as ``command``'s output folder for the ``with`` block (module doc).
 
     Refused as ``check_output_folder`` refuses; created where absent; locked (a second command

@@ -33,13 +33,20 @@ def synth_raw(tmp_path_factory) -> Path:
     from laserline.synth.nyu_raw import synth_nyu_raw
 
     return synth_nyu_raw(tmp_path_factory.mktemp("raw"), scenes=3, frames_per_scene=5, seed=1, test_scenes=1)
+
+
 @pytest.fixture(scope="session")
 def tiny_records(synth_set, tmp_path_factory):
     """4 synthetic frames with 64x48 copies, the paper's clean simulated laser at 0.8 m."""
     from laserline.sources.nyu.prep import NyuPrepOptions, prep_nyu
 
     out = tmp_path_factory.mktemp("tiny") / "r"
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3, 4)), progress=False)
+    prep_nyu(
+        synth_set / "nyu_depth_v2_labeled.mat",
+        out,
+        NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3, 4)),
+        progress=False,
+    )
     return out
 
 
@@ -51,7 +58,9 @@ def noisy_records(synth_set, tmp_path_factory):
     from laserline.sources.nyu.prep import NyuPrepOptions, prep_nyu
 
     out = tmp_path_factory.mktemp("noisy") / "r"
-    opts = NyuPrepOptions(heights_m=(0.8, 0.4), sizes=((64, 48),), frames=(1, 2), sensor=SENSOR_PRESETS["hokuyo-utm30lx"], seed=7)
+    opts = NyuPrepOptions(
+        heights_m=(0.8, 0.4), sizes=((64, 48),), frames=(1, 2), sensor=SENSOR_PRESETS["hokuyo-utm30lx"], seed=7
+    )
     prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, opts, progress=False)
     return out
 

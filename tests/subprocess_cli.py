@@ -9,8 +9,9 @@ CLI = [sys.executable, "-c", "from laserline.cli import main; main()"]
 
 
 def cli(*args, check_rc: int | None = None, preexec_fn=None, timeout: float = 300) -> subprocess.CompletedProcess:
-    r = subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True, timeout=timeout,
-                       preexec_fn=preexec_fn)
+    r = subprocess.run(
+        CLI + [str(a) for a in args], capture_output=True, text=True, timeout=timeout, preexec_fn=preexec_fn
+    )
     if check_rc is not None:
         assert r.returncode == check_rc, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
     return r

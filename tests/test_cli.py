@@ -29,7 +29,18 @@ def test_mat_missing_depths(tmp_path):
 
 
 def test_split_needs_the_splits_file(synth_set, tmp_path):
-    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--split", "test", "--out", str(tmp_path / "o")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-nyu",
+            "--mat",
+            str(synth_set / "nyu_depth_v2_labeled.mat"),
+            "--split",
+            "test",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    )
     assert r.exit_code == 2 and "--splits" in r.output
 
 
@@ -38,7 +49,9 @@ def test_bad_size_and_sensor_options(synth_set, tmp_path):
     r = CliRunner().invoke(main, base + ["--size", "320by256"])
     assert r.exit_code != 0 and "WIDTHxHEIGHT" in r.output
     r = CliRunner().invoke(main, base + ["--sensor", "fov_deg=720"])
-    assert r.exit_code == 2 and "Invalid value for --sensor" in r.output and "fov_deg 720.0 is not in (0, 360]" in r.output
+    assert (
+        r.exit_code == 2 and "Invalid value for --sensor" in r.output and "fov_deg 720.0 is not in (0, 360]" in r.output
+    )
     r = CliRunner().invoke(main, base + ["--sensor", "fov_deg=180,fov_deg=90"])
     assert r.exit_code == 2 and "fov_deg is given twice" in r.output
     r = CliRunner().invoke(main, base + ["--sensor", "dropout=abc"])
@@ -48,8 +61,20 @@ def test_bad_size_and_sensor_options(synth_set, tmp_path):
 
 def test_prep_then_inspect(synth_set, tmp_path):
     out = tmp_path / "rec"
-    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--frames", "1-4",
-                                  "--sensor", "hokuyo-utm30lx", "--out", str(out)])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-nyu",
+            "--mat",
+            str(synth_set / "nyu_depth_v2_labeled.mat"),
+            "--frames",
+            "1-4",
+            "--sensor",
+            "hokuyo-utm30lx",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "frames requested 4" in r.output and "time per frame" in r.output
     from laserline.records import RecordSet
@@ -66,7 +91,9 @@ def test_prep_then_inspect(synth_set, tmp_path):
 
 
 def test_demo_runs_end_to_end(tmp_path):
-    r = CliRunner().invoke(main, ["demo", "--out", str(tmp_path / "demo"), "--frames", "6", "--workers", "1", "--train-iters", "5"])
+    r = CliRunner().invoke(
+        main, ["demo", "--out", str(tmp_path / "demo"), "--frames", "6", "--workers", "1", "--train-iters", "5"]
+    )
     assert r.exit_code == 0, r.output
     assert "checksums verified" in r.output and "against ground truth" in r.output
     assert "test metrics" in r.output and (tmp_path / "demo" / "sweep" / "sweep.png").exists()
@@ -79,7 +106,15 @@ def test_synth_raw_then_prep_raw_from_the_command_line(tmp_path):
     raw = tmp_path / "raw"
     r = CliRunner().invoke(main, ["synth", "nyu-raw", "--out", str(raw), "--scenes", "2", "--frames-per-scene", "3"])
     assert r.exit_code == 0, r.output
-    base = ["prep-nyu", "--mat", str(raw / "nyu_depth_v2_labeled.mat"), "--splits", str(raw / "splits.mat"), "--split", "train"]
+    base = [
+        "prep-nyu",
+        "--mat",
+        str(raw / "nyu_depth_v2_labeled.mat"),
+        "--splits",
+        str(raw / "splits.mat"),
+        "--split",
+        "train",
+    ]
     r = CliRunner().invoke(main, base + ["--out", str(tmp_path / "x"), "--sample", "2"])
     assert r.exit_code == 2 and "go with --raw" in r.output  # --sample without --raw
     r = CliRunner().invoke(main, base + ["--raw", str(raw), "--sample", "2", "--out", str(tmp_path / "r")])

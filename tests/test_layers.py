@@ -89,8 +89,9 @@ def test_import_rules(module: str) -> None:
         if target.split(".")[0] == "torch":
             assert module.startswith("laserline.model"), f"{where}:{line}: torch outside laserline/model"
         if module.startswith("laserline.geometry"):
-            assert not any(target == f or target.startswith(f + ".") for f in FILE_FORMATS), \
+            assert not any(target == f or target.startswith(f + ".") for f in FILE_FORMATS), (
                 f"{where}:{line}: geometry imports the file format {target}"
+            )
         if not target.startswith("laserline"):
             continue
         full = f"{target}.{name}" if name and f"{target}.{name}" in MODULES else target

@@ -15,7 +15,8 @@ A row whose laser has no return (``laser_valid`` 0) has no input pixel.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -28,8 +29,17 @@ from ..sources.registry import by_dataset
 
 __all__ = ["INPUT_PIXEL_KEYS", "input_pixel_keys", "input_laser_pixels", "input_pixel_rule"]
 
-INPUT_PIXEL_KEYS = ("scan_ranges", "scan_angle_min_rad", "scan_angle_increment_rad", "scan_full_circle",
-                    "laser_origin_level", "laser_height_m", "laser_valid", "intrinsics", "gravity_cam")
+INPUT_PIXEL_KEYS = (
+    "scan_ranges",
+    "scan_angle_min_rad",
+    "scan_angle_increment_rad",
+    "scan_full_circle",
+    "laser_origin_level",
+    "laser_height_m",
+    "laser_valid",
+    "intrinsics",
+    "gravity_cam",
+)
 
 
 def input_pixel_keys(available: list[str]) -> list[str]:
@@ -51,7 +61,10 @@ def input_pixel_rule(manifest: Manifest, available: list[str]) -> str:
         return "stored by prep: the input laser's own points projected as the ground truth is"
     el = np.degrees(_elevation_rad(manifest))
     if el:
-        return f"the scan's returns drawn at the band's elevation {el:g} deg (approximate: re-run prep-kitti for the exact pixels)"
+        return (
+            f"the scan's returns drawn at the band's elevation {el:g} deg "
+            f"(approximate: re-run prep-kitti for the exact pixels)"
+        )
     return "the scan's returns drawn on the laser's plane"
 
 

@@ -130,8 +130,9 @@ def scored_mask(gt_m: np.ndarray, protocol: EvalProtocol, valid: np.ndarray | No
     return m
 
 
-def scored_pixels(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol,
-                  valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+def scored_pixels(
+    pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol, valid: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(prediction clipped to the protocol's depth range, ground truth) at the protocol's scored
     pixels (and ``valid``), float64 (P,) each; None where no pixel is scored."""
     pred = np.asarray(pred_m, dtype=np.float64)
@@ -144,8 +145,9 @@ def scored_pixels(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol,
     return np.clip(pred[m], protocol.min_depth_m, protocol.max_depth_m), gt[m]
 
 
-def image_metrics(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL,
-                  valid: np.ndarray | None = None) -> dict[str, float] | None:
+def image_metrics(
+    pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = NYU_PROTOCOL, valid: np.ndarray | None = None
+) -> dict[str, float] | None:
     """The six metrics of one image (see the module doc), or None if no pixel is valid.
 
     pred_m, gt_m: (H, W) metres, the same size; gt 0 = missing. valid: extra (H, W) mask.
@@ -178,8 +180,15 @@ def mean_metrics(per_image: list[dict[str, float] | None]) -> dict[str, float]:
 # -- KITTI's depth benchmark (see the module doc) -------------------------------------------------
 
 KITTI_METRIC_NAMES = ("mae", "rmse", "imae", "irmse", "silog", "absrel", "sqrel")
-KITTI_METRIC_UNITS = {"mae": "mm", "rmse": "mm", "imae": "1/km", "irmse": "1/km", "silog": "100 log",
-                      "absrel": "%", "sqrel": "%"}
+KITTI_METRIC_UNITS = {
+    "mae": "mm",
+    "rmse": "mm",
+    "imae": "1/km",
+    "irmse": "1/km",
+    "silog": "100 log",
+    "absrel": "%",
+    "sqrel": "%",
+}
 _SUM_FIELDS = ("abs", "sq", "inv_abs", "inv_sq", "log", "log_sq", "rel_abs", "rel_sq")
 
 
@@ -199,12 +208,13 @@ class KittiSums:
     rel_abs: float = 0.0
     rel_sq: float = 0.0
 
-    def __add__(self, other: "KittiSums") -> "KittiSums":
+    def __add__(self, other: KittiSums) -> KittiSums:
         return KittiSums(self.pixels + other.pixels, *(getattr(self, f) + getattr(other, f) for f in _SUM_FIELDS))
 
 
-def kitti_sums(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = KITTI_PROTOCOL,
-               valid: np.ndarray | None = None) -> KittiSums | None:
+def kitti_sums(
+    pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = KITTI_PROTOCOL, valid: np.ndarray | None = None
+) -> KittiSums | None:
     """The devkit's sums of one image (pred_m, gt_m: (H, W) metres, gt 0 = missing), over the
     protocol's pixels (and ``valid``), the prediction clipped to the protocol's depth range as
     for the paper's metrics; None where no pixel is scored."""
@@ -215,9 +225,17 @@ def kitti_sums(pred_m: np.ndarray, gt_m: np.ndarray, protocol: EvalProtocol = KI
     e = d - g
     ie = 1.0 / d - 1.0 / g
     lg = np.log(g) - np.log(d)
-    return KittiSums(len(d), float(np.abs(e).sum()), float((e * e).sum()), float(np.abs(ie).sum()),
-                     float((ie * ie).sum()), float(lg.sum()), float((lg * lg).sum()), float((np.abs(e) / g).sum()),
-                     float((e * e / (g * g)).sum()))
+    return KittiSums(
+        len(d),
+        float(np.abs(e).sum()),
+        float((e * e).sum()),
+        float(np.abs(ie).sum()),
+        float((ie * ie).sum()),
+        float(lg.sum()),
+        float((lg * lg).sum()),
+        float((np.abs(e) / g).sum()),
+        float((e * e / (g * g)).sum()),
+    )
 
 
 def kitti_metrics(s: KittiSums) -> dict[str, float]:
@@ -249,5 +267,9 @@ def kitti_summary(per_image: list[KittiSums | None]) -> dict:
     total = rows[0]
     for s in rows[1:]:
         total = total + s
-    return {"per_image_mean": {k: float(np.mean([m[k] for m in each])) for k in KITTI_METRIC_NAMES},
-            "pooled": kitti_metrics(total), "images": len(rows), "pixels": total.pixels}
+    return {
+        "per_image_mean": {k: float(np.mean([m[k] for m in each])) for k in KITTI_METRIC_NAMES},
+        "pooled": kitti_metrics(total),
+        "images": len(rows),
+        "pixels": total.pixels,
+    }

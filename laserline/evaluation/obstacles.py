@@ -34,8 +34,16 @@ import numpy as np
 
 from ..geometry.obstacles import DEFAULT_CELL_M, DEFAULT_MAX_HEIGHT_M, DEFAULT_MIN_HEIGHT_M, DEFAULT_RANGE_M
 
-__all__ = ["ObstacleProtocol", "COUNT_NAMES", "SCORE_NAMES", "scan_counts", "grid_counts", "scores_from_counts",
-           "add_counts", "write_scores_csv"]
+__all__ = [
+    "ObstacleProtocol",
+    "COUNT_NAMES",
+    "SCORE_NAMES",
+    "scan_counts",
+    "grid_counts",
+    "scores_from_counts",
+    "add_counts",
+    "write_scores_csv",
+]
 
 DEFAULT_TOLERANCE_M = 0.10
 
@@ -61,30 +69,63 @@ class ObstacleProtocol:
             raise ValueError(f"range_m {self.range_m} is not in (0, 100] m")
 
     def describe(self) -> str:
-        return (f"obstacles: band ({self.min_height_m:g}, {self.max_height_m:g}] m above the floor, ranges from the "
-                f"camera's vertical axis up to {self.range_m:g} m, bins of the records' laser inside the camera's view "
-                f"where the ground truth looked; tau {self.tolerance_m:g} m; unsafe miss = truth obstacle, source free "
-                f"or farther by > tau; false alarm = source obstacle nearer by > tau than the truth's obstacle or, "
-                f"where it has none, than the farthest it looked (and not nearer than the nearest it looked); grid {self.cell_m:g} m cells in the view; counts "
-                f"pooled over frames")
+        return (
+            f"obstacles: band ({self.min_height_m:g}, {self.max_height_m:g}] m above the floor, ranges from the "
+            f"camera's vertical axis up to {self.range_m:g} m, bins of the records' laser inside the camera's view "
+            f"where the ground truth looked; tau {self.tolerance_m:g} m; unsafe miss = truth obstacle, source free "
+            f"or farther by > tau; false alarm = source obstacle nearer by > tau than the truth's obstacle or, "
+            f"where it has none, than the farthest it looked (and not nearer than the nearest it looked); "
+            f"grid {self.cell_m:g} m cells in the view; counts "
+            f"pooled over frames"
+        )
 
 
-COUNT_NAMES = ("bins", "truth_obstacle_bins", "source_obstacle_bins", "both_bins", "abs_err_sum", "sq_err_sum",
-               "unsafe_miss", "unsafe_no_return", "seen", "false_alarm", "cells", "tp", "fp", "fn")
-SCORE_NAMES = ("range_mae_m", "range_rmse_m", "unsafe_miss_rate", "seen_rate", "false_alarm_rate",
-               "grid_precision", "grid_recall", "grid_iou")
+COUNT_NAMES = (
+    "bins",
+    "truth_obstacle_bins",
+    "source_obstacle_bins",
+    "both_bins",
+    "abs_err_sum",
+    "sq_err_sum",
+    "unsafe_miss",
+    "unsafe_no_return",
+    "seen",
+    "false_alarm",
+    "cells",
+    "tp",
+    "fp",
+    "fn",
+)
+SCORE_NAMES = (
+    "range_mae_m",
+    "range_rmse_m",
+    "unsafe_miss_rate",
+    "seen_rate",
+    "false_alarm_rate",
+    "grid_precision",
+    "grid_recall",
+    "grid_iou",
+)
 
 
-def scan_counts(source_m: np.ndarray, truth_m: np.ndarray, truth_observed_m: np.ndarray, in_view: np.ndarray,
-                tolerance_m: float = DEFAULT_TOLERANCE_M, truth_looked_from_m: np.ndarray | None = None) -> dict[str, float]:
+def scan_counts(
+    source_m: np.ndarray,
+    truth_m: np.ndarray,
+    truth_observed_m: np.ndarray,
+    in_view: np.ndarray,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
+    truth_looked_from_m: np.ndarray | None = None,
+) -> dict[str, float]:
     """Counts of one frame's virtual scans (B,) (see the module docstring): source and truth
     ranges (NaN = nothing in the band), the truth's observed range (NaN = not looked), in_view (B,)
     bool, and the nearest range the truth looked at (None: from the camera's axis on)."""
     s, t, o = (np.asarray(a, np.float64) for a in (source_m, truth_m, truth_observed_m))
     near = np.zeros_like(o) if truth_looked_from_m is None else np.asarray(truth_looked_from_m, np.float64)
     if not (s.shape == t.shape == o.shape == near.shape == np.shape(in_view)):
-        raise ValueError(f"source {s.shape}, truth {t.shape}, observed {o.shape}, looked-from {near.shape} and in_view "
-                         f"{np.shape(in_view)} differ")
+        raise ValueError(
+            f"source {s.shape}, truth {t.shape}, observed {o.shape}, looked-from {near.shape} and in_view "
+            f"{np.shape(in_view)} differ"
+        )
     scored = np.asarray(in_view, bool) & np.isfinite(o)
     has_t, has_s = scored & np.isfinite(t), scored & np.isfinite(s)
     both = has_t & has_s
@@ -94,9 +135,18 @@ def scan_counts(source_m: np.ndarray, truth_m: np.ndarray, truth_observed_m: np.
         seen = both & (np.abs(s - t) <= tolerance_m)
         free_to = np.where(np.isfinite(t), t, o)
         false_alarm = has_s & (s < free_to - tolerance_m) & (s >= near - tolerance_m)
-    return {"bins": int(scored.sum()), "truth_obstacle_bins": int(has_t.sum()), "source_obstacle_bins": int(has_s.sum()),
-            "both_bins": int(both.sum()), "abs_err_sum": float(err.sum()), "sq_err_sum": float((err ** 2).sum()),
-            "unsafe_miss": int(unsafe.sum()), "unsafe_no_return": int((unsafe & ~np.isfinite(s)).sum()), "seen": int(seen.sum()), "false_alarm": int(false_alarm.sum())}
+    return {
+        "bins": int(scored.sum()),
+        "truth_obstacle_bins": int(has_t.sum()),
+        "source_obstacle_bins": int(has_s.sum()),
+        "both_bins": int(both.sum()),
+        "abs_err_sum": float(err.sum()),
+        "sq_err_sum": float((err**2).sum()),
+        "unsafe_miss": int(unsafe.sum()),
+        "unsafe_no_return": int((unsafe & ~np.isfinite(s)).sum()),
+        "seen": int(seen.sum()),
+        "false_alarm": int(false_alarm.sum()),
+    }
 
 
 def grid_counts(source: np.ndarray, truth: np.ndarray, view: np.ndarray) -> dict[str, int]:
@@ -104,8 +154,12 @@ def grid_counts(source: np.ndarray, truth: np.ndarray, view: np.ndarray) -> dict
     src, tru, v = np.asarray(source) > 0, np.asarray(truth) > 0, np.asarray(view, bool)
     if not (src.shape == tru.shape == v.shape):
         raise ValueError(f"grids {src.shape}, {tru.shape} and view {v.shape} differ")
-    return {"cells": int(v.sum()), "tp": int((src & tru & v).sum()), "fp": int((src & ~tru & v).sum()),
-            "fn": int((~src & tru & v).sum())}
+    return {
+        "cells": int(v.sum()),
+        "tp": int((src & tru & v).sum()),
+        "fp": int((src & ~tru & v).sum()),
+        "fn": int((~src & tru & v).sum()),
+    }
 
 
 def add_counts(a: dict, b: dict) -> dict:
@@ -119,14 +173,16 @@ def _ratio(num: float, den: float) -> float:
 
 def scores_from_counts(c: dict) -> dict[str, float]:
     """Rates from (summed) counts; NaN where a rate has nothing to count."""
-    return {"range_mae_m": _ratio(c["abs_err_sum"], c["both_bins"]),
-            "range_rmse_m": float(np.sqrt(_ratio(c["sq_err_sum"], c["both_bins"]))),
-            "unsafe_miss_rate": _ratio(c["unsafe_miss"], c["truth_obstacle_bins"]),
-            "seen_rate": _ratio(c["seen"], c["truth_obstacle_bins"]),
-            "false_alarm_rate": _ratio(c["false_alarm"], c["source_obstacle_bins"]),
-            "grid_precision": _ratio(c["tp"], c["tp"] + c["fp"]),
-            "grid_recall": _ratio(c["tp"], c["tp"] + c["fn"]),
-            "grid_iou": _ratio(c["tp"], c["tp"] + c["fp"] + c["fn"])}
+    return {
+        "range_mae_m": _ratio(c["abs_err_sum"], c["both_bins"]),
+        "range_rmse_m": float(np.sqrt(_ratio(c["sq_err_sum"], c["both_bins"]))),
+        "unsafe_miss_rate": _ratio(c["unsafe_miss"], c["truth_obstacle_bins"]),
+        "seen_rate": _ratio(c["seen"], c["truth_obstacle_bins"]),
+        "false_alarm_rate": _ratio(c["false_alarm"], c["source_obstacle_bins"]),
+        "grid_precision": _ratio(c["tp"], c["tp"] + c["fp"]),
+        "grid_recall": _ratio(c["tp"], c["tp"] + c["fn"]),
+        "grid_iou": _ratio(c["tp"], c["tp"] + c["fp"] + c["fn"]),
+    }
 
 
 def write_scores_csv(path: str | os.PathLike, rows: list[dict], lead: tuple[str, ...]) -> None:

@@ -24,8 +24,10 @@ def format_kitti_table(kitti: dict) -> str:
     head = f"{'KITTI benchmark metrics':<28}" + "".join(f"{n:>11}" for n in KITTI_METRIC_NAMES)
     units = f"{'':<28}" + "".join(f"{'(' + KITTI_METRIC_UNITS[n] + ')':>11}" for n in KITTI_METRIC_NAMES)
     lines = [head, units, "-" * len(head)]
-    for label, key in ((f"mean of {kitti['images']} image(s)", "per_image_mean"),
-                       (f"pooled {kitti['pixels']} px", "pooled")):
+    for label, key in (
+        (f"mean of {kitti['images']} image(s)", "per_image_mean"),
+        (f"pooled {kitti['pixels']} px", "pooled"),
+    ):
         lines.append(f"{label:<28}" + "".join(f"{kitti[key][n]:>11.3f}" for n in KITTI_METRIC_NAMES))
     return "\n".join(lines)
 
@@ -34,8 +36,10 @@ def format_report(name: str, r: dict) -> str:
     """What ``laserline evaluate`` prints for one checkpoint on one record set."""
     f = r["frames"]
     lines = [f"{r['images']} images scored; {r['protocol']}; refinement {'on' if r['refine'] else 'off'}"]
-    lines.append(f"frames: {f['requested']} requested, {f['samples']} in the records, {f['scored']} scored"
-                 + (f"; ground truth: {f['gt']}" if f.get("gt") else ""))
+    lines.append(
+        f"frames: {f['requested']} requested, {f['samples']} in the records, {f['scored']} scored"
+        + (f"; ground truth: {f['gt']}" if f.get("gt") else "")
+    )
     if f["skipped"]:
         no_gt = [s for s in f["skipped"] if s["reason"] in ("no_benchmark_gt", "bad_benchmark_gt")]
         if no_gt:
@@ -48,9 +52,15 @@ def format_report(name: str, r: dict) -> str:
             if len(other) > 20:
                 lines.append(f"  ... and {len(other) - 20} more (see the records' manifest.json)")
     if "input_pixels" in r:
-        lines.append(f"input laser's own pixels ({r['input_pixels']['rule']}): {r['input_pixels']['pixels']} of the "
-                     f"scored pixels")
+        lines.append(
+            f"input laser's own pixels ({r['input_pixels']['rule']}): {r['input_pixels']['pixels']} of the "
+            f"scored pixels"
+        )
     for k, s in r["sets"].items():
-        lines += ["", f"== {SET_NAMES[k]}: {s['pixels']} px ==", format_table({name: s["paper"]}),
-                  format_kitti_table(s["kitti"])]
+        lines += [
+            "",
+            f"== {SET_NAMES[k]}: {s['pixels']} px ==",
+            format_table({name: s["paper"]}),
+            format_kitti_table(s["kitti"]),
+        ]
     return "\n".join(lines)

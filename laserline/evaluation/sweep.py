@@ -57,8 +57,15 @@ class SweepScores:
             for h in self.heights_m:
                 valid_rows = [r for r in self.per[kind, h] if r is not None]
                 m = mean_metrics(valid_rows) if valid_rows else {n: float("nan") for n in METRIC_NAMES}
-                out.append({"model": model, "set": kind, "height_m": h, "pixels": self.pixels[kind, h],
-                            **{n: m[n] for n in METRIC_NAMES}})
+                out.append(
+                    {
+                        "model": model,
+                        "set": kind,
+                        "height_m": h,
+                        "pixels": self.pixels[kind, h],
+                        **{n: m[n] for n in METRIC_NAMES},
+                    }
+                )
         return out
 
 
@@ -70,7 +77,10 @@ def write_sweep_csv(path: str | os.PathLike, rows: list[dict]) -> None:
             w.writerow(r)
 
 
-SET_TITLES = {"band": "pixels in a band at each height, laser as recorded", "mounted": "whole image, laser mounted at each height"}
+SET_TITLES = {
+    "band": "pixels in a band at each height, laser as recorded",
+    "mounted": "whole image, laser mounted at each height",
+}
 
 
 def write_sweep_report(sweep_dir: str | os.PathLike, rows: list[dict], note: str = "") -> list[Path]:

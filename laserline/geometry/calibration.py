@@ -28,8 +28,8 @@ estimate starts from the TF's value and takes the nearer of the two.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.ndimage import maximum_filter
@@ -39,9 +39,19 @@ from scipy.spatial.transform import Rotation
 from .camera import PinholeCamera
 from .normals import gupta_normals
 
-__all__ = ["AXES", "LocalPlanes", "ScanObservation", "MountEstimate", "CalibrationSettings", "local_planes",
-           "mount_from_correction", "correction_of_mount", "plane_residuals", "calibrate_mount",
-           "median_plane_distance"]
+__all__ = [
+    "AXES",
+    "LocalPlanes",
+    "ScanObservation",
+    "MountEstimate",
+    "CalibrationSettings",
+    "local_planes",
+    "mount_from_correction",
+    "correction_of_mount",
+    "plane_residuals",
+    "calibrate_mount",
+    "median_plane_distance",
+]
 
 AXES = ("roll", "pitch", "yaw", "x", "y", "z")
 _ROT = 3  # the first three axes are rotations (radians inside, degrees in names ending _deg)
@@ -173,8 +183,9 @@ def plane_residuals(points_cam: np.ndarray, planes: LocalPlanes, gate_m: float) 
     return r, pix
 
 
-def median_plane_distance(points_cam: np.ndarray, depth_m: np.ndarray, camera: PinholeCamera,
-                          gate_m: float = 0.25) -> float:
+def median_plane_distance(
+    points_cam: np.ndarray, depth_m: np.ndarray, camera: PinholeCamera, gate_m: float = 0.25
+) -> float:
     """The median |distance| (metres) of (N, 3) points (camera frame; NaN rows ignored) to the local
     planes of a depth image (H, W) of that camera (plane_residuals); NaN where none meets a plane."""
     p = np.asarray(points_cam, dtype=np.float64)
@@ -207,8 +218,14 @@ def _associate(observations: Sequence[ScanObservation], T: np.ndarray, gate_m: f
     for obs in observations:
         _, pix = plane_residuals(_in_depth(obs, T), obs.planes, gate_m)
         k = np.flatnonzero(pix >= 0)
-        parts.append((obs.points_laser[k], obs.T_depth_parent[k], obs.planes.points.reshape(-1, 3)[pix[k]],
-                      obs.planes.normals.reshape(-1, 3)[pix[k]]))
+        parts.append(
+            (
+                obs.points_laser[k],
+                obs.T_depth_parent[k],
+                obs.planes.points.reshape(-1, 3)[pix[k]],
+                obs.planes.normals.reshape(-1, 3)[pix[k]],
+            )
+        )
     if not parts:
         return _Associated(np.zeros((0, 3)), np.zeros((0, 4, 4)), np.zeros((0, 3)), np.zeros((0, 3)))
     return _Associated(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
@@ -240,8 +257,18 @@ def _solve(observations, T_tf: np.ndarray, x0: np.ndarray, free: np.ndarray, st:
             # the data leave free stays put instead of wandering off along its null direction
             return np.concatenate([assoc.residuals(mount_from_correction(T_tf, xx)), st.loss_scale_m * y / prior])
 
-        res = least_squares(fun, x[free], loss="soft_l1", f_scale=st.loss_scale_m, x_scale=scale, method="trf",
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        res = least_squares(
+            fun,
+            x[free],
+            loss="soft_l1",
+            f_scale=st.loss_scale_m,
+            x_scale=scale,
+            method="trf",
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
+            max_nfev=200,
+        )
         step = np.abs(res.x - x[free]).max(initial=0.0)
         x[free] = res.x
         if step < 1e-7 and k > 0:
@@ -267,8 +294,9 @@ def _sigma(observations, T_tf: np.ndarray, x: np.ndarray, free: np.ndarray, st: 
     for j, a in enumerate(idx):
         e = np.zeros(6)
         e[a] = steps[a]
-        J[:, j] = (assoc.residuals(mount_from_correction(T_tf, x + e)) -
-                   assoc.residuals(mount_from_correction(T_tf, x - e)))[inlier] / (2 * steps[a])
+        J[:, j] = (
+            assoc.residuals(mount_from_correction(T_tf, x + e)) - assoc.residuals(mount_from_correction(T_tf, x - e))
+        )[inlier] / (2 * steps[a])
     H = J.T @ J
     ridge = 1e-12 * max(float(np.trace(H)), 1e-30)
     cov = np.linalg.inv(H + ridge * np.eye(len(idx)))
@@ -279,8 +307,11 @@ def _sigma(observations, T_tf: np.ndarray, x: np.ndarray, free: np.ndarray, st: 
     return sigma
 
 
-def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: np.ndarray,
-                    settings: CalibrationSettings = CalibrationSettings()) -> MountEstimate:
+def calibrate_mount(
+    observations: Sequence[ScanObservation],
+    T_parent_laser_tf: np.ndarray,
+    settings: CalibrationSettings = CalibrationSettings(),
+) -> MountEstimate:
     """The laser's mount from its returns against depth images' local planes (module doc): all six
     axes solved together, those with sigma over the settings' limits put back to the TF's value.
     ValueError where too few returns meet a plane at the TF's edge."""
@@ -289,8 +320,10 @@ def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: 
     observations = [o for o in observations if len(o.points_laser)]
     first = _associate(observations, T_tf, st.first_gate_m)
     if len(first.points) < 60:
-        raise ValueError(f"only {len(first.points)} laser returns meet a depth surface at the TF's mount (60 needed): "
-                         f"the depth camera does not see what the laser hits, or the TF is far off")
+        raise ValueError(
+            f"only {len(first.points)} laser returns meet a depth surface at the TF's mount (60 needed): "
+            f"the depth camera does not see what the laser hits, or the TF is far off"
+        )
     before = _residual_stats(observations, T_tf, st.first_gate_m)
     all_free = np.ones(6, bool)
     # first the laser plane's own axes (yaw, x, y), which every scene a 2D laser measures pins down; then all
@@ -305,5 +338,13 @@ def calibrate_mount(observations: Sequence[ScanObservation], T_parent_laser_tf: 
     x = np.where(free, x1, 0.0)
     T = mount_from_correction(T_tf, x)
     used = _associate(observations, T, st.gate_m)
-    return MountEstimate(T, x, sigma, tuple(a for a, f in zip(AXES, free) if not f), before,
-                         _residual_stats(observations, T, st.first_gate_m), len(used.points), len(observations))
+    return MountEstimate(
+        T,
+        x,
+        sigma,
+        tuple(a for a, f in zip(AXES, free) if not f),
+        before,
+        _residual_stats(observations, T, st.first_gate_m),
+        len(used.points),
+        len(observations),
+    )

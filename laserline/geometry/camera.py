@@ -43,7 +43,7 @@ class Size:
         return f"_{self}"
 
     @classmethod
-    def parse(cls, text: str) -> "Size":
+    def parse(cls, text: str) -> Size:
         """ "320x256" -> Size(320, 256); ValueError naming the text otherwise."""
         m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
         if m is None:
@@ -63,7 +63,7 @@ class PinholeCamera:
     height: int
 
     @classmethod
-    def from_matrix(cls, K: np.ndarray, width: int, height: int) -> "PinholeCamera":
+    def from_matrix(cls, K: np.ndarray, width: int, height: int) -> PinholeCamera:
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3):
             raise ValueError(f"K must be (3, 3), got {K.shape}")
@@ -74,10 +74,12 @@ class PinholeCamera:
         """(3, 3) intrinsic matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    def as_float32(self) -> "PinholeCamera":
+    def as_float32(self) -> PinholeCamera:
         """This camera with fx, fy, cx, cy rounded to float32, as the records store its K: the
         camera a reader of the records rebuilds, bit for bit."""
-        return PinholeCamera(*(float(np.float32(v)) for v in (self.fx, self.fy, self.cx, self.cy)), self.width, self.height)
+        return PinholeCamera(
+            *(float(np.float32(v)) for v in (self.fx, self.fy, self.cx, self.cy)), self.width, self.height
+        )
 
     @property
     def size(self) -> Size:
@@ -113,11 +115,11 @@ class PinholeCamera:
             v = self.fy * p[..., 1] / z + self.cy
         return np.stack([u, v], axis=-1), z
 
-    def crop(self, left: int, top: int, width: int, height: int) -> "PinholeCamera":
+    def crop(self, left: int, top: int, width: int, height: int) -> PinholeCamera:
         """The camera of the sub-image whose top-left pixel is (left, top)."""
         return PinholeCamera(self.fx, self.fy, self.cx - left, self.cy - top, int(width), int(height))
 
-    def resize(self, width: int | Size, height: int | None = None) -> "PinholeCamera":
+    def resize(self, width: int | Size, height: int | None = None) -> PinholeCamera:
         """The camera of the whole image resampled to width x height, or to a Size (pixel-centre convention)."""
         if isinstance(width, Size):
             width, height = width.width, width.height

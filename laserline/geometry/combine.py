@@ -33,8 +33,8 @@ the combination is clipped to the spec's depth limits as every reference is.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -43,8 +43,14 @@ from .gravity import ray_rise
 from .reference import ReferenceSpec, as_float32_exact, render_reference_depth
 from .scan import LaserScan, NoReturnsError, filter_scan
 
-__all__ = ["COMBINE_RULE", "band_edges_z", "combine_reference_depths", "CombinedReference",
-           "combined_reference", "filtered_scans"]
+__all__ = [
+    "COMBINE_RULE",
+    "band_edges_z",
+    "combine_reference_depths",
+    "CombinedReference",
+    "combined_reference",
+    "filtered_scans",
+]
 
 COMBINE_RULE = "height-bands: nearest plane owns the band; first exit from the bands' free space"
 MIN_PLANE_GAP_M = 1e-3  # two lasers whose planes are closer than this are one plane twice
@@ -60,8 +66,10 @@ def band_edges_z(plane_z_m: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     order = np.argsort(z, kind="stable")
     zs = z[order]
     if np.any(np.diff(zs) < MIN_PLANE_GAP_M):
-        raise ValueError(f"laser planes at heights {np.round(zs, 4).tolist()} m: two lie within "
-                         f"{MIN_PLANE_GAP_M * 1000:g} mm of each other")
+        raise ValueError(
+            f"laser planes at heights {np.round(zs, 4).tolist()} m: two lie within "
+            f"{MIN_PLANE_GAP_M * 1000:g} mm of each other"
+        )
     mids = 0.5 * (zs[1:] + zs[:-1])
     lo, hi = np.empty_like(z), np.empty_like(z)
     lo[order] = np.concatenate([[-np.inf], mids])
@@ -126,8 +134,14 @@ def filtered_scans(spec: ReferenceSpec, scans: Sequence[LaserScan]) -> list[Lase
     return out
 
 
-def combined_reference(spec: ReferenceSpec, scans_filtered: Sequence[LaserScan], camera: PinholeCamera,
-                       R_level_cam: np.ndarray, sizes: tuple[Size, ...] = (), full: bool = True) -> CombinedReference:
+def combined_reference(
+    spec: ReferenceSpec,
+    scans_filtered: Sequence[LaserScan],
+    camera: PinholeCamera,
+    R_level_cam: np.ndarray,
+    sizes: tuple[Size, ...] = (),
+    full: bool = True,
+) -> CombinedReference:
     """One reference from several filtered scans (see the module doc), rendered at the camera's
     own size (unless ``full`` is False) and at each of ``sizes`` (camera.resize), then clipped to
     the spec's depth limits as every reference is. Each scan's plane is its origin's level z.
@@ -142,5 +156,6 @@ def combined_reference(spec: ReferenceSpec, scans_filtered: Sequence[LaserScan],
         depth = combine_reference_depths(singles, plane_z, ray_rise(cam, R_level_cam)).astype(np.float32)
         return np.clip(depth, np.float32(spec.min_depth_m), np.float32(spec.max_depth_m))
 
-    return CombinedReference(render(camera) if full else None, {s: render(camera.resize(s)) for s in sizes},
-                             tuple(plane_z))
+    return CombinedReference(
+        render(camera) if full else None, {s: render(camera.resize(s)) for s in sizes}, tuple(plane_z)
+    )

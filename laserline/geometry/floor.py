@@ -37,7 +37,9 @@ def _fit_plane_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
 
     The normal is the eigenvector of the smallest eigenvalue of the centred 3 x 3 scatter (the
     last right singular vector of the centred points, without a thin SVD of an N x 3 matrix)."""
-    c = np.einsum("ij->j", points) / len(points)  # = points.mean(axis=0) bit for bit (both add the rows in order), 4x faster
+    c = np.einsum("ij->j", points) / len(
+        points
+    )  # = points.mean(axis=0) bit for bit (both add the rows in order), 4x faster
     d = points - c
     _, vecs = np.linalg.eigh(d.T @ d)
     n = vecs[:, 0]

@@ -60,8 +60,12 @@ def frame_geometry(
         if refined is not None:
             up_level, height, _ = refined
             g_floor = -(R.T @ up_level)
-            gravity = replace(gravity, gravity_cam=g_floor, rule=gravity.rule + FLOOR_PLANE_SUFFIX,
-                              gupta_gravity_cam=gravity.gravity_cam)
+            gravity = replace(
+                gravity,
+                gravity_cam=g_floor,
+                rule=gravity.rule + FLOOR_PLANE_SUFFIX,
+                gupta_gravity_cam=gravity.gravity_cam,
+            )
             R = R_level_cam_from_gravity(g_floor)
             floor = replace(floor, camera_height_m=height)
     t3 = time.perf_counter()

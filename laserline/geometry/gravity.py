@@ -57,8 +57,9 @@ def _weighted_scatter(nt: np.ndarray, w: np.ndarray, buf: np.ndarray | None = No
     return np.array([[wx @ x, a_xy, a_xz], [a_xy, wy @ y, a_yz], [a_xz, a_yz, wz @ z]], dtype=np.float64)
 
 
-def _gupta_iterations(nt: np.ndarray, y: np.ndarray, threshold_deg: float, iterations: int,
-                      steps: dict | None = None) -> np.ndarray:
+def _gupta_iterations(
+    nt: np.ndarray, y: np.ndarray, threshold_deg: float, iterations: int, steps: dict | None = None
+) -> np.ndarray:
     """getYDirHelper: hard-assign floor-like and wall-like normals, take the smallest eigenvector
     of sum(wall n n^T) - sum(floor n n^T). nt: (3, N) C-contiguous normals as rows.
 
@@ -129,7 +130,9 @@ def gupta_gravity(
     return _gupta(nn, y0, thresholds_deg, iterations)
 
 
-def _gupta(nn, y0, thresholds_deg=GUPTA_THRESHOLDS_DEG, iterations=GUPTA_ITERATIONS, steps: dict | None = None) -> np.ndarray:
+def _gupta(
+    nn, y0, thresholds_deg=GUPTA_THRESHOLDS_DEG, iterations=GUPTA_ITERATIONS, steps: dict | None = None
+) -> np.ndarray:
     y = np.asarray(y0, dtype=np.float64)
     y = y / np.linalg.norm(y)
     for threshold, count in zip(thresholds_deg, iterations):
@@ -223,8 +226,9 @@ def estimate_gravity(
     g = _best_restart(nn, down, check, steps)
     if g is not None:
         _, par, perp = check(g)
-        return GravityEstimate(g, GravityRule.GUPTA_RESTART, par + perp, angle_between_deg(g, down),
-                               (Flag.GRAVITY_RECOVERED,))
+        return GravityEstimate(
+            g, GravityRule.GUPTA_RESTART, par + perp, angle_between_deg(g, down), (Flag.GRAVITY_RECOVERED,)
+        )
     # Under-determined (one wall, say): gravity lies in the plane perpendicular to the dominant
     # normal; take the direction there closest to the camera's own down axis.
     scatter = nn @ nn.T / nn.shape[1]
@@ -233,10 +237,12 @@ def estimate_gravity(
     if np.linalg.norm(g) > 1e-6 and angle_between_deg(g, down) <= max_tilt_deg:
         g = g / np.linalg.norm(g)
         par, perp = _support(nn, g)
-        return GravityEstimate(g, GravityRule.PRIOR_IN_WALL_PLANE, par + perp, angle_between_deg(g, down),
-                               (Flag.GRAVITY_UNRELIABLE,))
-    return GravityEstimate(g0, GravityRule.GUPTA_UNCHECKED, support, angle_between_deg(g0, down),
-                           (Flag.GRAVITY_UNRELIABLE,))
+        return GravityEstimate(
+            g, GravityRule.PRIOR_IN_WALL_PLANE, par + perp, angle_between_deg(g, down), (Flag.GRAVITY_UNRELIABLE,)
+        )
+    return GravityEstimate(
+        g0, GravityRule.GUPTA_UNCHECKED, support, angle_between_deg(g0, down), (Flag.GRAVITY_UNRELIABLE,)
+    )
 
 
 class _SoundnessCheck:
@@ -244,11 +250,15 @@ class _SoundnessCheck:
     ``nn`` (3, N) (see estimate_gravity for what sound means); each distinct g is checked once
     (restarts often end at the same answer)."""
 
-    def __init__(self, nn: np.ndarray, down: np.ndarray, max_tilt_deg: float, min_parallel_support: float,
-                 min_wall_spread: float) -> None:
+    def __init__(
+        self, nn: np.ndarray, down: np.ndarray, max_tilt_deg: float, min_parallel_support: float, min_wall_spread: float
+    ) -> None:
         self.nn, self.down = nn, down
-        self.max_tilt_deg, self.min_parallel_support, self.min_wall_spread = (max_tilt_deg, min_parallel_support,
-                                                                              min_wall_spread)
+        self.max_tilt_deg, self.min_parallel_support, self.min_wall_spread = (
+            max_tilt_deg,
+            min_parallel_support,
+            min_wall_spread,
+        )
         self.checked: dict[bytes, tuple[bool, float, float]] = {}
 
     def __call__(self, g: np.ndarray) -> tuple[bool, float, float]:
@@ -338,14 +348,15 @@ class LevelPoints:
         return len(self.heights_m)
 
     @classmethod
-    def from_points(cls, points_level: np.ndarray) -> "LevelPoints":
+    def from_points(cls, points_level: np.ndarray) -> LevelPoints:
         """From (N, 3) level-frame points (finite)."""
         P = np.asarray(points_level, dtype=np.float64).reshape(-1, 3)
         return cls(np.ascontiguousarray(P[:, 2]), _points=P)
 
     @classmethod
-    def from_depth(cls, depth_m: np.ndarray, pixels: np.ndarray | None, camera: PinholeCamera,
-                   R_level_cam: np.ndarray) -> "LevelPoints":
+    def from_depth(
+        cls, depth_m: np.ndarray, pixels: np.ndarray | None, camera: PinholeCamera, R_level_cam: np.ndarray
+    ) -> LevelPoints:
         """The points of depth (H, W) metres at pixels (H, W) bool, or at every pixel (None:
         grid_shape (H, W)), as back_project_level's to round-off: a pixel's height is
         depth * (ray . up), its point depth * (R ray)."""
@@ -365,14 +376,20 @@ class LevelPoints:
         heights *= d
         return cls(heights, _depth=d, _rays=rays, _pixels=np.flatnonzero(keep), _R_level_cam=R)
 
-    def subset(self, select: np.ndarray) -> "LevelPoints":
+    def subset(self, select: np.ndarray) -> LevelPoints:
         """The LevelPoints of the selected ones (select: (N,) bool), in their order."""
         select = np.asarray(select, dtype=bool)
         if self._points is not None:
             return LevelPoints.from_points(self._points[select])
         pixels = np.flatnonzero(select) if self._pixels is None else self._pixels[select]
-        return LevelPoints(self.heights_m[select], None, _depth=self._depth[select], _rays=self._rays, _pixels=pixels,
-                           _R_level_cam=self._R_level_cam)
+        return LevelPoints(
+            self.heights_m[select],
+            None,
+            _depth=self._depth[select],
+            _rays=self._rays,
+            _pixels=pixels,
+            _R_level_cam=self._R_level_cam,
+        )
 
     def points(self, select: np.ndarray) -> np.ndarray:
         """(M, 3) float64 level-frame points of the selected ones (select: (N,) bool, or (M,)
@@ -392,8 +409,9 @@ def ray_rise(camera: PinholeCamera, R_level_cam: np.ndarray) -> np.ndarray:
     return camera.pixel_rays() @ np.asarray(R_level_cam, np.float64)[2]
 
 
-def height_above_floor(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, camera_height_m: float
-                       ) -> np.ndarray:
+def height_above_floor(
+    depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, camera_height_m: float
+) -> np.ndarray:
     """(H, W) float32 height (metres) of each pixel's 3D point above the floor plane, for depth
     (H, W) metres, intrinsics K (3, 3), gravity (3,) in the camera frame and the camera's height
     above the floor; NaN where depth is 0."""

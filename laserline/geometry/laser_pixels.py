@@ -30,8 +30,9 @@ from .scan import LaserScan
 __all__ = ["scan_pixel_mask"]
 
 
-def scan_pixel_mask(scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray, elevation_rad: float = 0.0,
-                    max_jump: float = 0.1) -> np.ndarray:
+def scan_pixel_mask(
+    scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray, elevation_rad: float = 0.0, max_jump: float = 0.1
+) -> np.ndarray:
     """(H, W) bool: the pixels the scan's joined returns cross (see the module doc).
 
     scan: raw scan (ranges (B,) metres, NaN = no return) in the level frame of the camera whose

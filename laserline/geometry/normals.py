@@ -71,7 +71,9 @@ def _window_sums(keep: np.ndarray, inv_z: np.ndarray, du: np.ndarray, dv: np.nda
     )
 
 
-def _solve(sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: float, fy: float, out: np.ndarray) -> None:
+def _solve(
+    sums: tuple, du: np.ndarray, dv: np.ndarray, depth: np.ndarray, fx: float, fy: float, out: np.ndarray
+) -> None:
     """Unit normals into out (3, h, W) (x, y, z planes) from one block of rows of the window sums."""
     k, s_u, s_v, s_uu, s_vv, s_uv, s_z, t0, t1 = sums
     f64 = np.float64

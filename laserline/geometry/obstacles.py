@@ -28,9 +28,21 @@ from .camera import PinholeCamera
 from .gravity import R_level_cam_from_gravity, back_project_level
 from .scan import LaserScan
 
-__all__ = ["BearingBins", "GridSpec", "ObstacleMap", "level_points", "camera_bearing_span", "nearest_per_bin",
-           "occupancy", "depth_obstacle_map", "scan_obstacle_map", "DEFAULT_MAX_HEIGHT_M", "DEFAULT_MIN_HEIGHT_M",
-           "DEFAULT_CELL_M", "DEFAULT_RANGE_M"]
+__all__ = [
+    "BearingBins",
+    "GridSpec",
+    "ObstacleMap",
+    "level_points",
+    "camera_bearing_span",
+    "nearest_per_bin",
+    "occupancy",
+    "depth_obstacle_map",
+    "scan_obstacle_map",
+    "DEFAULT_MAX_HEIGHT_M",
+    "DEFAULT_MIN_HEIGHT_M",
+    "DEFAULT_CELL_M",
+    "DEFAULT_RANGE_M",
+]
 
 DEFAULT_MAX_HEIGHT_M = 1.0  # the band's top, M (the issue's default)
 # The band's bottom: 0 in the paper; 5 cm by default so that the floor itself, seen with an estimated
@@ -64,7 +76,7 @@ class BearingBins:
         return self.angle_min_rad + self.angle_increment_rad * np.arange(self.count)
 
     @classmethod
-    def from_angles(cls, angles_rad: np.ndarray) -> "BearingBins":
+    def from_angles(cls, angles_rad: np.ndarray) -> BearingBins:
         """The bins centred on an evenly spaced grid of beam bearings (a scan's ``scan_angles``)."""
         a = np.asarray(angles_rad, np.float64).ravel()
         if len(a) < 2:
@@ -82,7 +94,7 @@ class BearingBins:
         k = f.astype(np.int64)
         return np.where((f >= 0) & (k < self.count), k, -1)
 
-    def within(self, lo_rad: float, hi_rad: float) -> "BearingBins":
+    def within(self, lo_rad: float, hi_rad: float) -> BearingBins:
         """The bins whose centre lies in [lo_rad, hi_rad] (a camera's view); ValueError if none."""
         c = self.angles_rad
         keep = np.flatnonzero((c >= lo_rad - 1e-12) & (c <= hi_rad + 1e-12))
@@ -107,7 +119,7 @@ class GridSpec:
             raise ValueError(f"a {self.rows} x {self.cols} grid is empty or too large")
 
     @classmethod
-    def ahead(cls, range_m: float = DEFAULT_RANGE_M, cell_m: float = DEFAULT_CELL_M) -> "GridSpec":
+    def ahead(cls, range_m: float = DEFAULT_RANGE_M, cell_m: float = DEFAULT_CELL_M) -> GridSpec:
         """The grid of the half plane in front of the camera up to ``range_m``: x in [0, range_m),
         y in [-range_m, range_m) (rows = ceil(range / cell), cols = 2 rows)."""
         if not (np.isfinite(range_m) and range_m > 0):
@@ -157,8 +169,9 @@ class ObstacleMap:
     looked_from_m: np.ndarray
 
 
-def level_points(depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray,
-                 camera_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def level_points(
+    depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray, camera_height_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Back-project a depth map into the level frame.
 
     depth_m (H, W) metres, 0 / NaN / negative = missing -> (points (P, 3) level frame metres,
@@ -181,8 +194,14 @@ def camera_bearing_span(camera: PinholeCamera, gravity_cam: np.ndarray) -> tuple
     R = R_level_cam_from_gravity(gravity_cam)
     x, y = camera.normalized_coordinates()
     # the extremes of a bearing over the image lie on its border
-    border = np.concatenate([np.stack([x, np.full_like(x, y[0])], -1), np.stack([x, np.full_like(x, y[-1])], -1),
-                             np.stack([np.full_like(y, x[0]), y], -1), np.stack([np.full_like(y, x[-1]), y], -1)])
+    border = np.concatenate(
+        [
+            np.stack([x, np.full_like(x, y[0])], -1),
+            np.stack([x, np.full_like(x, y[-1])], -1),
+            np.stack([np.full_like(y, x[0]), y], -1),
+            np.stack([np.full_like(y, x[-1]), y], -1),
+        ]
+    )
     rays = np.concatenate([border, np.ones((len(border), 1))], axis=1) @ R.T
     b = np.arctan2(rays[:, 1], rays[:, 0])  # the optical axis has bearing 0 (it defines +x)
     return float(b.min()), float(b.max())
@@ -218,9 +237,17 @@ def occupancy(xy: np.ndarray, grid: GridSpec) -> np.ndarray:
     return out
 
 
-def depth_obstacle_map(depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray, camera_height_m: float,
-                       bins: BearingBins, grid: GridSpec, max_height_m: float = DEFAULT_MAX_HEIGHT_M,
-                       min_height_m: float = DEFAULT_MIN_HEIGHT_M, max_range_m: float = DEFAULT_RANGE_M) -> ObstacleMap:
+def depth_obstacle_map(
+    depth_m: np.ndarray,
+    camera: PinholeCamera,
+    gravity_cam: np.ndarray,
+    camera_height_m: float,
+    bins: BearingBins,
+    grid: GridSpec,
+    max_height_m: float = DEFAULT_MAX_HEIGHT_M,
+    min_height_m: float = DEFAULT_MIN_HEIGHT_M,
+    max_range_m: float = DEFAULT_RANGE_M,
+) -> ObstacleMap:
     """The obstacle map of a dense depth map (H, W) metres (0 = missing): its points with height
     above the floor in (min_height_m, max_height_m], down-projected (see the module docstring);
     points farther than ``max_range_m`` from the camera's vertical axis are left out."""
@@ -248,8 +275,9 @@ def depth_obstacle_map(depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: 
     return ObstacleMap(ranges, occupancy(near, grid), nearest_pixel, observed, looked_from)
 
 
-def scan_obstacle_map(scan: LaserScan, bins: BearingBins, grid: GridSpec,
-                      max_range_m: float = DEFAULT_RANGE_M) -> ObstacleMap:
+def scan_obstacle_map(
+    scan: LaserScan, bins: BearingBins, grid: GridSpec, max_range_m: float = DEFAULT_RANGE_M
+) -> ObstacleMap:
     """The obstacle map of a planar laser scan: its returns' end points (level frame) binned about
     the camera's vertical axis (a return's range re-expressed about it where the laser's origin
     lies off it), nearest per bin; its grid marks the cells of its returns."""

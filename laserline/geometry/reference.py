@@ -24,8 +24,11 @@ def as_float32_exact(scan: LaserScan) -> LaserScan:
 
     Every reference is made from the stored (float32) scan, so that anyone who reads a record
     back (sweeps, predict from a scan file) makes the same reference bit for bit."""
-    return replace(scan, ranges_m=np.asarray(scan.ranges_m, np.float32).astype(np.float64),
-                   origin_level=np.asarray(scan.origin_level, np.float32).astype(np.float64))
+    return replace(
+        scan,
+        ranges_m=np.asarray(scan.ranges_m, np.float32).astype(np.float64),
+        origin_level=np.asarray(scan.origin_level, np.float32).astype(np.float64),
+    )
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,9 @@ class ReferenceSpec:
             raise ValueError(f"median_window must be an odd whole number >= 1, got {self.median_window}")
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"--seed must be a whole number >= 0, got {self.seed}")
-        if not (np.isfinite(self.min_depth_m) and np.isfinite(self.max_depth_m) and 0 < self.min_depth_m < self.max_depth_m):
+        if not (
+            np.isfinite(self.min_depth_m) and np.isfinite(self.max_depth_m) and 0 < self.min_depth_m < self.max_depth_m
+        ):
             raise ValueError(f"depth limits must satisfy 0 < min < max, got {self.min_depth_m}..{self.max_depth_m} m")
 
     # -- the recipe ---------------------------------------------------------------------------
@@ -73,18 +78,26 @@ class ReferenceSpec:
         frame_key = int.from_bytes(hashlib.sha256(str(frame_id).encode()).digest()[:8], "little")
         return np.random.default_rng([int(self.seed), frame_key, int(round(float(height_m) * 1000))])
 
-    def simulate(self, points_level: np.ndarray, valid: np.ndarray, camera_height_m: float, height_m: float,
-                 frame_id: str) -> LaserScan:
+    def simulate(
+        self, points_level: np.ndarray, valid: np.ndarray, camera_height_m: float, height_m: float, frame_id: str
+    ) -> LaserScan:
         """The simulated laser at ``height_m`` above the floor (see scan.simulate_scan_from_depth),
         with this spec's sensor and noise draw, rounded as the records store it."""
         if self.sensor is None:
             raise ValueError("this reference spec is for a real laser's scans (sensor None): nothing to simulate")
-        scan = simulate_scan_from_depth(points_level, valid, camera_height_m, height_m, self.sensor,
-                                        self.noise_rng(frame_id, height_m))
+        scan = simulate_scan_from_depth(
+            points_level, valid, camera_height_m, height_m, self.sensor, self.noise_rng(frame_id, height_m)
+        )
         return as_float32_exact(scan)
 
-    def make(self, scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray,
-             sizes: tuple[Size, ...] = (), full: bool = True) -> ReferenceMaps:
+    def make(
+        self,
+        scan: LaserScan,
+        camera: PinholeCamera,
+        R_level_cam: np.ndarray,
+        sizes: tuple[Size, ...] = (),
+        full: bool = True,
+    ) -> ReferenceMaps:
         """Filter ``scan`` (median + interpolation) and render the reference at the camera's own
         size (unless ``full`` is False: ``ReferenceMaps.full`` is then None) and at each of
         ``sizes``. Raises scan.NoReturnsError when the scan has no return."""
@@ -94,8 +107,15 @@ class ReferenceSpec:
         resized = {size: self.render(filtered, camera.resize(size), R_level_cam) for size in sizes}
         return ReferenceMaps(stored, filtered, full, resized)
 
-    def make_or_skip(self, frame_id: str, scan: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray,
-                     sizes: tuple[Size, ...] = (), full: bool = True) -> ReferenceMaps:
+    def make_or_skip(
+        self,
+        frame_id: str,
+        scan: LaserScan,
+        camera: PinholeCamera,
+        R_level_cam: np.ndarray,
+        sizes: tuple[Size, ...] = (),
+        full: bool = True,
+    ) -> ReferenceMaps:
         """``make`` of a real laser's scan (KITTI's Velodyne ring, a robot's LaserScan) at the camera's
         size (float32, as stored; not where ``full`` is False) and ``sizes``; a scan without a return
         skips its frame (FrameError ``no_scan_returns``, the job lists it)."""
@@ -108,10 +128,18 @@ class ReferenceSpec:
         except NoReturnsError as exc:
             raise FrameError(frame_id, SkipReason.NO_SCAN_RETURNS, str(exc)) from exc
 
-    def simulate_lasers(self, depth_m: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray,
-                        camera_height_m: float, frame_id: str, heights_m: tuple[float, ...],
-                        sizes: tuple[Size, ...] = (), timings_s: dict | None = None,
-                        full: bool = True) -> list[ReferenceMaps | None]:
+    def simulate_lasers(
+        self,
+        depth_m: np.ndarray,
+        camera: PinholeCamera,
+        gravity_cam: np.ndarray,
+        camera_height_m: float,
+        frame_id: str,
+        heights_m: tuple[float, ...],
+        sizes: tuple[Size, ...] = (),
+        timings_s: dict | None = None,
+        full: bool = True,
+    ) -> list[ReferenceMaps | None]:
         """The simulated laser at each height above the floor, filtered and rendered: one
         ReferenceMaps per height, None where its plane meets nothing.
 
@@ -158,11 +186,13 @@ class ReferenceSpec:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ReferenceSpec":
+    def from_dict(cls, d: dict) -> ReferenceSpec:
         """The spec a manifest or checkpoint holds; ValueError naming what is wrong."""
         try:
             sensor = None if d.get("sensor") is None else SensorModel(**d["sensor"])
-            return cls(sensor, int(d["median_window"]), float(d["min_depth_m"]), float(d["max_depth_m"]), int(d["seed"]))
+            return cls(
+                sensor, int(d["median_window"]), float(d["min_depth_m"]), float(d["max_depth_m"]), int(d["seed"])
+            )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a reference spec ({exc}): {d!r}") from exc
 
@@ -287,7 +317,7 @@ class _ChordBins:
     above: np.ndarray
 
     @classmethod
-    def of_polyline(cls, P: np.ndarray, full_circle: bool) -> "_ChordBins":
+    def of_polyline(cls, P: np.ndarray, full_circle: bool) -> _ChordBins:
         if full_circle:
             A, B = P, np.roll(P, -1, axis=0)
         else:
@@ -372,8 +402,16 @@ class _ChordBins:
         return fbest
 
 
-def _edge_arc_hits(fbest: np.ndarray, fdx: np.ndarray, fdy: np.ndarray, O: np.ndarray, r_first: float, r_last: float,
-                   theta_first: float, theta_last: float) -> None:
+def _edge_arc_hits(
+    fbest: np.ndarray,
+    fdx: np.ndarray,
+    fdy: np.ndarray,
+    O: np.ndarray,
+    r_first: float,
+    r_last: float,
+    theta_first: float,
+    theta_last: float,
+) -> None:
     """In place: the pixels no chord covers (``fbest`` inf) meet the edge arcs |t d - O| = r_edge
     (far root: the camera is inside the circle) where their bearing around O lies beyond the
     partial scan's span, before its first beam or after its last."""
@@ -390,8 +428,16 @@ def _edge_arc_hits(fbest: np.ndarray, fdx: np.ndarray, fdy: np.ndarray, O: np.nd
         fbest[idx[ok]] = t[ok]
 
 
-def _split_bins(A: np.ndarray, B: np.ndarray, a: np.ndarray, b: np.ndarray, wrap: np.ndarray, table: np.ndarray,
-                per_bin: np.ndarray, width: float) -> tuple[np.ndarray, ...]:
+def _split_bins(
+    A: np.ndarray,
+    B: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    wrap: np.ndarray,
+    table: np.ndarray,
+    per_bin: np.ndarray,
+    width: float,
+) -> tuple[np.ndarray, ...]:
     """Bins whose two chords meet at a joint inside the bin, one on each side of it, together
     covering the bin: (split (bins,) bool, the joint's bearing, the chord below it, the chord
     above it; per bin). Their pixels take the chord on their side of the joint, whose hit is
@@ -426,8 +472,9 @@ def _split_bins(A: np.ndarray, B: np.ndarray, a: np.ndarray, b: np.ndarray, wrap
     return split, joint, below, above
 
 
-def _prune_hidden(A: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, chord: np.ndarray,
-                  unwrapped: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+def _prune_hidden(
+    A: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, chord: np.ndarray, unwrapped: np.ndarray, width: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Which (chord, bin) incidences a pixel of the bin may need: (keep, full) bool per incidence.
 
     Incidence i: chord ``chord[i]`` in bin ``unwrapped[i]`` (not yet taken modulo the bin count:

@@ -31,7 +31,9 @@ def extruded_scan_mesh(scan: LaserScan, half_height_m: float = 200.0) -> tuple[n
     return verts, np.vstack([np.c_[i, i + 1, n + i], np.c_[i + 1, n + i + 1, n + i]])
 
 
-def chord_cast_depth(scan: LaserScan, rays_level: np.ndarray, min_depth_m: float = 0.1, max_depth_m: float = 80.0) -> np.ndarray:
+def chord_cast_depth(
+    scan: LaserScan, rays_level: np.ndarray, min_depth_m: float = 0.1, max_depth_m: float = 80.0
+) -> np.ndarray:
     """(N,) nearest hit of each level-frame ray (N, 3), camera z = 1 so the hit parameter is the
     depth, on every chord of the scan, in float64; clipped like the renderer (no hit: max)."""
     A, B = _chords(scan)

@@ -14,12 +14,20 @@ import numpy as np
 
 from .camera import PinholeCamera, Size
 
-__all__ = ["disparity_to_depth", "undistorted_rays", "register_depth", "project_depth", "register_depth_supersampled",
-           "supersample_factor", "undistort_image"]
+__all__ = [
+    "disparity_to_depth",
+    "undistorted_rays",
+    "register_depth",
+    "project_depth",
+    "register_depth_supersampled",
+    "supersample_factor",
+    "undistort_image",
+]
 
 
-def disparity_to_depth(raw: np.ndarray, param1: float, param2: float, min_valid: int, invalid_at_or_above: int,
-                       max_depth_m: float) -> np.ndarray:
+def disparity_to_depth(
+    raw: np.ndarray, param1: float, param2: float, min_valid: int, invalid_at_or_above: int, max_depth_m: float
+) -> np.ndarray:
     """Kinect 11-bit disparity -> metres: param1 / (param2 - raw), clipped to max_depth_m;
     raw >= invalid_at_or_above or < min_valid -> 0 (no depth)."""
     r = np.asarray(raw, dtype=np.float64)
@@ -31,8 +39,9 @@ def disparity_to_depth(raw: np.ndarray, param1: float, param2: float, min_valid:
 
 @lru_cache(maxsize=8)
 def _rays_cached(camera: PinholeCamera, distortion: tuple[float, ...]) -> np.ndarray:
-    uv = np.stack(np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64)),
-                  axis=-1).reshape(-1, 1, 2)
+    uv = np.stack(
+        np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64)), axis=-1
+    ).reshape(-1, 1, 2)
     # OpenCV's fixed point x = (x_d - tangential(x)) / radial(x), iterated to convergence (its default
     # stops after 5 iterations, up to 1e-3 off at a wide lens's corners)
     xy = cv2.undistortPoints(uv, camera.K, np.asarray(distortion, np.float64), criteria=_UNDISTORT_CRITERIA)
@@ -51,8 +60,14 @@ def undistorted_rays(camera: PinholeCamera, distortion: np.ndarray) -> np.ndarra
     return _rays_cached(camera, tuple(float(d) for d in np.asarray(distortion).ravel()))
 
 
-def register_depth(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.ndarray,
-                   R_depth_to_rgb: np.ndarray, t_depth_to_rgb_m: np.ndarray, rgb_camera: PinholeCamera) -> np.ndarray:
+def register_depth(
+    depth_m: np.ndarray,
+    depth_camera: PinholeCamera,
+    depth_distortion: np.ndarray,
+    R_depth_to_rgb: np.ndarray,
+    t_depth_to_rgb_m: np.ndarray,
+    rgb_camera: PinholeCamera,
+) -> np.ndarray:
     """Depth (H, W) metres of the distorted depth camera (0 = none) -> depth in the undistorted
     colour camera (rgb_camera's size, 0 = none).
 
@@ -99,8 +114,9 @@ class _Supersampled:
         with np.errstate(divide="ignore"):
             inverse = np.float32(1.0) / d
         if s % 2 == 0:  # NaN for no depth spreads to every sub-pixel it is a tap of (all weights are > 0)
-            self.linear_inverse = cv2.resize(np.where(valid, inverse, np.float32(np.nan)), size,
-                                             interpolation=cv2.INTER_LINEAR)
+            self.linear_inverse = cv2.resize(
+                np.where(valid, inverse, np.float32(np.nan)), size, interpolation=cv2.INTER_LINEAR
+            )
         else:  # an odd s puts sub-pixels on a pixel's row or column, where a tap's weight is 0 (and NaN x 0 = NaN)
             full = cv2.resize(valid.astype(np.float32), size, interpolation=cv2.INTER_LINEAR) > np.float32(1 - 1e-6)
             linear = cv2.resize(np.where(valid, inverse, np.float32(0.0)), size, interpolation=cv2.INTER_LINEAR)
@@ -109,10 +125,11 @@ class _Supersampled:
     def block(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
         """(s (r1 - r0), s (c1 - c0)) float32: the sub-pixels of depth pixels [r0, r1) x [c0, c1)."""
         s = self.s
-        near = cv2.resize(self.d[r0:r1, c0:c1], (s * (c1 - c0), s * (r1 - r0)),
-                          interpolation=cv2.INTER_NEAREST_EXACT)  # = np.repeat along both axes
+        near = cv2.resize(
+            self.d[r0:r1, c0:c1], (s * (c1 - c0), s * (r1 - r0)), interpolation=cv2.INTER_NEAREST_EXACT
+        )  # = np.repeat along both axes
         with np.errstate(divide="ignore", invalid="ignore"):
-            depth = np.float32(1.0) / self.linear_inverse[s * r0:s * r1, s * c0:s * c1]
+            depth = np.float32(1.0) / self.linear_inverse[s * r0 : s * r1, s * c0 : s * c1]
             rough = ~(np.abs(depth - near) <= np.float32(0.02) * near)  # NaN (a tap not valid) is rough too
         np.copyto(depth, near, where=rough)
         return depth
@@ -139,8 +156,9 @@ def _projection(T_cam_depth: np.ndarray, camera: PinholeCamera) -> tuple[np.ndar
     return (K @ T[:3, :3]).astype(np.float32), (K @ T[:3, 3]).astype(np.float32)
 
 
-def _project_rows(dd: np.ndarray, x: np.ndarray, y: np.ndarray, M: np.ndarray, m: np.ndarray, W: int, H: int,
-                  out: np.ndarray) -> None:
+def _project_rows(
+    dd: np.ndarray, x: np.ndarray, y: np.ndarray, M: np.ndarray, m: np.ndarray, W: int, H: int, out: np.ndarray
+) -> None:
     """Depth dd (k, w) along rays (x, y, 1) (broadcasting to (k, w)), through (M, m)
     (_projection); the nearest Z per pixel into out (H W,)."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -156,8 +174,15 @@ def _project_rows(dd: np.ndarray, x: np.ndarray, y: np.ndarray, M: np.ndarray, m
     np.minimum.at(out, v[keep].astype(np.intp), Z[keep])
 
 
-def _window(d: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.ndarray, M: np.ndarray, m: np.ndarray,
-            camera: PinholeCamera, margin: float) -> tuple[int, int, int, int] | None:
+def _window(
+    d: np.ndarray,
+    depth_camera: PinholeCamera,
+    depth_distortion: np.ndarray,
+    M: np.ndarray,
+    m: np.ndarray,
+    camera: PinholeCamera,
+    margin: float,
+) -> tuple[int, int, int, int] | None:
     """[r0, r1) x [c0, c1): the depth pixels whose projection lands within ``margin`` pixels of
     the camera's image, with one pixel round them; None where none does."""
     xs, ys = _rays32(depth_camera, tuple(float(v) for v in np.asarray(depth_distortion).ravel()))
@@ -175,8 +200,16 @@ def _window(d: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.nda
     return max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, H), max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, W)
 
 
-def _project(block_of, window: tuple[int, int, int, int], s: int, depth_camera: PinholeCamera,
-             depth_distortion: np.ndarray, M: np.ndarray, m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+def _project(
+    block_of,
+    window: tuple[int, int, int, int],
+    s: int,
+    depth_camera: PinholeCamera,
+    depth_distortion: np.ndarray,
+    M: np.ndarray,
+    m: np.ndarray,
+    camera: PinholeCamera,
+) -> np.ndarray:
     """The nearest point per pixel of the depth blocks block_of(r0, r1, c0, c1) ((s (r1 - r0),
     s (c1 - c0)) metres: depth_camera's pixels s r0 .. s r1 - 1 by s c0 .. s c1 - 1) over the
     window, moved into camera; row blocks of ~BLOCK_PIXELS."""
@@ -186,15 +219,20 @@ def _project(block_of, window: tuple[int, int, int, int], s: int, depth_camera: 
     rows = max(1, BLOCK_PIXELS // (s * s * (c1 - c0)))
     for a in range(r0, r1, rows):
         b = min(a + rows, r1)
-        x = xs[:, s * c0:s * c1] if xs.shape[0] == 1 else xs[s * a:s * b, s * c0:s * c1]
-        y = ys[s * a:s * b] if ys.shape[1] == 1 else ys[s * a:s * b, s * c0:s * c1]
+        x = xs[:, s * c0 : s * c1] if xs.shape[0] == 1 else xs[s * a : s * b, s * c0 : s * c1]
+        y = ys[s * a : s * b] if ys.shape[1] == 1 else ys[s * a : s * b, s * c0 : s * c1]
         _project_rows(block_of(a, b, c0, c1), x, y, M, m, camera.width, camera.height, out)
     out[np.isinf(out)] = 0.0
     return out.reshape(camera.height, camera.width)
 
 
-def project_depth(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.ndarray,
-                  T_cam_depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+def project_depth(
+    depth_m: np.ndarray,
+    depth_camera: PinholeCamera,
+    depth_distortion: np.ndarray,
+    T_cam_depth: np.ndarray,
+    camera: PinholeCamera,
+) -> np.ndarray:
     """register_depth's answer, faster: depth (H, W) metres of the depth camera (0 = none) ->
     (camera.height, camera.width) float32 camera-z depth in ``camera`` (0 = none), the nearest
     point per pixel. T_cam_depth (4, 4) maps depth-camera points into the camera. float32
@@ -205,12 +243,25 @@ def project_depth(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_distor
     if d.shape != (depth_camera.height, depth_camera.width):
         raise ValueError(f"depth {d.shape} is not the depth camera's {depth_camera.height}x{depth_camera.width}")
     M, m = _projection(T_cam_depth, camera)
-    return _project(lambda r0, r1, c0, c1: d[r0:r1, c0:c1], (0, d.shape[0], 0, d.shape[1]), 1, depth_camera,
-                    depth_distortion, M, m, camera)
+    return _project(
+        lambda r0, r1, c0, c1: d[r0:r1, c0:c1],
+        (0, d.shape[0], 0, d.shape[1]),
+        1,
+        depth_camera,
+        depth_distortion,
+        M,
+        m,
+        camera,
+    )
 
 
-def register_depth_supersampled(depth_m: np.ndarray, depth_camera: PinholeCamera, depth_distortion: np.ndarray,
-                                T_cam_depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+def register_depth_supersampled(
+    depth_m: np.ndarray,
+    depth_camera: PinholeCamera,
+    depth_distortion: np.ndarray,
+    T_cam_depth: np.ndarray,
+    camera: PinholeCamera,
+) -> np.ndarray:
     """A depth camera's map (H, W) metres, 0 = none, registered into ``camera``: (camera.height,
     camera.width) float32 camera-z depth, 0 = none (project_depth: the nearest point per pixel),
     each depth pixel split into s x s sub-pixels first, s = the ratio of the focal lengths
@@ -232,7 +283,9 @@ def register_depth_supersampled(depth_m: np.ndarray, depth_camera: PinholeCamera
     # a sub-pixel lands within s^2 px of its pixel's projection, 2 % of the depth's parallax besides
     valid = d[d > 0]
     z_min = max(float(valid.min()) if len(valid) else 1.0, 0.05)
-    margin = 2 + s * s + 0.02 * max(camera.fx, camera.fy) * float(np.linalg.norm(np.asarray(T_cam_depth)[:3, 3])) / z_min
+    margin = (
+        2 + s * s + 0.02 * max(camera.fx, camera.fy) * float(np.linalg.norm(np.asarray(T_cam_depth)[:3, 3])) / z_min
+    )
     window = _window(d, depth_camera, depth_distortion, M, m, camera, margin)
     if window is None:
         return np.zeros((camera.height, camera.width), np.float32)
@@ -247,8 +300,9 @@ def _undistort_maps(camera: PinholeCamera, distortion: tuple[float, ...]):
     return cv2.initUndistortRectifyMap(K, np.asarray(distortion), None, K, (camera.width, camera.height), cv2.CV_32FC1)
 
 
-def undistort_image(image: np.ndarray, camera: PinholeCamera, distortion: np.ndarray,
-                    interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+def undistort_image(
+    image: np.ndarray, camera: PinholeCamera, distortion: np.ndarray, interpolation: int = cv2.INTER_LINEAR
+) -> np.ndarray:
     """The image as the same camera without lens distortion would see it (same intrinsics)."""
     mx, my = _undistort_maps(camera, tuple(float(d) for d in np.asarray(distortion).ravel()))
     return cv2.remap(image, mx, my, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

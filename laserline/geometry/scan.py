@@ -54,10 +54,14 @@ class SensorModel:
         if not (0 < self.fov_deg <= 360):
             raise ValueError(f"sensor {self.name}: fov_deg {self.fov_deg} is not in (0, 360]")
         if not (self.MIN_RESOLUTION_DEG <= self.resolution_deg <= min(90.0, self.fov_deg)):
-            raise ValueError(f"sensor {self.name}: resolution_deg {self.resolution_deg} is not in "
-                             f"[{self.MIN_RESOLUTION_DEG}, {min(90.0, self.fov_deg):g}]")
+            raise ValueError(
+                f"sensor {self.name}: resolution_deg {self.resolution_deg} is not in "
+                f"[{self.MIN_RESOLUTION_DEG}, {min(90.0, self.fov_deg):g}]"
+            )
         if not (0 <= self.min_range_m < self.max_range_m <= 1000):
-            raise ValueError(f"sensor {self.name}: range {self.min_range_m}..{self.max_range_m} m is not 0 <= min < max <= 1000")
+            raise ValueError(
+                f"sensor {self.name}: range {self.min_range_m}..{self.max_range_m} m is not 0 <= min < max <= 1000"
+            )
         if not (0 <= self.range_noise_m <= 1):
             raise ValueError(f"sensor {self.name}: range_noise_m {self.range_noise_m} is not in [0, 1]")
         if not (0 <= self.dropout < 1):
@@ -158,6 +162,7 @@ def plane_crossings(
 
         def corners(i: np.ndarray) -> np.ndarray:
             return flat[i]
+
     if ok.shape != z.shape:
         raise ValueError(f"valid must be {z.shape}, got {ok.shape}")
     width = z.shape[1]
@@ -184,8 +189,12 @@ def plane_crossings(
     corner_dz = {k: np.where(ok_flat[i], dz_flat[i], np.nan) for k, i in cell.items()}  # NaN where not ok
 
     cos_max = np.cos(np.radians(max_grazing_deg))
-    out = [_triangle_cuts(np.stack([corner_points[k] for k in tri], axis=1), np.stack([corner_dz[k] for k in tri], axis=1),
-                          cos_max) for tri in ("abc", "bdc")]
+    out = [
+        _triangle_cuts(
+            np.stack([corner_points[k] for k in tri], axis=1), np.stack([corner_dz[k] for k in tri], axis=1), cos_max
+        )
+        for tri in ("abc", "bdc")
+    ]
     out = [seg for seg in out if len(seg)]
     return np.concatenate(out) if out else np.zeros((0, 2, 2))
 
@@ -198,9 +207,7 @@ def _triangle_cuts(p: np.ndarray, z: np.ndarray, cos_max: float) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):  # (unusable corners: inf or NaN)
         n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         centroid = p.mean(axis=1)
-        cosang = np.abs(np.sum(n * centroid, axis=1)) / (
-            np.linalg.norm(n, axis=1) * np.linalg.norm(centroid, axis=1)
-        )
+        cosang = np.abs(np.sum(n * centroid, axis=1)) / (np.linalg.norm(n, axis=1) * np.linalg.norm(centroid, axis=1))
     good &= cosang > cos_max
     neg = z < 0
     good &= neg.any(axis=1) & (~neg).any(axis=1)
@@ -308,8 +315,16 @@ def scan_from_points(
     return LaserScan(angle_min_rad, angle_increment_rad, ranges, o.copy(), height_m, bool(full))
 
 
-def scan_from_beams(points_level: np.ndarray, origin_level: np.ndarray, angle_min_rad: float, angle_increment_rad: float,
-                    count: int, height_m: float, max_jump: float = 0.1, min_incidence_deg: float = 10.0) -> LaserScan:
+def scan_from_beams(
+    points_level: np.ndarray,
+    origin_level: np.ndarray,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    count: int,
+    height_m: float,
+    max_jump: float = 0.1,
+    min_incidence_deg: float = 10.0,
+) -> LaserScan:
     """A 2D laser's beams (B, 3) in scan order in the level frame (NaN rows = no return) ->
     a LaserScan on the bearing grid about ``origin_level``: the laser's own returns, no more.
 

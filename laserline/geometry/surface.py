@@ -22,8 +22,9 @@ from .scan import LaserScan
 __all__ = ["depth_cloud_level", "scan_points", "extruded_surface"]
 
 
-def depth_cloud_level(depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: np.ndarray,
-                      rgb: np.ndarray | None = None, stride: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
+def depth_cloud_level(
+    depth_m: np.ndarray, camera: PinholeCamera, R_level_cam: np.ndarray, rgb: np.ndarray | None = None, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray | None]:
     """depth (H, W) metres (0 = missing) -> (points (N, 3) level frame, colours (N, 3) in [0, 1]
     or None): every ``stride``-th pixel in each direction that has depth, in row-major order."""
     depth = np.asarray(depth_m, np.float64)
@@ -41,8 +42,13 @@ def scan_points(scan: LaserScan) -> np.ndarray:
     return P[np.isfinite(P).all(axis=1)]
 
 
-def extruded_surface(scan_filtered: LaserScan, camera: PinholeCamera, R_level_cam: np.ndarray, camera_height_m: float,
-                     max_height_m: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+def extruded_surface(
+    scan_filtered: LaserScan,
+    camera: PinholeCamera,
+    R_level_cam: np.ndarray,
+    camera_height_m: float,
+    max_height_m: float = 4.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """The filtered scan extruded along gravity inside the camera's view (see the module doc).
 
     Returns (vertices (2K, 3) level frame: bottom of kept beam k at 2k, top at 2k + 1; faces

@@ -1,6 +1,7 @@
 """Rigid transforms and a TF tree: static and time-stamped edges, chains looked up at any time.
 
-numpy and scipy's rotations (Rotation, Slerp); no ROS. Conventions as ROS tf2 (REP 103): a transform ``T_parent_child`` (4, 4)
+numpy and scipy's rotations (Rotation, Slerp); no ROS. Conventions as ROS tf2 (REP 103): a
+transform ``T_parent_child`` (4, 4)
 maps a point in the child frame into the parent frame; a tf2 message with ``header.frame_id``
 P and ``child_frame_id`` C carries T_P_C (the child's pose in the parent). Quaternions are in
 ROS order (x, y, z, w). Time is int64 nanoseconds (a ROS stamp: sec * 1e9 + nanosec).
@@ -17,8 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["TransformError", "quaternion_to_matrix", "quaternion_from_yaw_pitch_roll",
-           "matrix_from_translation_quaternion", "invert", "TransformTree"]
+__all__ = [
+    "TransformError",
+    "quaternion_to_matrix",
+    "quaternion_from_yaw_pitch_roll",
+    "matrix_from_translation_quaternion",
+    "invert",
+    "TransformTree",
+]
 
 
 class TransformError(ValueError):
@@ -103,8 +110,10 @@ class _Edge:
         bad = (times_ns < lo - tolerance_ns) | (times_ns > hi + tolerance_ns)
         if bad.any():
             when = int(times_ns[bad][0])
-            raise TransformError(f"no transform {self.parent} -> {self.child} at {when / 1e9:.6f} s: its samples span "
-                                 f"{lo / 1e9:.6f} .. {hi / 1e9:.6f} s")
+            raise TransformError(
+                f"no transform {self.parent} -> {self.child} at {when / 1e9:.6f} s: its samples span "
+                f"{lo / 1e9:.6f} .. {hi / 1e9:.6f} s"
+            )
         T = np.zeros((len(times_ns), 4, 4))
         T[:, 3, 3] = 1.0
         if len(t) == 1:
@@ -152,7 +161,9 @@ class TransformTree:
         T = matrix_from_translation_quaternion(translation_m, quaternion_xyzw)
         if time_ns is None:
             if edge.times_ns:  # published on /tf before: the same transform is fine (it becomes static)
-                samples = matrix_from_translation_quaternion(np.asarray(edge.translations), np.asarray(edge.quaternions))
+                samples = matrix_from_translation_quaternion(
+                    np.asarray(edge.translations), np.asarray(edge.quaternions)
+                )
                 if not np.allclose(samples, T, atol=1e-6):
                     raise TransformError(f"{parent} -> {child} is both static and time-varying (with other values)")
                 edge.times_ns, edge.translations, edge.quaternions, edge._arrays = [], [], [], None
@@ -210,17 +221,21 @@ class TransformTree:
         target, source = self._clean(target), self._clean(source)
         for name in (target, source):
             if name not in self._edges and name not in {e.parent for e in self._edges.values()}:
-                raise TransformError(f"frame {name!r} is not in the TF tree (frames: {', '.join(self.frames) or 'none'})")
+                raise TransformError(
+                    f"frame {name!r} is not in the TF tree (frames: {', '.join(self.frames) or 'none'})"
+                )
         up_s, up_t = self._path_to_root(source), self._path_to_root(target)
         common = self._common(target, source)
-        return up_s[:up_s.index(common) + 1] + list(reversed(up_t[:up_t.index(common)]))
+        return up_s[: up_s.index(common) + 1] + list(reversed(up_t[: up_t.index(common)]))
 
     def _common(self, target: str, source: str) -> str:
         up_s, up_t = self._path_to_root(source), self._path_to_root(target)
         common = next((f for f in up_s if f in set(up_t)), None)
         if common is None:
-            raise TransformError(f"no TF chain between {source!r} and {target!r}: {source!r} hangs under "
-                                 f"{up_s[-1]!r}, {target!r} under {up_t[-1]!r} (frames: {', '.join(self.frames)})")
+            raise TransformError(
+                f"no TF chain between {source!r} and {target!r}: {source!r} hangs under "
+                f"{up_s[-1]!r}, {target!r} under {up_t[-1]!r} (frames: {', '.join(self.frames)})"
+            )
         return common
 
     def ancestors(self, frame: str) -> list[str]:
@@ -268,4 +283,3 @@ class TransformTree:
         T_fixed_source = self.lookup_many(fixed, source, src)
         T_fixed_target = self.lookup_many(fixed, target, [target_time_ns])[0]
         return invert(T_fixed_target)[None] @ T_fixed_source
-

@@ -69,7 +69,10 @@ def band_mask(points: np.ndarray, centre_deg: float = 88.0, halfwidth_deg: float
     degree of the band: the same points as testing every one, at a fraction of the cost."""
     c = _cos_polar(points)
     margin = 0.01
-    lo, hi = np.cos(np.radians(min(180.0, centre_deg + halfwidth_deg + margin))), np.cos(np.radians(max(0.0, centre_deg - halfwidth_deg - margin)))
+    lo, hi = (
+        np.cos(np.radians(min(180.0, centre_deg + halfwidth_deg + margin))),
+        np.cos(np.radians(max(0.0, centre_deg - halfwidth_deg - margin))),
+    )
     with np.errstate(invalid="ignore"):
         near = np.flatnonzero((c >= lo) & (c <= hi))
     out = np.zeros(len(c), bool)
@@ -96,7 +99,9 @@ def recover_rings(points: np.ndarray) -> np.ndarray:
     return rings
 
 
-def ring_nearest_polar(points: np.ndarray, rings: np.ndarray, centre_deg: float = 88.0, mask: np.ndarray | None = None) -> int:
+def ring_nearest_polar(
+    points: np.ndarray, rings: np.ndarray, centre_deg: float = 88.0, mask: np.ndarray | None = None
+) -> int:
     """The ring whose median polar angle is nearest centre_deg (among points in mask)."""
     sel = np.ones(len(rings), bool) if mask is None else np.asarray(mask, bool)
     pol = polar_angles_deg(np.compress(sel, np.asarray(points), axis=0))  # the points in the mask only

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import torch
 
@@ -22,14 +23,36 @@ from ..errors import LaserlineError
 from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
 from .config import TrainConfig
-from .meta import (META_KEYS, REFERENCE_INPUTS, CheckpointMeta, RecordsExpectation, check_records_match,
-                   checkpoint_reference_spec, reference_column)
+from .meta import (
+    META_KEYS,
+    REFERENCE_INPUTS,
+    CheckpointMeta,
+    RecordsExpectation,
+    check_records_match,
+    checkpoint_reference_spec,
+    reference_column,
+)
 from .network import LaserlineNet
 
-__all__ = ["CheckpointMeta", "RecordsExpectation", "Checkpoint", "REFERENCE_INPUTS", "META_KEYS",
-           "check_records_match", "checkpoint_reference_spec", "reference_column", "training_meta",
-           "combined_heights", "save_checkpoint", "read_checkpoint", "load_checkpoint", "weights_sha256",
-           "checkpoint_sha256", "non_finite_tensors"]
+__all__ = [
+    "CheckpointMeta",
+    "RecordsExpectation",
+    "Checkpoint",
+    "REFERENCE_INPUTS",
+    "META_KEYS",
+    "check_records_match",
+    "checkpoint_reference_spec",
+    "reference_column",
+    "training_meta",
+    "combined_heights",
+    "save_checkpoint",
+    "read_checkpoint",
+    "load_checkpoint",
+    "weights_sha256",
+    "checkpoint_sha256",
+    "non_finite_tensors",
+]
+
 
 @dataclass(frozen=True)
 class Checkpoint:
@@ -41,11 +64,16 @@ class Checkpoint:
 
     def to_dict(self) -> dict[str, Any]:
         """The dict written to the file (without ``checkpoint_sha256``, which save_checkpoint adds)."""
-        return {"model": self.model, "model_sha256": weights_sha256(self.model), "optimizer": self.optimizer,
-                **self.meta.to_dict()}
+        return {
+            "model": self.model,
+            "model_sha256": weights_sha256(self.model),
+            "optimizer": self.optimizer,
+            **self.meta.to_dict(),
+        }
 
 
 # -- what a checkpoint records about its training records --------------------------------------------
+
 
 def combined_heights(directories: Sequence[str | os.PathLike]) -> list[float]:
     """The laser heights (metres) the records' combined references were made from; the records
@@ -54,8 +82,10 @@ def combined_heights(directories: Sequence[str | os.PathLike]) -> list[float]:
     for d in directories:
         combined = RecordSet(d).manifest.reference_combined
         if not isinstance(combined, dict):
-            raise LaserlineError(f"{d}: holds no combined reference; prepare it with prep-nyu --combine-lasers "
-                                 f"(or train with --reference laser)")
+            raise LaserlineError(
+                f"{d}: holds no combined reference; prepare it with prep-nyu --combine-lasers "
+                f"(or train with --reference laser)"
+            )
         heights.append(combined.get("laser_heights_m"))
     for d, h in zip(directories[1:], heights[1:]):
         if h != heights[0]:
@@ -72,27 +102,43 @@ def _reference_spec(directories: Sequence[str | os.PathLike]) -> ReferenceSpec |
         if sp != dicts[0]:
             a, b = sp or {}, dicts[0] or {}
             differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            raise LaserlineError(f"{d}: made its references differently from {directories[0]} ({', '.join(differ)} "
-                                 f"differ); train on records prepared with the same sensor, filter, depth limits and "
-                                 f"seed")
+            raise LaserlineError(
+                f"{d}: made its references differently from {directories[0]} ({', '.join(differ)} "
+                f"differ); train on records prepared with the same sensor, filter, depth limits and "
+                f"seed"
+            )
     return specs[0]
 
 
-def training_meta(records: Sequence[str | os.PathLike], val_records: Sequence[str | os.PathLike],
-                  config: TrainConfig, iterations_planned: int, reference: str = "laser") -> CheckpointMeta:
+def training_meta(
+    records: Sequence[str | os.PathLike],
+    val_records: Sequence[str | os.PathLike],
+    config: TrainConfig,
+    iterations_planned: int,
+    reference: str = "laser",
+) -> CheckpointMeta:
     """The metadata of a training run's checkpoints, its records read once: at iteration 0, with
     the config's own net config (the run sets its bin range and iteration with
     ``dataclasses.replace``). ``records_expect``: the first set's dataset and laser height, the
     config's size and, for ``reference`` "combined", the laser heights combined."""
     m = RecordSet(records[0]).manifest
     heights = tuple(combined_heights(records)) if reference == "combined" else None
-    return CheckpointMeta(config.net, config, 0, tuple(str(r) for r in records),
-                          tuple(RecordSet(r).manifest.hash for r in records),
-                          RecordsExpectation(m.dataset, m.laser_height_m, config.size, heights),
-                          _reference_spec(records), reference, iterations_planned, tuple(str(r) for r in val_records))
+    return CheckpointMeta(
+        config.net,
+        config,
+        0,
+        tuple(str(r) for r in records),
+        tuple(RecordSet(r).manifest.hash for r in records),
+        RecordsExpectation(m.dataset, m.laser_height_m, config.size, heights),
+        _reference_spec(records),
+        reference,
+        iterations_planned,
+        tuple(str(r) for r in val_records),
+    )
 
 
 # -- hashes and finiteness ---------------------------------------------------------------------------
+
 
 def weights_sha256(state_dict: Mapping[str, torch.Tensor]) -> str:
     """sha256 of a state dict's names, dtypes, shapes and values (in name order)."""
@@ -161,6 +207,7 @@ def _describe_bad(bad: list[str]) -> str:
 
 # -- files ------------------------------------------------------------------------------------------
 
+
 def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike) -> Path:
     """Write a checkpoint to ``path`` atomically (``<name>.<pid>.tmp`` renamed when complete),
     with ``checkpoint_sha256`` over all of it. A checkpoint whose weights, BatchNorm statistics
@@ -170,9 +217,11 @@ def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike) -> Path:
     ck = checkpoint.to_dict()
     bad = non_finite_tensors(ck)
     if bad:
-        raise LaserlineError(f"training diverged by iteration {checkpoint.meta.iteration}: {_describe_bad(bad)} hold "
-                             f"NaN or infinity; {path.name} not written (lower --lr, or resume from the last "
-                             f"checkpoint)")
+        raise LaserlineError(
+            f"training diverged by iteration {checkpoint.meta.iteration}: {_describe_bad(bad)} hold "
+            f"NaN or infinity; {path.name} not written (lower --lr, or resume from the last "
+            f"checkpoint)"
+        )
     ck["checkpoint_sha256"] = checkpoint_sha256(ck)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
@@ -197,15 +246,19 @@ def _check_hashes(ck: dict, path: str | os.PathLike, need_full_hash: bool) -> No
         except TypeError as exc:
             raise LaserlineError(f"{path}: corrupt checkpoint: {exc}") from None
         if not ok:
-            raise LaserlineError(f"{path}: corrupt checkpoint: its contents (weights, optimizer state or settings) do "
-                                 f"not match the hash stored with them")
+            raise LaserlineError(
+                f"{path}: corrupt checkpoint: its contents (weights, optimizer state or settings) do "
+                f"not match the hash stored with them"
+            )
         return
     want = ck.get("model_sha256")
     if want is not None and weights_sha256(ck["model"]) != want:
         raise LaserlineError(f"{path}: corrupt checkpoint: its weights do not match the hash stored with them")
     if need_full_hash:
-        raise LaserlineError(f"{path}: written by an older laserline that hashed only the weights: its optimizer "
-                             f"state cannot be checked, so it is not resumed; start a new run (it still predicts)")
+        raise LaserlineError(
+            f"{path}: written by an older laserline that hashed only the weights: its optimizer "
+            f"state cannot be checked, so it is not resumed; start a new run (it still predicts)"
+        )
 
 
 def read_checkpoint(path: str | os.PathLike, device: str = "cpu", need_full_hash: bool = False) -> Checkpoint:

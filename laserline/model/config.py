@@ -6,8 +6,9 @@ importing the training loop (train.py imports checkpoint.py).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,6 @@ class NetConfig:
         """The config a checkpoint's ``net_config`` holds (``decoder_channels`` a tuple again);
         TypeError for an unknown field."""
         return cls(**{**d, "decoder_channels": tuple(d.get("decoder_channels", cls.decoder_channels))})
-
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,7 @@ CONFIGS = {
     "small": TrainConfig(NetConfig(depth=18, decoder_channels=(128, 64, 32, 32)), "320x256", 8, 2e-4),
     # minutes on 2 CPU cores; a constant rate: measured on 4 samples x 300 iterations, the loss
     # falls 4.24 -> 0.24 (constant), 0.59 (poly), 0.52 (step)
-    "tiny": TrainConfig(NetConfig(depth=18, decoder_channels=(64, 32, 16, 16)), "64x48", 4, 3e-3, augment=False,
-                        lr_schedule="constant"),
+    "tiny": TrainConfig(
+        NetConfig(depth=18, decoder_channels=(64, 32, 16, 16)), "64x48", 4, 3e-3, augment=False, lr_schedule="constant"
+    ),
 }

@@ -17,7 +17,6 @@ from .config import IMAGENET_MEAN, IMAGENET_STD
 __all__ = ["Augmentation", "RecordsDataset", "augment", "to_tensors", "IMAGENET_MEAN", "IMAGENET_STD"]
 
 
-
 @dataclass(frozen=True)
 class Augmentation:
     """Eigen-style online augmentation, as the paper uses it."""
@@ -44,8 +43,17 @@ def augment(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, aug: Augm
     warp = dict(dsize=(w, h), borderMode=cv2.BORDER_REFLECT)
     rgb_o = cv2.warpAffine(rgb, M, flags=cv2.INTER_LINEAR, **warp)
     ref_o = cv2.warpAffine(reference.astype(np.float32), M, flags=cv2.INTER_LINEAR, **warp) / s
-    depth_o = cv2.warpAffine(depth.astype(np.float32), M, flags=cv2.INTER_NEAREST, dsize=(w, h),
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=0.0) / s
+    depth_o = (
+        cv2.warpAffine(
+            depth.astype(np.float32),
+            M,
+            flags=cv2.INTER_NEAREST,
+            dsize=(w, h),
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0.0,
+        )
+        / s
+    )
     gains = rng.uniform(*aug.colour, size=3)
     rgb_o = np.clip(rgb_o.astype(np.float32) * gains, 0, 255)
     return rgb_o, ref_o, depth_o
@@ -75,9 +83,15 @@ class RecordsDataset(Dataset):
     Shards are opened lazily in each DataLoader worker; checksums are verified once, here.
     """
 
-    def __init__(self, directories: list[str | os.PathLike], size: str | None = None,
-                 augmentation: Augmentation | None = None, seed: int = 0, verify: bool = True,
-                 reference_column: str = "reference") -> None:
+    def __init__(
+        self,
+        directories: list[str | os.PathLike],
+        size: str | None = None,
+        augmentation: Augmentation | None = None,
+        seed: int = 0,
+        verify: bool = True,
+        reference_column: str = "reference",
+    ) -> None:
         self.sets = [RecordSet(d, verify=verify) for d in directories]
         self.suffix = f"_{size}" if size else ""
         self.augmentation = augmentation
@@ -87,8 +101,10 @@ class RecordsDataset(Dataset):
         keys = [f"rgb{self.suffix}", f"{reference_column}{self.suffix}", f"depth{self.suffix}"]
         for rs in self.sets:
             if len(rs) and not set(keys) <= set(rs.keys()):
-                raise ValueError(f"{rs.directory}: no {size or 'full-resolution'} arrays {keys} "
-                                 f"(sizes: {[str(s) for s in rs.manifest.sizes or ()]})")
+                raise ValueError(
+                    f"{rs.directory}: no {size or 'full-resolution'} arrays {keys} "
+                    f"(sizes: {[str(s) for s in rs.manifest.sizes or ()]})"
+                )
         self.keys = keys
 
     def __len__(self) -> int:

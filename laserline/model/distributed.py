@@ -22,8 +22,18 @@ from torch.utils.data import Sampler
 
 from ..errors import LaserlineError
 
-__all__ = ["DistEnv", "dist_env", "rank_device", "process_group", "RankBatches", "epoch_order", "mean_over_ranks",
-           "agree", "unwrap", "barrier"]
+__all__ = [
+    "DistEnv",
+    "dist_env",
+    "rank_device",
+    "process_group",
+    "RankBatches",
+    "epoch_order",
+    "mean_over_ranks",
+    "agree",
+    "unwrap",
+    "barrier",
+]
 
 
 @dataclass(frozen=True)
@@ -57,12 +67,16 @@ def dist_env(environ: Mapping[str, str] | None = None) -> DistEnv:
         try:
             values[name] = int(raw)
         except (TypeError, ValueError):
-            raise LaserlineError(f"environment variable {name}={raw!r}: not a number (torchrun sets RANK, WORLD_SIZE "
-                                 f"and LOCAL_RANK; set all three or none)") from None
+            raise LaserlineError(
+                f"environment variable {name}={raw!r}: not a number (torchrun sets RANK, WORLD_SIZE "
+                f"and LOCAL_RANK; set all three or none)"
+            ) from None
     env = DistEnv(values["RANK"], values["WORLD_SIZE"], values["LOCAL_RANK"])
     if env.world_size < 1 or not 0 <= env.rank < env.world_size or env.local_rank < 0:
-        raise LaserlineError(f"environment RANK={env.rank}, WORLD_SIZE={env.world_size}, LOCAL_RANK={env.local_rank}: "
-                             f"not a process of a run (0 <= RANK < WORLD_SIZE)")
+        raise LaserlineError(
+            f"environment RANK={env.rank}, WORLD_SIZE={env.world_size}, LOCAL_RANK={env.local_rank}: "
+            f"not a process of a run (0 <= RANK < WORLD_SIZE)"
+        )
     return env
 
 
@@ -73,11 +87,14 @@ def rank_device(device: str, env: DistEnv) -> str:
     if d.type != "cuda" or not env.active:
         return device
     if d.index is not None:
-        raise LaserlineError(f"--device {device}: under torchrun each process takes the GPU of its LOCAL_RANK; give "
-                             f"--device cuda")
+        raise LaserlineError(
+            f"--device {device}: under torchrun each process takes the GPU of its LOCAL_RANK; give --device cuda"
+        )
     if env.local_rank >= torch.cuda.device_count():
-        raise LaserlineError(f"LOCAL_RANK {env.local_rank}: this machine has {torch.cuda.device_count()} CUDA "
-                             f"device(s); start at most that many processes a machine (--nproc_per_node)")
+        raise LaserlineError(
+            f"LOCAL_RANK {env.local_rank}: this machine has {torch.cuda.device_count()} CUDA "
+            f"device(s); start at most that many processes a machine (--nproc_per_node)"
+        )
     return f"cuda:{env.local_rank}"
 
 
@@ -120,8 +137,10 @@ class RankBatches(Sampler):
 
     def __init__(self, n: int, batch: int, seed: int, start: int, iters: int, env: DistEnv) -> None:
         if batch % env.world_size:
-            raise LaserlineError(f"--batch {batch}: the global batch is split evenly over the {env.world_size} "
-                                 f"processes; give a multiple of {env.world_size}")
+            raise LaserlineError(
+                f"--batch {batch}: the global batch is split evenly over the {env.world_size} "
+                f"processes; give a multiple of {env.world_size}"
+            )
         if not 0 < batch <= n:
             raise ValueError(f"batch {batch} outside 1..{n} samples")
         self.n, self.batch, self.seed, self.start, self.iters, self.env = n, batch, seed, start, iters, env

@@ -58,8 +58,10 @@ class DepthPredictor(ABC):
         size = self.meta.records_expect.size
         keys = [column_name(k, Size.parse(size) if size else None) for k in ("rgb", self.reference_column)]
         if len(records) and not set(keys) <= set(records.keys()):
-            raise LaserlineError(f"{records.directory}: no {size or 'full-resolution'} arrays {keys} "
-                                 f"(sizes: {[str(s) for s in records.manifest.sizes or ()]})")
+            raise LaserlineError(
+                f"{records.directory}: no {size or 'full-resolution'} arrays {keys} "
+                f"(sizes: {[str(s) for s in records.manifest.sizes or ()]})"
+            )
 
     def record_inputs(self, records: RecordSet, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sample i's network input: rgb (h, w, 3) uint8 and its reference (h, w) float32 metres,
@@ -70,8 +72,9 @@ class DepthPredictor(ABC):
         return s[rgb_key], s[ref_key].astype(np.float32)
 
     @abstractmethod
-    def predict(self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int],
-                refine: bool = True) -> np.ndarray:
+    def predict(
+        self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int], refine: bool = True
+    ) -> np.ndarray:
         """rgb (B, h, w, 3) uint8, reference (B, h, w) float32 metres -> depth (B, H, W) float32
         metres at ``out_shape`` (H, W): the half-resolution prediction bilinearly upsampled and
         (``refine``) median-refined."""
@@ -108,8 +111,9 @@ def upsample_refine(depth_half: np.ndarray, out_shape: tuple[int, int], refine: 
     return cv2.medianBlur(up, REFINE_WINDOW) if refine else up
 
 
-def open_predictor(model: str | os.PathLike | DepthPredictor, device: str = "cpu",
-                   threads: int | None = None) -> DepthPredictor:
+def open_predictor(
+    model: str | os.PathLike | DepthPredictor, device: str = "cpu", threads: int | None = None
+) -> DepthPredictor:
     """``model`` itself where it is a predictor; a ``.onnx`` file as an OnnxPredictor (ONNX
     Runtime; ``device`` "cuda..." asks for its CUDA provider); anything else as a checkpoint
     (model.predictor.Predictor, PyTorch). ``threads``: the CPU threads the network may use

@@ -7,8 +7,9 @@ Apart from checkpoint.py (the files, in torch's format) so that a model exported
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import LaserlineError
 from ..geometry.camera import Size
@@ -16,16 +17,37 @@ from ..geometry.reference import ReferenceSpec
 from ..records import RecordSet
 from .config import IMAGENET_MEAN, IMAGENET_STD, NetConfig, TrainConfig
 
-__all__ = ["CheckpointMeta", "RecordsExpectation", "REFERENCE_INPUTS", "META_KEYS", "LEGACY_REFERENCE_PARAMS",
-           "REFERENCE_PARAMS", "check_records_match", "checkpoint_reference_spec", "reference_column"]
+__all__ = [
+    "CheckpointMeta",
+    "RecordsExpectation",
+    "REFERENCE_INPUTS",
+    "META_KEYS",
+    "LEGACY_REFERENCE_PARAMS",
+    "REFERENCE_PARAMS",
+    "check_records_match",
+    "checkpoint_reference_spec",
+    "reference_column",
+]
 
 # what a network takes as its reference: the first laser's (column reference) or all lasers'
 # in one (column reference_combined, prep-nyu --combine-lasers); the checkpoint says which
 REFERENCE_INPUTS = {"laser": "reference", "combined": "reference_combined"}
 
 # the metadata keys of a checkpoint of this laserline, in the order they are written
-META_KEYS = ("iteration", "iterations_planned", "net_config", "train_config", "normalisation", "val_records",
-             "records", "records_manifest_hash", "records_expect", "reference_spec", "reference_input", "world_size")
+META_KEYS = (
+    "iteration",
+    "iterations_planned",
+    "net_config",
+    "train_config",
+    "normalisation",
+    "val_records",
+    "records",
+    "records_manifest_hash",
+    "records_expect",
+    "reference_spec",
+    "reference_input",
+    "world_size",
+)
 LEGACY_REFERENCE_PARAMS = "reference_params"  # checkpoints of laserline before record schema 2
 REFERENCE_PARAMS = ("median_window", "min_depth_m", "max_depth_m")
 
@@ -50,8 +72,9 @@ class RecordsExpectation:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> RecordsExpectation:
         heights = d.get("combined_heights_m")
-        return cls(d.get("dataset"), d.get("laser_height_m"), d.get("size"),
-                   None if heights is None else tuple(heights))
+        return cls(
+            d.get("dataset"), d.get("laser_height_m"), d.get("size"), None if heights is None else tuple(heights)
+        )
 
 
 @dataclass(frozen=True)
@@ -96,12 +119,20 @@ class CheckpointMeta:
     def to_dict(self) -> dict[str, Any]:
         """The checkpoint file's metadata keys (the keys of ``stored``, in META_KEYS order)."""
         spec = None if self.reference_spec is None else self.reference_spec.to_dict()
-        d = {"iteration": self.iteration, "iterations_planned": self.iterations_planned,
-             "net_config": self.net_config.to_dict(), "train_config": self.train_config.to_dict(),
-             "normalisation": {"mean": list(self.rgb_mean), "std": list(self.rgb_std)},
-             "val_records": list(self.val_records), "records": list(self.records),
-             "records_manifest_hash": list(self.records_manifest_hash), "records_expect": self.records_expect.to_dict(),
-             "reference_spec": spec, "reference_input": self.reference_input, "world_size": self.world_size}
+        d = {
+            "iteration": self.iteration,
+            "iterations_planned": self.iterations_planned,
+            "net_config": self.net_config.to_dict(),
+            "train_config": self.train_config.to_dict(),
+            "normalisation": {"mean": list(self.rgb_mean), "std": list(self.rgb_std)},
+            "val_records": list(self.val_records),
+            "records": list(self.records),
+            "records_manifest_hash": list(self.records_manifest_hash),
+            "records_expect": self.records_expect.to_dict(),
+            "reference_spec": spec,
+            "reference_input": self.reference_input,
+            "world_size": self.world_size,
+        }
         if LEGACY_REFERENCE_PARAMS in self.stored and spec is not None:
             d[LEGACY_REFERENCE_PARAMS] = {k: spec[k] for k in REFERENCE_PARAMS}
         return {k: v for k, v in d.items() if k in self.stored}
@@ -117,13 +148,22 @@ class CheckpointMeta:
             elif d.get(LEGACY_REFERENCE_PARAMS) is not None:
                 spec = ReferenceSpec(None, **d[LEGACY_REFERENCE_PARAMS])
             norm = d.get("normalisation") or {}
-            return cls(NetConfig.from_dict(d["net_config"]), TrainConfig.from_dict(d["train_config"]),
-                       int(d["iteration"]), tuple(d["records"]), tuple(d["records_manifest_hash"]),
-                       RecordsExpectation.from_dict(d.get("records_expect") or {}), spec,
-                       d.get("reference_input", "laser"), d.get("iterations_planned"), tuple(d.get("val_records", ())),
-                       tuple(norm.get("mean", IMAGENET_MEAN.tolist())), tuple(norm.get("std", IMAGENET_STD.tolist())),
-                       int(d.get("world_size", 1)),
-                       frozenset(k for k in (*META_KEYS, LEGACY_REFERENCE_PARAMS) if k in d))
+            return cls(
+                NetConfig.from_dict(d["net_config"]),
+                TrainConfig.from_dict(d["train_config"]),
+                int(d["iteration"]),
+                tuple(d["records"]),
+                tuple(d["records_manifest_hash"]),
+                RecordsExpectation.from_dict(d.get("records_expect") or {}),
+                spec,
+                d.get("reference_input", "laser"),
+                d.get("iterations_planned"),
+                tuple(d.get("val_records", ())),
+                tuple(norm.get("mean", IMAGENET_MEAN.tolist())),
+                tuple(norm.get("std", IMAGENET_STD.tolist())),
+                int(d.get("world_size", 1)),
+                frozenset(k for k in (*META_KEYS, LEGACY_REFERENCE_PARAMS) if k in d),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"its metadata: {type(exc).__name__}: {exc}") from None
 

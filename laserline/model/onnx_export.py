@@ -37,15 +37,17 @@ from ..outputs import write_bytes_replacing
 from .checkpoint import read_checkpoint, weights_sha256
 from .inference import normalise_rgb
 from .meta import CheckpointMeta
-from .onnx_predictor import META_KEY, ONNX_FORMAT, ONNX_KEY
 from .network import LaserlineNet
+from .onnx_predictor import META_KEY, ONNX_FORMAT, ONNX_KEY
 
 __all__ = ["DeployNet", "ExportResult", "export_onnx", "ONNX_FORMAT", "META_KEY", "ONNX_KEY", "CHECK_TOLERANCE_M"]
 
 CHECK_TOLERANCE_M = 1e-3  # ONNX Runtime must give torch's depth within this on the check input
 OPSET = 17
-POSTPROCESS = ("bilinear upsampling of depth_half to the image's size (half-pixel centres, torch align_corners=False), "
-               "then, with refinement, a 5x5 median with a replicated border")
+POSTPROCESS = (
+    "bilinear upsampling of depth_half to the image's size (half-pixel centres, torch align_corners=False), "
+    "then, with refinement, a 5x5 median with a replicated border"
+)
 
 
 class DeployNet(nn.Module):
@@ -74,8 +76,10 @@ class ExportResult:
 
     def lines(self) -> list[str]:
         kind = f"any input size (traced at {self.size})" if self.dynamic_size else f"input {self.size}"
-        return [f"wrote {self.path} ({kind}; depth at half resolution, upsampling and refinement outside)",
-                f"checked by ONNX Runtime against torch on one input: max |difference| {self.max_difference_m:.3g} m"]
+        return [
+            f"wrote {self.path} ({kind}; depth at half resolution, upsampling and refinement outside)",
+            f"checked by ONNX Runtime against torch on one input: max |difference| {self.max_difference_m:.3g} m",
+        ]
 
 
 def _check_input(meta: CheckpointMeta, size: Size, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -83,29 +87,51 @@ def _check_input(meta: CheckpointMeta, size: Size, seed: int = 0) -> tuple[np.nd
     metres, a smooth ramp inside the recipe's depth range (2 m .. 6 m without one)."""
     rng = np.random.default_rng(seed)
     rgb = rng.integers(0, 256, (1, size.height, size.width, 3), dtype=np.uint8)
-    lo, hi = (2.0, 6.0) if meta.reference_spec is None else (meta.reference_spec.min_depth_m,
-                                                             meta.reference_spec.max_depth_m)
+    lo, hi = (
+        (2.0, 6.0)
+        if meta.reference_spec is None
+        else (meta.reference_spec.min_depth_m, meta.reference_spec.max_depth_m)
+    )
     ramp = np.linspace(lo + 0.2 * (hi - lo), lo + 0.6 * (hi - lo), size.width, dtype=np.float32)
     return rgb, np.broadcast_to(ramp, (1, size.height, size.width)).astype(np.float32)
 
 
-def _metadata(meta: CheckpointMeta, checkpoint: str | os.PathLike, size: Size, dynamic: bool,
-              sha256: str | None, difference_m: float) -> dict[str, str]:
+def _metadata(
+    meta: CheckpointMeta,
+    checkpoint: str | os.PathLike,
+    size: Size,
+    dynamic: bool,
+    sha256: str | None,
+    difference_m: float,
+) -> dict[str, str]:
     """The model's metadata_props (see the module doc)."""
-    deploy = {"format": ONNX_FORMAT, "laserline_version": __version__, "checkpoint": str(checkpoint),
-              "checkpoint_sha256": sha256, "input_size": None if dynamic else str(size),
-              "traced_size": str(size), "dynamic_size": dynamic, "opset": OPSET,
-              "inputs": {"rgb": "(B, 3, h, w) float32: (rgb / 255 - rgb_mean) / rgb_std, RGB order",
-                         "reference": "(B, 1, h, w) float32 metres: the reference made by the metadata's recipe"},
-              "rgb_mean": list(meta.rgb_mean), "rgb_std": list(meta.rgb_std),
-              "output": {"depth_half": "(B, 1, ceil(h/2), ceil(w/2)) float32 metres: bin decoding and the global "
-                                       "skip inside"},
-              "postprocess": POSTPROCESS, "check_max_difference_m": difference_m}
+    deploy = {
+        "format": ONNX_FORMAT,
+        "laserline_version": __version__,
+        "checkpoint": str(checkpoint),
+        "checkpoint_sha256": sha256,
+        "input_size": None if dynamic else str(size),
+        "traced_size": str(size),
+        "dynamic_size": dynamic,
+        "opset": OPSET,
+        "inputs": {
+            "rgb": "(B, 3, h, w) float32: (rgb / 255 - rgb_mean) / rgb_std, RGB order",
+            "reference": "(B, 1, h, w) float32 metres: the reference made by the metadata's recipe",
+        },
+        "rgb_mean": list(meta.rgb_mean),
+        "rgb_std": list(meta.rgb_std),
+        "output": {
+            "depth_half": "(B, 1, ceil(h/2), ceil(w/2)) float32 metres: bin decoding and the global skip inside"
+        },
+        "postprocess": POSTPROCESS,
+        "check_max_difference_m": difference_m,
+    }
     return {META_KEY: json.dumps(meta.to_dict()), ONNX_KEY: json.dumps(deploy)}
 
 
-def export_onnx(checkpoint: str | os.PathLike, out: str | os.PathLike, size: Size | None = None,
-                dynamic_size: bool = False) -> ExportResult:
+def export_onnx(
+    checkpoint: str | os.PathLike, out: str | os.PathLike, size: Size | None = None, dynamic_size: bool = False
+) -> ExportResult:
     """Export the checkpoint's network (DeployNet) to ``out`` with its metadata, check it by ONNX
     Runtime against torch on one input, and only then put it in place (written to a temporary
     name and renamed). ``size``: the input size (default: the checkpoint's training size; a
@@ -143,15 +169,24 @@ def export_onnx(checkpoint: str | os.PathLike, out: str | os.PathLike, size: Siz
     out_axes = {0: "batch", 2: "half_height", 3: "half_width"} if dynamic_size else {0: "batch"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notes
-        torch.onnx.export(model, (x, ref), buf, input_names=["rgb", "reference"], output_names=["depth_half"],
-                          dynamic_axes={"rgb": axes, "reference": axes, "depth_half": out_axes}, opset_version=OPSET,
-                          dynamo=False)
+        torch.onnx.export(
+            model,
+            (x, ref),
+            buf,
+            input_names=["rgb", "reference"],
+            output_names=["depth_half"],
+            dynamic_axes={"rgb": axes, "reference": axes, "depth_half": out_axes},
+            opset_version=OPSET,
+            dynamo=False,
+        )
     proto = onnx.load_from_string(buf.getvalue())
     got = _run_onnx(proto.SerializeToString(), x.numpy(), ref.numpy())
     difference = float(np.abs(got - want).max())
     if not difference <= CHECK_TOLERANCE_M:
-        raise LaserlineError(f"{checkpoint}: ONNX Runtime's depth differs from torch's by {difference:.3g} m on the "
-                             f"check input (over {CHECK_TOLERANCE_M} m); {out} not written")
+        raise LaserlineError(
+            f"{checkpoint}: ONNX Runtime's depth differs from torch's by {difference:.3g} m on the "
+            f"check input (over {CHECK_TOLERANCE_M} m); {out} not written"
+        )
     for key, value in _metadata(meta, checkpoint, size, dynamic_size, weights_sha256(ck.model), difference).items():
         proto.metadata_props.add(key=key, value=value)
     proto.producer_name, proto.producer_version = "laserline", __version__

@@ -31,24 +31,26 @@ def read_onnx_metadata(props: dict[str, str], path: str | os.PathLike) -> tuple[
     """(checkpoint metadata, the graph's description) of an exported model's metadata_props;
     LaserlineError naming the file where they are missing, malformed or of a newer layout."""
     if META_KEY not in props or ONNX_KEY not in props:
-        raise LaserlineError(f"{path}: an ONNX model without laserline's metadata (export it with "
-                             f"`laserline export-model`)")
+        raise LaserlineError(
+            f"{path}: an ONNX model without laserline's metadata (export it with `laserline export-model`)"
+        )
     try:
         deploy = json.loads(props[ONNX_KEY])
         meta = CheckpointMeta.from_dict(json.loads(props[META_KEY]))
     except (ValueError, TypeError) as exc:
         raise LaserlineError(f"{path}: malformed laserline metadata ({exc})") from None
     if deploy.get("format") != ONNX_FORMAT:
-        raise LaserlineError(f"{path}: metadata format {deploy.get('format')!r}; this laserline reads "
-                             f"{ONNX_FORMAT} (export it again)")
+        raise LaserlineError(
+            f"{path}: metadata format {deploy.get('format')!r}; this laserline reads {ONNX_FORMAT} (export it again)"
+        )
     return meta, deploy
 
 
 class OnnxPredictor(DepthPredictor):
     """An exported model in an ONNX Runtime session (CPU, or CUDA where asked and present)::
 
-        p = OnnxPredictor.load("model.onnx")
-        depth = p.predict(rgb[None], reference[None], (480, 640))[0]  # (480, 640) float32 metres
+    p = OnnxPredictor.load("model.onnx")
+    depth = p.predict(rgb[None], reference[None], (480, 640))[0]  # (480, 640) float32 metres
     """
 
     def __init__(self, session, meta: CheckpointMeta, deploy: dict, source: str) -> None:
@@ -69,8 +71,10 @@ class OnnxPredictor(DepthPredictor):
         providers = ["CPUExecutionProvider"]
         if device.startswith("cuda"):
             if "CUDAExecutionProvider" not in ort.get_available_providers():
-                raise LaserlineError(f"--device {device}: this onnxruntime has no CUDA provider "
-                                     f"(has {', '.join(ort.get_available_providers())}); install onnxruntime-gpu")
+                raise LaserlineError(
+                    f"--device {device}: this onnxruntime has no CUDA provider "
+                    f"(has {', '.join(ort.get_available_providers())}); install onnxruntime-gpu"
+                )
             index = device.partition(":")[2] or "0"
             providers = [("CUDAExecutionProvider", {"device_id": int(index)}), "CPUExecutionProvider"]
         options = ort.SessionOptions()
@@ -81,13 +85,16 @@ class OnnxPredictor(DepthPredictor):
         try:
             session = ort.InferenceSession(str(path), options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own types for a foreign or truncated file
-            raise LaserlineError(f"{path}: not an ONNX model ONNX Runtime can load ({type(exc).__name__}: "
-                                 f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+            raise LaserlineError(
+                f"{path}: not an ONNX model ONNX Runtime can load ({type(exc).__name__}: "
+                f"{str(exc).splitlines()[0] if str(exc) else ''})"
+            ) from None
         meta, deploy = read_onnx_metadata(session.get_modelmeta().custom_metadata_map, path)
         return cls(session, meta, deploy, str(path))
 
-    def predict(self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int],
-                refine: bool = True) -> np.ndarray:
+    def predict(
+        self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int], refine: bool = True
+    ) -> np.ndarray:
         """rgb (B, h, w, 3) uint8, reference (B, h, w) float32 metres -> depth (B, H, W) float32
         metres at ``out_shape``: the graph's half-resolution depth, upsampled and (``refine``)
         median-refined (inference.upsample_refine). LaserlineError where a fixed-size model is
@@ -97,9 +104,13 @@ class OnnxPredictor(DepthPredictor):
             return np.zeros((0, *out_shape), np.float32)
         h, w = rgb.shape[1:3]
         if self.fixed_size is not None and (w, h) != (self.fixed_size.width, self.fixed_size.height):
-            raise LaserlineError(f"{self.source}: exported for {self.fixed_size} inputs, given {w}x{h} (export it "
-                                 f"with --size {w}x{h} or --dynamic-size)")
-        feed = {"rgb": normalise_rgb(rgb, self.meta.rgb_mean, self.meta.rgb_std),
-                "reference": np.ascontiguousarray(reference, np.float32)[:, None]}
+            raise LaserlineError(
+                f"{self.source}: exported for {self.fixed_size} inputs, given {w}x{h} (export it "
+                f"with --size {w}x{h} or --dynamic-size)"
+            )
+        feed = {
+            "rgb": normalise_rgb(rgb, self.meta.rgb_mean, self.meta.rgb_std),
+            "reference": np.ascontiguousarray(reference, np.float32)[:, None],
+        }
         half = self.session.run(None, {name: feed[name] for name in self.inputs})[0]
         return np.stack([upsample_refine(d[0], out_shape, refine) for d in half])

@@ -30,8 +30,9 @@ def median_refine(depth: torch.Tensor, size: int = 5) -> torch.Tensor:
     return patches.reshape(*patches.shape[:4], -1).median(dim=-1).values
 
 
-def depth_batch(net: LaserlineNet, rgb: torch.Tensor, reference: torch.Tensor, shape: tuple[int, int],
-                refine: bool) -> torch.Tensor:
+def depth_batch(
+    net: LaserlineNet, rgb: torch.Tensor, reference: torch.Tensor, shape: tuple[int, int], refine: bool
+) -> torch.Tensor:
     """rgb (B,3,h,w) normalised, reference (B,1,h,w) metres, on the network's device ->
     depth (B,1,H,W) metres at ``shape`` (H, W): the half-resolution prediction bilinearly
     upsampled, then (optionally) median-refined.
@@ -46,8 +47,9 @@ def depth_batch(net: LaserlineNet, rgb: torch.Tensor, reference: torch.Tensor, s
         return median_refine(depth) if refine else depth
 
 
-def predict_depth(net: LaserlineNet, item: dict[str, torch.Tensor], shape: tuple[int, int], refine: bool,
-                  device: str) -> np.ndarray:
+def predict_depth(
+    net: LaserlineNet, item: dict[str, torch.Tensor], shape: tuple[int, int], refine: bool, device: str
+) -> np.ndarray:
     """One sample's depth (H, W) float32 metres at ``shape``: ``item`` is data.to_tensors' (rgb
     (3,h,w), reference (1,h,w)), predicted as a batch of one (depth_batch)."""
     depth = depth_batch(net, item["rgb"][None].to(device), item["reference"][None].to(device), shape, refine)
@@ -79,8 +81,9 @@ class Predictor(DepthPredictor):
         predictor.source = str(path)
         return predictor
 
-    def predict(self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int],
-                refine: bool = True) -> np.ndarray:
+    def predict(
+        self, rgb: np.ndarray, reference: np.ndarray, out_shape: tuple[int, int], refine: bool = True
+    ) -> np.ndarray:
         """rgb (B, h, w, 3) uint8, reference (B, h, w) float32 metres -> depth (B, H, W) float32
         metres at ``out_shape`` (H, W), upsampled and (``refine``) median-refined as predict_depth.
 

@@ -117,8 +117,9 @@ def load_torchvision_state_dict(model: ResNet, state_dict: dict[str, torch.Tenso
     missing = sorted(k for k in own if k not in state_dict)
     unknown = sorted(k for k in state_dict if k not in own and not k.startswith("fc."))
     if missing or unknown:
-        raise ValueError(f"not a torchvision ResNet-{model.depth} state dict: missing {missing[:3]}, "
-                         f"unexpected {unknown[:3]}")
+        raise ValueError(
+            f"not a torchvision ResNet-{model.depth} state dict: missing {missing[:3]}, unexpected {unknown[:3]}"
+        )
     new = {}
     for k, v in state_dict.items():
         if k.startswith("fc."):

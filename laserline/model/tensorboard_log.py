@@ -32,8 +32,9 @@ def check_tensorboard() -> None:
         from tensorboard.compat.proto import event_pb2  # noqa: F401
         from tensorboard.summary.writer import record_writer  # noqa: F401
     except ImportError as exc:
-        raise LaserlineError(f"--tensorboard needs the tensorboard package ({exc}): pip install "
-                             f"'laserline[tensorboard]'") from None
+        raise LaserlineError(
+            f"--tensorboard needs the tensorboard package ({exc}): pip install 'laserline[tensorboard]'"
+        ) from None
 
 
 def event_file_name(start: int) -> str:
@@ -41,8 +42,13 @@ def event_file_name(start: int) -> str:
     return f"{TENSORBOARD_DIR}/events.out.tfevents.{start:010d}.laserline"
 
 
-def panel_image(rgb: np.ndarray, reference_m: np.ndarray, prediction_m: np.ndarray, depth_m: np.ndarray,
-                max_depth_m: float | None = None) -> np.ndarray:
+def panel_image(
+    rgb: np.ndarray,
+    reference_m: np.ndarray,
+    prediction_m: np.ndarray,
+    depth_m: np.ndarray,
+    max_depth_m: float | None = None,
+) -> np.ndarray:
     """One picture of a batch: a row per sample, rgb | reference | prediction | ground truth.
 
     rgb (B,H,W,3) uint8; reference_m, prediction_m, depth_m (B,H,W) metres (depth 0 = missing,
@@ -60,8 +66,10 @@ def panel_image(rgb: np.ndarray, reference_m: np.ndarray, prediction_m: np.ndarr
         c = cv2.applyColorMap(u8, cv2.COLORMAP_TURBO)[..., ::-1]  # BGR -> RGB
         return np.where((d > 0)[..., None], c, 0).astype(np.uint8)
 
-    rows = [np.concatenate([rgb[i], colour(reference_m[i]), colour(prediction_m[i]), colour(depth_m[i])], axis=1)
-            for i in range(len(rgb))]
+    rows = [
+        np.concatenate([rgb[i], colour(reference_m[i]), colour(prediction_m[i]), colour(depth_m[i])], axis=1)
+        for i in range(len(rgb))
+    ]
     return np.ascontiguousarray(np.concatenate(rows, axis=0))
 
 
@@ -95,9 +103,11 @@ class TensorBoardLog:
         """A log.jsonl row as scalars at step ``row["iteration"]``: ``val_x`` as ``val/x``, every
         other number (loss, ce, l1, rms, lr) as ``train/<name>``; ``iteration`` and ``seconds`` left out."""
         step = int(row["iteration"])
-        values = [self._Summary.Value(tag=(f"val/{k[4:]}" if k.startswith("val_") else f"train/{k}"),
-                                      simple_value=float(v))
-                  for k, v in row.items() if k not in ("iteration", "seconds") and isinstance(v, (int, float))]
+        values = [
+            self._Summary.Value(tag=(f"val/{k[4:]}" if k.startswith("val_") else f"train/{k}"), simple_value=float(v))
+            for k, v in row.items()
+            if k not in ("iteration", "seconds") and isinstance(v, (int, float))
+        ]
         self._write(self._Event(wall_time=time.time(), step=step, summary=self._Summary(value=values)))
         self._writer.flush()
 
@@ -108,8 +118,13 @@ class TensorBoardLog:
             raise LaserlineError(f"{self.path}: cannot encode the picture for {tag}")
         h, w = image.shape[:2]
         img = self._Summary.Image(height=h, width=w, colorspace=3, encoded_image_string=png.tobytes())
-        self._write(self._Event(wall_time=time.time(), step=int(step),
-                                summary=self._Summary(value=[self._Summary.Value(tag=tag, image=img)])))
+        self._write(
+            self._Event(
+                wall_time=time.time(),
+                step=int(step),
+                summary=self._Summary(value=[self._Summary.Value(tag=tag, image=img)]),
+            )
+        )
         self._writer.flush()
 
     def close(self) -> None:

@@ -36,8 +36,18 @@ from .losses import laserline_loss
 from .network import LaserlineNet
 from .tensorboard_log import TENSORBOARD_DIR, TensorBoardLog, check_tensorboard, event_file_name, panel_image
 
-__all__ = ["TrainConfig", "CONFIGS", "LR_SCHEDULES", "PRECISIONS", "learning_rate", "train", "iterations_for_epochs",
-           "validate", "training_loader", "TRAIN_COMMAND"]
+__all__ = [
+    "TrainConfig",
+    "CONFIGS",
+    "LR_SCHEDULES",
+    "PRECISIONS",
+    "learning_rate",
+    "train",
+    "iterations_for_epochs",
+    "validate",
+    "training_loader",
+    "TRAIN_COMMAND",
+]
 
 TRAIN_COMMAND = "train"  # what a run folder's marker names (outputs.output_folder)
 
@@ -82,8 +92,9 @@ def _step_losses(net: torch.nn.Module, batch: dict, config: TrainConfig, device:
     valid_h = F.interpolate(valid.float(), size=half, mode="nearest") > 0.5
     ref_h = F.interpolate(ref.float(), size=half, mode="bilinear", align_corners=False)
     target = depth_h - ref_h if model.config.global_skip else depth_h
-    losses = laserline_loss(logits, target, valid_h, model.centres, config.alpha, config.classification,
-                            config.regression)
+    losses = laserline_loss(
+        logits, target, valid_h, model.centres, config.alpha, config.classification, config.regression
+    )
     with torch.no_grad():  # rms of the half-resolution depth over valid pixels: a progress figure
         pred = model.depth(logits, ref_h)
         n = valid_h.sum().clamp(min=1)
@@ -91,8 +102,7 @@ def _step_losses(net: torch.nn.Module, batch: dict, config: TrainConfig, device:
     return losses
 
 
-def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, device: str, batch: int
-             ) -> dict[str, float]:
+def validate(net: LaserlineNet, data: RecordsDataset, config: TrainConfig, device: str, batch: int) -> dict[str, float]:
     """Mean loss terms and rms over a validation set (no augmentation, eval mode)."""
     was_training = net.training
     net.eval()
@@ -115,8 +125,11 @@ def _options_differ(saved_config: TrainConfig, config: TrainConfig) -> list[str]
     saved, now = plain(saved_config), plain(config)
     out = [k for k in sorted(set(saved) | set(now)) if k != "net" and saved.get(k) != now.get(k)]
     net_s, net_n = saved.get("net", {}), now.get("net", {})
-    return out + [f"net.{k}" for k in sorted(set(net_s) | set(net_n))
-                  if k not in ("bin_min", "bin_max") and net_s.get(k) != net_n.get(k)]
+    return out + [
+        f"net.{k}"
+        for k in sorted(set(net_s) | set(net_n))
+        if k not in ("bin_min", "bin_max") and net_s.get(k) != net_n.get(k)
+    ]
 
 
 _RUN_FILES = ("checkpoint.pt", "best.pt", "log.jsonl")
@@ -139,8 +152,10 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
         (out / "log.jsonl").unlink()
         present = []
     if present and resume is None and not overwrite:
-        raise LaserlineError(f"--out {out}: holds a training run ({', '.join(present)}); continue it with --resume "
-                             f"{out / 'checkpoint.pt'}, or replace it with --overwrite")
+        raise LaserlineError(
+            f"--out {out}: holds a training run ({', '.join(present)}); continue it with --resume "
+            f"{out / 'checkpoint.pt'}, or replace it with --overwrite"
+        )
     if overwrite and resume is None:
         for n in present:
             (out / n).unlink()
@@ -149,18 +164,35 @@ def _prepare_run_directory(out: Path, resume, overwrite: bool, start: int) -> No
             p.unlink()
     log = out / "log.jsonl"
     if resume is not None and log.exists():
-        kept = [line for line in log.read_text().splitlines()
-                if line.strip() and json.loads(line).get("iteration", 0) <= start]
+        kept = [
+            line
+            for line in log.read_text().splitlines()
+            if line.strip() and json.loads(line).get("iteration", 0) <= start
+        ]
         tmp = log.with_name(f"log.jsonl.{os.getpid()}.tmp")
         tmp.write_text("".join(line + "\n" for line in kept))
         tmp.replace(log)
 
 
-def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, device: str = "cpu",
-          resume: str | Path | None = None, progress: bool = True, log_every: int = 10, seed: int = 0,
-          val_records: list[str] | None = None, val_every: int = 0, save_every: int = 0,
-          loader_workers: int = 0, overwrite: bool = False, reference: str = "laser", tensorboard: bool = False,
-          image_every: int = 0) -> Path:
+def train(
+    records: list[str],
+    out: str | Path,
+    config: TrainConfig,
+    iters: int,
+    device: str = "cpu",
+    resume: str | Path | None = None,
+    progress: bool = True,
+    log_every: int = 10,
+    seed: int = 0,
+    val_records: list[str] | None = None,
+    val_every: int = 0,
+    save_every: int = 0,
+    loader_workers: int = 0,
+    overwrite: bool = False,
+    reference: str = "laser",
+    tensorboard: bool = False,
+    image_every: int = 0,
+) -> Path:
     """Train for ``iters`` iterations in all (a resumed run continues to ``iters``).
 
     reference: what the network takes as its reference (REFERENCE_INPUTS): "laser", the first
@@ -190,19 +222,22 @@ def train(records: list[str], out: str | Path, config: TrainConfig, iters: int, 
     if tensorboard:
         check_tensorboard()
     check_output_folder(out, TRAIN_COMMAND, recognise=_is_unmarked_run)
-    options = _Options(log_every, val_every, save_every, loader_workers, seed, progress and env.is_main, tensorboard,
-                       image_every)
+    options = _Options(
+        log_every, val_every, save_every, loader_workers, seed, progress and env.is_main, tensorboard, image_every
+    )
     with process_group(env, device), ExitStack() as stack:
         folder = None
         if env.is_main:
             try:
-                folder = stack.enter_context(output_folder(out, TRAIN_COMMAND, replace=False,
-                                                           recognise=_is_unmarked_run))
+                folder = stack.enter_context(
+                    output_folder(out, TRAIN_COMMAND, replace=False, recognise=_is_unmarked_run)
+                )
             except BaseException as exc:
                 agree(env, str(exc) or type(exc).__name__)
                 raise
-        return _train(records, out, folder, config, iters, device, resume, val_records, overwrite, reference, options,
-                      env)
+        return _train(
+            records, out, folder, config, iters, device, resume, val_records, overwrite, reference, options, env
+        )
 
 
 @dataclass(frozen=True)
@@ -234,24 +269,41 @@ def _resumed(resume: str | Path, meta: CheckpointMeta, iters: int) -> Checkpoint
     if saved.reference_input != meta.reference_input:
         raise LaserlineError(f"{resume}: was trained with --reference {saved.reference_input}; resume with it")
     if saved.records_manifest_hash != meta.records_manifest_hash:
-        raise LaserlineError(f"{resume}: was trained on other records ({', '.join(saved.records)}); "
-                             "resume with the same --records")
+        raise LaserlineError(
+            f"{resume}: was trained on other records ({', '.join(saved.records)}); resume with the same --records"
+        )
     differ = _options_differ(saved.train_config, meta.train_config)
     if differ:
-        raise LaserlineError(f"{resume}: was trained with other options ({', '.join(differ)} differ); "
-                             "resume with the same --config and options")
+        raise LaserlineError(
+            f"{resume}: was trained with other options ({', '.join(differ)} differ); "
+            "resume with the same --config and options"
+        )
     if saved.iteration >= iters:
-        raise LaserlineError(f"{resume}: already at iteration {saved.iteration}; ask for more than {saved.iteration} "
-                             f"iterations")
+        raise LaserlineError(
+            f"{resume}: already at iteration {saved.iteration}; ask for more than {saved.iteration} iterations"
+        )
     return ck
 
 
-def _train(records, out: Path, folder: OutputFolder | None, config: TrainConfig, iters: int, device: str, resume,
-           val_records, overwrite: bool, reference: str, options: _Options, env: DistEnv) -> Path:
+def _train(
+    records,
+    out: Path,
+    folder: OutputFolder | None,
+    config: TrainConfig,
+    iters: int,
+    device: str,
+    resume,
+    val_records,
+    overwrite: bool,
+    reference: str,
+    options: _Options,
+    env: DistEnv,
+) -> Path:
     """Set the run up (every process), agree on it with rank 0, train; rank 0 writes the last checkpoint."""
     try:
-        run = _setup(records, out, folder, config, iters, device, resume, val_records, overwrite, reference,
-                        options, env)
+        run = _setup(
+            records, out, folder, config, iters, device, resume, val_records, overwrite, reference, options, env
+        )
     except BaseException as exc:
         agree(env, str(exc) or type(exc).__name__)
         raise
@@ -265,8 +317,20 @@ def _train(records, out: Path, folder: OutputFolder | None, config: TrainConfig,
     return run.save(it, "checkpoint.pt")
 
 
-def _setup(records, out: Path, folder: OutputFolder | None, config: TrainConfig, iters: int, device: str, resume,
-           val_records, overwrite: bool, reference: str, options: _Options, env: DistEnv) -> _Run:
+def _setup(
+    records,
+    out: Path,
+    folder: OutputFolder | None,
+    config: TrainConfig,
+    iters: int,
+    device: str,
+    resume,
+    val_records,
+    overwrite: bool,
+    reference: str,
+    options: _Options,
+    env: DistEnv,
+) -> _Run:
     """The run ready to train from its first (or resumed) iteration."""
     val_records = list(val_records or [])
     torch.manual_seed(options.seed)
@@ -287,8 +351,21 @@ def _setup(records, out: Path, folder: OutputFolder | None, config: TrainConfig,
         lo, hi = data.residual_range() if config.net.global_skip else (0.0, 10.0)
         net_config, start = replace(config.net, bin_min=lo, bin_max=hi), 0
     model, net, opt = _network(net_config, config, device, env, resumed)
-    run = _Run(net, model, opt, config, device, folder, replace(meta, net_config=net_config), iters, env, options,
-               data, batch, start)
+    run = _Run(
+        net,
+        model,
+        opt,
+        config,
+        device,
+        folder,
+        replace(meta, net_config=net_config),
+        iters,
+        env,
+        options,
+        data,
+        batch,
+        start,
+    )
     if env.is_main:
         _prepare_run_directory(out, resume, overwrite, start)
         run.val_data = _dataset(val_records, config, False, options.seed, column) if val_records else None
@@ -301,8 +378,9 @@ def _process_batch(batch: int, n: int, env: DistEnv) -> int:
     the processes); LaserlineError where it does not split evenly over them."""
     world = env.world_size
     if batch % world:
-        raise LaserlineError(f"--batch {batch}: the global batch is split evenly over the {world} processes; give a "
-                             f"multiple of {world}")
+        raise LaserlineError(
+            f"--batch {batch}: the global batch is split evenly over the {world} processes; give a multiple of {world}"
+        )
     if n < world:
         raise LaserlineError(f"{n} training samples for {world} processes: each process needs at least one")
     return min(batch, n // world * world)
@@ -355,8 +433,9 @@ class _Run:
         """Rank 0: the log (appended), the TensorBoard events, the progress bar."""
         self.log = open(self.folder.add("log.jsonl"), "a")
         if self.options.tensorboard:
-            self.tb = TensorBoardLog(self.folder.add(event_file_name(self.start)),
-                                     purge_from=self.start + 1 if self.start else None)
+            self.tb = TensorBoardLog(
+                self.folder.add(event_file_name(self.start)), purge_from=self.start + 1 if self.start else None
+            )
         if self.options.progress:
             from tqdm import tqdm
 
@@ -383,8 +462,10 @@ class _Run:
         losses = _step_losses(self.net, batch_data, self.config, self.device)
         shown = mean_over_ranks(losses, self.env)
         if not bool(torch.isfinite(shown["loss"])):
-            raise LaserlineError(f"training diverged at iteration {it + 1}: the loss is {shown['loss'].item()}; "
-                                 f"no checkpoint written from here (lower --lr, or resume from the last one)")
+            raise LaserlineError(
+                f"training diverged at iteration {it + 1}: the loss is {shown['loss'].item()}; "
+                f"no checkpoint written from here (lower --lr, or resume from the last one)"
+            )
         self.opt.zero_grad()
         losses["loss"].backward()
         self.opt.step()
@@ -400,8 +481,12 @@ class _Run:
         if it % opts.log_every == 0 or it == iters:
             row = {"iteration": it, "lr": lr, **{k: v.item() for k, v in losses.items()}}
         if self.val_data is not None and (it == iters or (opts.val_every and it % opts.val_every == 0)):
-            row = {"iteration": it, "lr": lr, **(row or {}),
-                   **validate(self.model, self.val_data, self.config, self.device, self.config.batch)}
+            row = {
+                "iteration": it,
+                "lr": lr,
+                **(row or {}),
+                **validate(self.model, self.val_data, self.config, self.device, self.config.batch),
+            }
             if row["val_rms"] < self.best:
                 self.best = row["val_rms"]
                 self.save(it, "best.pt")
@@ -412,8 +497,11 @@ class _Run:
             if self.tb is not None:
                 self.tb.row(row)
         if self.tb is not None and opts.image_every and it % opts.image_every == 0:
-            self.tb.image("train/rgb|reference|prediction|truth", it,
-                          _batch_picture(self.model, batch_data, self.config, self.device))
+            self.tb.image(
+                "train/rgb|reference|prediction|truth",
+                it,
+                _batch_picture(self.model, batch_data, self.config, self.device),
+            )
         if opts.save_every and it % opts.save_every == 0 and it < iters:
             self.save(it, "checkpoint.pt")
         if self.bar:
@@ -438,22 +526,39 @@ def _batch_picture(model: LaserlineNet, batch: dict, config: TrainConfig, device
     return panel_image(image, ref[:, 0].float().cpu().numpy(), pred[:, 0].cpu().numpy(), depth[:, 0].cpu().numpy())
 
 
-def training_loader(data: RecordsDataset, batch: int, seed: int, start: int, iters: int, env: DistEnv,
-                    workers: int = 0, pin_memory: bool = False) -> DataLoader:
+def training_loader(
+    data: RecordsDataset,
+    batch: int,
+    seed: int,
+    start: int,
+    iters: int,
+    env: DistEnv,
+    workers: int = 0,
+    pin_memory: bool = False,
+) -> DataLoader:
     """The DataLoader of one process's batches for iterations ``start`` .. ``iters`` - 1
     (distributed.RankBatches over the global ``batch``): one for the whole run, so its ``workers``
     live across epochs (each opens its own HDF5 handles: RecordSet), 4 batches a worker read ahead,
     pinned memory where the batches go to a GPU."""
     sampler = RankBatches(len(data), batch, seed, start, iters, env)
-    return DataLoader(data, batch_sampler=sampler, num_workers=workers, pin_memory=pin_memory,
-                      prefetch_factor=4 if workers else None)
+    return DataLoader(
+        data, batch_sampler=sampler, num_workers=workers, pin_memory=pin_memory, prefetch_factor=4 if workers else None
+    )
 
 
 def _loop(run: _Run) -> int:
     """Train this process's share of the batches from iteration ``run.start`` to ``run.iters`` with one
     DataLoader (its workers persist across epochs; pinned memory on CUDA); returns the last iteration."""
-    loader = training_loader(run.data, run.batch, run.options.seed, run.start, run.iters, run.env,
-                             run.options.loader_workers, torch.device(run.device).type == "cuda")
+    loader = training_loader(
+        run.data,
+        run.batch,
+        run.options.seed,
+        run.start,
+        run.iters,
+        run.env,
+        run.options.loader_workers,
+        torch.device(run.device).type == "cuda",
+    )
     it, run.t0 = run.start, time.perf_counter()
     run.net.train()
     for batch_data in loader:

@@ -8,8 +8,8 @@ import multiprocessing
 import os
 import threading
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Sequence
 
 from threadpoolctl import threadpool_limits
 
@@ -45,8 +45,16 @@ def _start_worker() -> None:
     threading.Thread(target=watch, name="laserline-parent-watch", daemon=True).start()
 
 
-def run_tasks(work: Callable, tasks: Sequence, todo: Sequence[int], record: Callable[[int, object], None],
-              executor: str = "process", workers: int = 1, scheduler: str | None = None, key: str = "laserline") -> None:
+def run_tasks(
+    work: Callable,
+    tasks: Sequence,
+    todo: Sequence[int],
+    record: Callable[[int, object], None],
+    executor: str = "process",
+    workers: int = 1,
+    scheduler: str | None = None,
+    key: str = "laserline",
+) -> None:
     """``record(k, work(tasks[k]))`` for every k of ``todo``, as each finishes: in this process
     (``workers`` 1), in ``workers`` spawned local processes, or (executor "dask") on the Dask
     cluster at ``scheduler`` (default: a local one of ``workers`` processes; tasks named
@@ -69,8 +77,15 @@ def run_tasks(work: Callable, tasks: Sequence, todo: Sequence[int], record: Call
                     record(futures[fut], fut.result())
 
 
-def _run_on_dask(work: Callable, tasks: Sequence, todo: Sequence[int], record: Callable[[int, object], None],
-                 workers: int, scheduler: str | None, key: str) -> None:
+def _run_on_dask(
+    work: Callable,
+    tasks: Sequence,
+    todo: Sequence[int],
+    record: Callable[[int, object], None],
+    workers: int,
+    scheduler: str | None,
+    key: str,
+) -> None:
     try:
         from dask.distributed import Client, LocalCluster
         from dask.distributed import as_completed as dask_as_completed

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Protocol, Sequence
+from typing import Any, Protocol
 
+from ..errors import FrameError
 from ..geometry.camera import Size
 from ..geometry.reference import ReferenceSpec
-from ..errors import FrameError
 from ..outputs import make_output_dir, removed_if_failed
 from ..records.inputs import InputFiles, identify_inputs, write_listing
 from ..records.lock import output_lock
@@ -35,8 +36,17 @@ from .executors import EXECUTORS, run_tasks
 from .resume import check_output_directory, remove_stale_temporaries
 from .summary import JobStats, Timings
 
-__all__ = ["SampleMaker", "Timings", "ShardTask", "ShardResult", "prep_shard", "run_prep", "shard_name", "plan_shards",
-           "check_shard_memory"]
+__all__ = [
+    "SampleMaker",
+    "Timings",
+    "ShardTask",
+    "ShardResult",
+    "prep_shard",
+    "run_prep",
+    "shard_name",
+    "plan_shards",
+    "check_shard_memory",
+]
 
 
 def shard_name(k: int) -> str:
@@ -135,13 +145,23 @@ def prep_shard(task: ShardTask) -> ShardResult:
     if task.layer != Layer.BASE:
         return ShardResult(ShardEntry(name, len(rows[0]), sha), dict(timings))
     columns = tuple(sorted([*rows[0][0], *angles])) if rows[0] else ()
-    entry = ShardEntry(name, len(rows[0]), sha, tuple(found.skipped), tuple(found.flagged), tuple(overlays),
-                       found.image_size, tuple(sorted(found.scenes)), columns)
+    entry = ShardEntry(
+        name,
+        len(rows[0]),
+        sha,
+        tuple(found.skipped),
+        tuple(found.flagged),
+        tuple(overlays),
+        found.image_size,
+        tuple(sorted(found.scenes)),
+        columns,
+    )
     return ShardResult(entry, dict(timings))
 
 
-def check_shard_memory(image_size: tuple[int, int], sizes: Sequence[Size], lasers: int, shard_size: int,
-                       option: str = "--size") -> None:
+def check_shard_memory(
+    image_size: tuple[int, int], sizes: Sequence[Size], lasers: int, shard_size: int, option: str = "--size"
+) -> None:
     """Refuse a job whose shard would not fit in half this machine's memory: a shard's samples
     are held until it is written (rgb 3 + depth 4 + raw depth 4 bytes a pixel, + 4 per laser's
     reference, at full resolution and at each size; twice: the samples, and the shard built in
@@ -153,9 +173,11 @@ def check_shard_memory(image_size: tuple[int, int], sizes: Sequence[Size], laser
     except (ValueError, OSError, AttributeError):
         return
     if need > have / 2:
-        raise ValueError(f"{option} and --shard-size: a shard of {shard_size} samples at these sizes needs about "
-                         f"{need / 2**30:.1f} GiB, over half this machine's {have / 2**30:.1f} GiB; use smaller sizes "
-                         f"or a smaller --shard-size")
+        raise ValueError(
+            f"{option} and --shard-size: a shard of {shard_size} samples at these sizes needs about "
+            f"{need / 2**30:.1f} GiB, over half this machine's {have / 2**30:.1f} GiB; use smaller sizes "
+            f"or a smaller --shard-size"
+        )
 
 
 def plan_shards(n: int, shard_size: int, group: Callable[[int], str] | None = None) -> list[list[int]]:
@@ -171,13 +193,21 @@ def plan_shards(n: int, shard_size: int, group: Callable[[int], str] | None = No
     return chunks
 
 
-
-
-def run_prep(out: str | os.PathLike, source: FrameSource, shards: Sequence[Sequence[int]], maker: SampleMaker,
-             fields: dict, overlays: dict[str, dict] | None = None, workers: int = 1, progress: bool = True,
-             executor: str = "process", scheduler: str | None = None,
-             inputs: Mapping[str, str | os.PathLike] | None = None, layer: Layer = Layer.BASE,
-             base: BaseRef | None = None) -> tuple[Manifest, JobStats]:
+def run_prep(
+    out: str | os.PathLike,
+    source: FrameSource,
+    shards: Sequence[Sequence[int]],
+    maker: SampleMaker,
+    fields: dict,
+    overlays: dict[str, dict] | None = None,
+    workers: int = 1,
+    progress: bool = True,
+    executor: str = "process",
+    scheduler: str | None = None,
+    inputs: Mapping[str, str | os.PathLike] | None = None,
+    layer: Layer = Layer.BASE,
+    base: BaseRef | None = None,
+) -> tuple[Manifest, JobStats]:
     """Prepare every shard not already done; write the manifests; return (manifest, stats).
 
     shards: lists of source indices, one per shard, in order. fields: the manifest's optional
@@ -204,8 +234,15 @@ def run_prep(out: str | os.PathLike, source: FrameSource, shards: Sequence[Seque
     codecs = {c.name: c.stored_codec for c in COLUMNS.values()}
     identities = identify_inputs(inputs or {}, out if out.is_dir() else None)
     fields = {**fields, "inputs": identities.manifest_field()}
-    job_fp = fingerprint({"params": fields["params"], "source": fields["source"], "inputs": identities.digest(),
-                          "reference": None if maker.spec is None else maker.spec.to_dict(), "codecs": codecs})
+    job_fp = fingerprint(
+        {
+            "params": fields["params"],
+            "source": fields["source"],
+            "inputs": identities.digest(),
+            "reference": None if maker.spec is None else maker.spec.to_dict(),
+            "codecs": codecs,
+        }
+    )
     check_output_directory(out, job_fp, identities)  # refuse a foreign directory before creating anything
     created = make_output_dir(out)
     job = _Job(out, source, shards, maker, fields, overlays, job_fp, layer, base, identities)
@@ -235,18 +272,33 @@ class _Job:
     base: BaseRef | None
     identities: InputFiles
 
-    def manifest(self, entries: Sequence[ShardEntry | None], columns: Sequence[str], layer: Layer | None = None,
-                 fields: Mapping[str, Any] | None = None, job_fp: str | None = None,
-                 base: BaseRef | None = None) -> Manifest:
-        return Manifest.build(layer or self.layer, self.fields if fields is None else fields,
-                              job_fp or self.fingerprint, list(entries), list(columns), self.maker.spec,
-                              base or self.base)
+    def manifest(
+        self,
+        entries: Sequence[ShardEntry | None],
+        columns: Sequence[str],
+        layer: Layer | None = None,
+        fields: Mapping[str, Any] | None = None,
+        job_fp: str | None = None,
+        base: BaseRef | None = None,
+    ) -> Manifest:
+        return Manifest.build(
+            layer or self.layer,
+            self.fields if fields is None else fields,
+            job_fp or self.fingerprint,
+            list(entries),
+            list(columns),
+            self.maker.spec,
+            base or self.base,
+        )
 
-    def run(self, done: dict[int, ShardEntry], workers: int, progress: bool, executor: str,
-            scheduler: str | None) -> tuple[Manifest, JobStats]:
+    def run(
+        self, done: dict[int, ShardEntry], workers: int, progress: bool, executor: str, scheduler: str | None
+    ) -> tuple[Manifest, JobStats]:
         out, shards = self.out, self.shards
-        tasks = [ShardTask(self.source.subset(idx), self.maker, str(out), k, tuple(self.overlays), self.layer)
-                 for k, idx in enumerate(shards)]
+        tasks = [
+            ShardTask(self.source.subset(idx), self.maker, str(out), k, tuple(self.overlays), self.layer)
+            for k, idx in enumerate(shards)
+        ]
         entries: list[ShardEntry | None] = [done.get(k) for k in range(len(tasks))]
         todo = [k for k in range(len(tasks)) if entries[k] is None]
         stats = JobStats(reused_shards=len(tasks) - len(todo), timings_s=Timings())
@@ -269,7 +321,9 @@ class _Job:
                 bar.update(len(shards[k]))
 
         try:
-            run_tasks(prep_shard, tasks, todo, record, executor, workers, scheduler, f"laserline-{self.fingerprint[:12]}")
+            run_tasks(
+                prep_shard, tasks, todo, record, executor, workers, scheduler, f"laserline-{self.fingerprint[:12]}"
+            )
         finally:
             if bar:
                 bar.close()
@@ -288,11 +342,23 @@ class _Job:
             common = {k: self.fields[k] for k in ("dataset", "split", "image_size", "sizes") if k in self.fields}
             laser_columns = [c for c in columns if split_column_name(c)[0].layer == Layer.LASER]
             for j, (sub, extra) in enumerate(self.overlays.items()):
-                twins = [ShardEntry(s.overlays[j].file.split("/", 1)[1], s.samples, s.overlays[j].sha256,
-                                    empty_scans=s.overlays[j].empty_scans) for s in shards]
-                self.manifest(twins, laser_columns, Layer.LASER, {**common, **extra},
-                              fingerprint({"base": self.fingerprint, **extra}),
-                              BaseRef(self.fingerprint, "..")).save(out / sub)
+                twins = [
+                    ShardEntry(
+                        s.overlays[j].file.split("/", 1)[1],
+                        s.samples,
+                        s.overlays[j].sha256,
+                        empty_scans=s.overlays[j].empty_scans,
+                    )
+                    for s in shards
+                ]
+                self.manifest(
+                    twins,
+                    laser_columns,
+                    Layer.LASER,
+                    {**common, **extra},
+                    fingerprint({"base": self.fingerprint, **extra}),
+                    BaseRef(self.fingerprint, ".."),
+                ).save(out / sub)
             manifest = self.manifest(shards, columns, fields={**self.fields, "overlays": sorted(self.overlays)})
         manifest.save(out)
         if (out / PARTIAL_NAME).exists():

@@ -15,7 +15,8 @@ __all__ = ["check_output_directory", "remove_stale_temporaries"]
 
 _ALLOWED_LEFTOVERS = re.compile(
     r"^(shard-\d{5}\.h5(\.\d+\.tmp)?|(manifest(\.partial)?|inputs)\.json(\.\d+\.tmp)?|laser-[0-9.]+m|previews"
-    r"|\.laserline\.lock(\.holder)?)$")
+    r"|\.laserline\.lock(\.holder)?)$"
+)
 _TEMPORARY = re.compile(r"^(shard-\d{5}\.h5|(manifest(\.partial)?|inputs)\.json)\.\d+\.tmp$")
 
 
@@ -30,18 +31,21 @@ def _check_inputs_unchanged(out: Path, m: Manifest, inputs: InputFiles) -> None:
         raise OutputDirectoryError(
             f"{out}: holds records begun by laserline {m.laserline_version}, which did not record the full content of "
             f"its input files, so a resume cannot tell whether they changed ({_describe(m)}). Choose another --out, "
-            f"or delete the directory to rebuild it.")
+            f"or delete the directory to rebuild it."
+        )
     listing = read_listing(out)
     if listing is None or InputFiles(listing).digest() != m.inputs.get("sha256"):
         raise OutputDirectoryError(
             f"{out}: {LISTING_NAME} is missing or does not match the manifest, so a resume cannot tell whether the "
-            f"input files changed. Choose another --out, or delete the directory to rebuild it.")
+            f"input files changed. Choose another --out, or delete the directory to rebuild it."
+        )
     lines = changed_inputs(listing, inputs)
     if lines:
         more = f" (and {len(lines) - 1} more input file(s))" if len(lines) > 1 else ""
         raise OutputDirectoryError(
             f"{out}: these records were begun from other input content: {lines[0]}{more}; resuming would mix "
-            f"records of both. Choose another --out, or delete the directory to rebuild it.")
+            f"records of both. Choose another --out, or delete the directory to rebuild it."
+        )
 
 
 def check_output_directory(out: Path, job_fingerprint: str, inputs: InputFiles | None = None) -> dict[int, ShardEntry]:

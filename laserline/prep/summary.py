@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 import time
 from collections import Counter
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Mapping
 
 from ..records.inputs import LISTING_NAME
 from ..records.manifest import Manifest, SkippedFrame
@@ -60,12 +60,28 @@ class PrepSummary:
     inputs_hashed_bytes: int = 0  # read to hash them (0 where unchanged since the listing of an earlier run)
 
     @classmethod
-    def from_run(cls, out: str | os.PathLike, frames_requested: int, manifest: Manifest, stats: JobStats,
-                 skipped_scenes: list[dict] | None = None) -> PrepSummary:
+    def from_run(
+        cls,
+        out: str | os.PathLike,
+        frames_requested: int,
+        manifest: Manifest,
+        stats: JobStats,
+        skipped_scenes: list[dict] | None = None,
+    ) -> PrepSummary:
         flagged = Counter(f for e in manifest.shards if e is not None for f in e.flagged or ())
-        return cls(Path(out), frames_requested, manifest.samples, manifest.skipped, dict(flagged), stats.reused_shards,
-                   stats.wall_s, dict(stats.timings_s), list(skipped_scenes or []),
-                   int((manifest.inputs or {}).get("files", 0)), stats.inputs_hashed_bytes)
+        return cls(
+            Path(out),
+            frames_requested,
+            manifest.samples,
+            manifest.skipped,
+            dict(flagged),
+            stats.reused_shards,
+            stats.wall_s,
+            dict(stats.timings_s),
+            list(skipped_scenes or []),
+            int((manifest.inputs or {}).get("files", 0)),
+            stats.inputs_hashed_bytes,
+        )
 
     def lines(self) -> list[str]:
         done = self.frames_requested - len(self.skipped)
@@ -76,12 +92,16 @@ class PrepSummary:
             f"skipped {len(self.skipped)}, shards reused from an earlier run {self.reused_shards}",
         ]
         if self.input_files:
-            out.append(f"inputs: {self.input_files} file(s) identified by their sha256 ({LISTING_NAME}); "
-                       f"{self.inputs_hashed_bytes / 1e6:.1f} MB read to hash them (files unchanged since an earlier "
-                       f"run of this job are not read again)")
+            out.append(
+                f"inputs: {self.input_files} file(s) identified by their sha256 ({LISTING_NAME}); "
+                f"{self.inputs_hashed_bytes / 1e6:.1f} MB read to hash them (files unchanged since an earlier "
+                f"run of this job are not read again)"
+            )
         if self.flagged:
-            out.append("flagged (written, with the flag in 'quality'): "
-                       + ", ".join(f"{k} {v}" for k, v in sorted(self.flagged.items())))
+            out.append(
+                "flagged (written, with the flag in 'quality'): "
+                + ", ".join(f"{k} {v}" for k, v in sorted(self.flagged.items()))
+            )
         for s in self.skipped[:20]:
             out.append(f"  skipped frame {s.frame_id}: {s.reason}: {s.problem}")
         if len(self.skipped) > 20:

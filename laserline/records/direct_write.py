@@ -3,7 +3,8 @@
 A shard is written once and read much later: copying it into the page cache first only costs
 the writer CPU (measured on the 2-core VM with ``python benchmarks/direct_write.py``: 355-457 ms
 of CPU per 34 MB file through the page cache once memory had filled with earlier files, 8-9 ms
-with O_DIRECT, fsync included) and evicts the user's other cached files. Large files are therefore written with O_DIRECT from a page-aligned buffer (the
+with O_DIRECT, fsync included) and evicts the user's other cached files. Large files are therefore
+written with O_DIRECT from a page-aligned buffer (the
 last block padded, then the file truncated to its true length); where the file system or the
 platform has no O_DIRECT (macOS, Windows), or refuses it (EINVAL or EOPNOTSUPP at the open or
 the first write: some FUSE and network file systems, older tmpfs), the same bytes are written
@@ -18,9 +19,9 @@ import io
 import mmap
 import os
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 __all__ = ["write_new_file_synced", "DIRECT_MIN_BYTES", "MemoryFile", "memory_file"]
 
@@ -74,7 +75,7 @@ class MemoryFile(io.RawIOBase):
 
     def readinto(self, b) -> int:
         n = max(0, min(len(b), self._size - self._pos))
-        b[:n] = self._map[self._pos:self._pos + n]
+        b[:n] = self._map[self._pos : self._pos + n]
         self._pos += n
         return n
 
@@ -83,8 +84,8 @@ class MemoryFile(io.RawIOBase):
         end = self._pos + len(data)
         self._reserve(end)
         if self._pos > self._size:  # a write past the end: the gap reads as zeros
-            self._map[self._size:self._pos] = bytes(self._pos - self._size)
-        self._map[self._pos:end] = data
+            self._map[self._size : self._pos] = bytes(self._pos - self._size)
+        self._map[self._pos : end] = data
         self._pos = end
         self._size = max(self._size, end)
         return len(data)
@@ -104,7 +105,7 @@ class MemoryFile(io.RawIOBase):
 
     def getbuffer(self) -> memoryview:
         """The file's bytes, without a copy (valid until it is written to or cleared)."""
-        return memoryview(self._map)[:self._size]
+        return memoryview(self._map)[: self._size]
 
     def __len__(self) -> int:
         return self._size
@@ -115,7 +116,7 @@ class MemoryFile(io.RawIOBase):
         if need > len(self._map):
             grown = _anonymous_map(max(need, len(self._map) * 2))
             with memoryview(self._map) as old:
-                grown[:self._size] = old[:self._size]
+                grown[: self._size] = old[: self._size]
             self._map = grown  # the old map is unmapped when nothing refers to it (no close: a view may live on)
 
     def close(self) -> None:  # the map is kept for reuse: see memory_file

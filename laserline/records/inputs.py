@@ -18,16 +18,15 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 from ..errors import InputFileError
 from .manifest import file_sha256, fingerprint, write_json_atomic
 
-__all__ = ["LISTING_NAME", "RACY_S", "InputFiles", "identify_inputs", "write_listing", "read_listing",
-           "changed_inputs"]
+__all__ = ["LISTING_NAME", "RACY_S", "InputFiles", "identify_inputs", "write_listing", "read_listing", "changed_inputs"]
 
 LISTING_NAME = "inputs.json"
 RACY_S = 2.0  # a stat this close to its hashing is not trusted (coarse file-system clocks: FAT's is 2 s)
@@ -48,8 +47,10 @@ class InputFiles:
 
     def content(self) -> dict[str, dict]:
         """label -> what identifies the content ({bytes, sha256} or {missing}): no path, no stat."""
-        return {k: ({"missing": True} if v.get("missing") else {"bytes": v["bytes"], "sha256": v["sha256"]})
-                for k, v in self.files.items()}
+        return {
+            k: ({"missing": True} if v.get("missing") else {"bytes": v["bytes"], "sha256": v["sha256"]})
+            for k, v in self.files.items()
+        }
 
     def digest(self) -> str:
         """sha256 of ``content()``: one name for every input's bytes (the job's fingerprint holds it)."""
@@ -93,12 +94,21 @@ def _hash_one(path: Path) -> tuple[dict, int]:
         raise InputFileError(path, f"cannot read it: {exc.strerror or exc}") from None
     if _stat_key(before) != _stat_key(after):
         raise InputFileError(path, "changed while it was being read; run again when nothing writes it")
-    return ({"path": str(path), "bytes": after.st_size, "sha256": sha, "stat": _stat_key(after),
-             "hashed_at_ns": time.time_ns()}, after.st_size)
+    return (
+        {
+            "path": str(path),
+            "bytes": after.st_size,
+            "sha256": sha,
+            "stat": _stat_key(after),
+            "hashed_at_ns": time.time_ns(),
+        },
+        after.st_size,
+    )
 
 
-def identify_inputs(files: Mapping[str, str | os.PathLike], cache_dir: str | os.PathLike | None = None,
-                    workers: int | None = None) -> InputFiles:
+def identify_inputs(
+    files: Mapping[str, str | os.PathLike], cache_dir: str | os.PathLike | None = None, workers: int | None = None
+) -> InputFiles:
     """The identity of every file in ``files`` (label -> path): its full sha256, taken from the
     listing in ``cache_dir`` where that may be trusted (module doc), else read and hashed
     (``workers`` threads; default up to 8). A file that does not exist is recorded as missing."""
@@ -122,8 +132,13 @@ def identify_inputs(files: Mapping[str, str | os.PathLike], cache_dir: str | os.
         entry = by_inode.get((key[0], key[1]))
         sha = _cached(entry, key)
         if sha is not None:
-            out[label] = {"path": str(path), "bytes": key[2], "sha256": sha, "stat": key,
-                          "hashed_at_ns": entry["hashed_at_ns"]}
+            out[label] = {
+                "path": str(path),
+                "bytes": key[2],
+                "sha256": sha,
+                "stat": key,
+                "hashed_at_ns": entry["hashed_at_ns"],
+            }
         else:
             todo.append((label, path))
     hashed = 0
@@ -159,6 +174,8 @@ def changed_inputs(listing: Mapping[str, dict], inputs: InputFiles) -> list[str]
         elif is_ == "missing":
             lines.append(f"{where}: existed when the records were begun, and is gone now")
         else:
-            lines.append(f"{where}: its content changed (sha256 {str(was[1])[:12]}, {was[0]} bytes then; "
-                         f"{str(is_[1])[:12]}, {is_[0]} bytes now)")
+            lines.append(
+                f"{where}: its content changed (sha256 {str(was[1])[:12]}, {was[0]} bytes then; "
+                f"{str(is_[1])[:12]}, {is_[0]} bytes now)"
+            )
     return lines

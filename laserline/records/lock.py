@@ -12,9 +12,9 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from filelock import FileLock, Timeout
 
@@ -43,11 +43,16 @@ def output_lock(directory: str | os.PathLike) -> Iterator[None]:
     try:
         lock.acquire()
     except Timeout:
-        raise OutputDirectoryError(f"{d}: another laserline job is writing here: {_holder(d)}; wait for it or choose "
-                                   f"another --out") from None
+        raise OutputDirectoryError(
+            f"{d}: another laserline job is writing here: {_holder(d)}; wait for it or choose another --out"
+        ) from None
     try:
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv)[:200],
-                "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "command": " ".join(sys.argv)[:200],
+            "since": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
         (d / HOLDER_NAME).write_text(json.dumps(info) + "\n")
         yield
     finally:

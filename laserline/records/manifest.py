@@ -12,20 +12,34 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .. import __version__
 from ..errors import InputFileError
-from .direct_write import MemoryFile, write_new_file_synced
 from ..geometry.camera import Size
 from ..geometry.reference import ReferenceSpec
+from .direct_write import MemoryFile, write_new_file_synced
 from .schema import SCHEMA_VERSION, Layer, split_column_name
 
-__all__ = ["Manifest", "ShardEntry", "SkippedFrame", "OverlayShard", "BaseRef", "SweepSpec", "MANIFEST_NAME",
-           "PARTIAL_NAME", "PER_SHARD_IMAGE_SIZE", "SCHEMA_VERSION", "file_sha256", "fingerprint", "write_json_atomic",
-           "write_bytes_atomic"]
+__all__ = [
+    "Manifest",
+    "ShardEntry",
+    "SkippedFrame",
+    "OverlayShard",
+    "BaseRef",
+    "SweepSpec",
+    "MANIFEST_NAME",
+    "PARTIAL_NAME",
+    "PER_SHARD_IMAGE_SIZE",
+    "SCHEMA_VERSION",
+    "file_sha256",
+    "fingerprint",
+    "write_json_atomic",
+    "write_bytes_atomic",
+]
 
 MANIFEST_NAME = "manifest.json"
 PARTIAL_NAME = "manifest.partial.json"  # progress of an unfinished run: the shards already done
@@ -106,7 +120,9 @@ class SkippedFrame:
     @classmethod
     def from_json(cls, d: Any) -> SkippedFrame:
         d = _mapping(d, "a skipped frame")
-        return cls(_str(d.get("frame_id"), "frame_id"), _str(d.get("reason"), "reason"), _str(d.get("problem"), "problem"))
+        return cls(
+            _str(d.get("frame_id"), "frame_id"), _str(d.get("reason"), "reason"), _str(d.get("problem"), "problem")
+        )
 
     def to_json(self) -> dict:
         return {"frame_id": self.frame_id, "reason": self.reason, "problem": self.problem}
@@ -124,8 +140,9 @@ class OverlayShard:
     @classmethod
     def from_json(cls, d: Any) -> OverlayShard:
         d = _mapping(d, "an overlay shard")
-        return cls(_str(d.get("file"), "file"), _str(d.get("sha256"), "sha256"), _strs(d.get("empty_scans", []),
-                                                                                       "empty_scans"))
+        return cls(
+            _str(d.get("file"), "file"), _str(d.get("sha256"), "sha256"), _strs(d.get("empty_scans", []), "empty_scans")
+        )
 
     def to_json(self) -> dict:
         return {"file": self.file, "sha256": self.sha256, "empty_scans": list(self.empty_scans)}
@@ -156,15 +173,21 @@ class ShardEntry:
     @classmethod
     def from_json(cls, d: Any) -> ShardEntry:
         d = _mapping(d, "a shard entry")
-        kw: dict[str, Any] = {"file": _str(d.get("file"), "'file'"), "samples": _int(d.get("samples"), "'samples'"),
-                              "sha256": _str(d.get("sha256"), "'sha256'")}
+        kw: dict[str, Any] = {
+            "file": _str(d.get("file"), "'file'"),
+            "samples": _int(d.get("samples"), "'samples'"),
+            "sha256": _str(d.get("sha256"), "'sha256'"),
+        }
         if "columns" in d:
             size = d.get("image_size")
-            kw.update(skipped=tuple(SkippedFrame.from_json(x) for x in d.get("skipped", [])),
-                      flagged=_strs(d.get("flagged", []), "flagged"),
-                      overlays=tuple(OverlayShard.from_json(x) for x in d.get("overlays", [])),
-                      image_size=None if size is None else (_int(size[0], "image_size"), _int(size[1], "image_size")),
-                      scenes=_strs(d.get("scenes", []), "scenes"), columns=_strs(d["columns"], "columns"))
+            kw.update(
+                skipped=tuple(SkippedFrame.from_json(x) for x in d.get("skipped", [])),
+                flagged=_strs(d.get("flagged", []), "flagged"),
+                overlays=tuple(OverlayShard.from_json(x) for x in d.get("overlays", [])),
+                image_size=None if size is None else (_int(size[0], "image_size"), _int(size[1], "image_size")),
+                scenes=_strs(d.get("scenes", []), "scenes"),
+                columns=_strs(d["columns"], "columns"),
+            )
         if "empty_scans" in d:
             kw["empty_scans"] = _strs(d["empty_scans"], "empty_scans")
         return cls(**kw)
@@ -172,10 +195,14 @@ class ShardEntry:
     def to_json(self) -> dict:
         d: dict[str, Any] = {"file": self.file, "samples": self.samples, "sha256": self.sha256}
         if self.is_base:
-            d.update(skipped=[s.to_json() for s in self.skipped], flagged=list(self.flagged),
-                     overlays=[o.to_json() for o in self.overlays],
-                     image_size=None if self.image_size is None else list(self.image_size), scenes=list(self.scenes),
-                     columns=list(self.columns))
+            d.update(
+                skipped=[s.to_json() for s in self.skipped],
+                flagged=list(self.flagged),
+                overlays=[o.to_json() for o in self.overlays],
+                image_size=None if self.image_size is None else list(self.image_size),
+                scenes=list(self.scenes),
+                columns=list(self.columns),
+            )
         if self.empty_scans is not None:
             d["empty_scans"] = list(self.empty_scans)
         return d
@@ -199,13 +226,25 @@ class SweepSpec:
     mounted: bool
 
     def to_json(self) -> dict:
-        return {"heights_m": [float(h) for h in self.heights_m], "band_half_width_m": float(self.band_half_width_m),
-                "mounted": bool(self.mounted)}
+        return {
+            "heights_m": [float(h) for h in self.heights_m],
+            "band_half_width_m": float(self.band_half_width_m),
+            "mounted": bool(self.mounted),
+        }
 
 
 # keys every manifest has; the rest are optional (None: absent from the JSON)
-_REQUIRED = ("schema_version", "kind", "layer", "laserline_version", "fingerprint", "columns", "codecs", "shards",
-             "samples")
+_REQUIRED = (
+    "schema_version",
+    "kind",
+    "layer",
+    "laserline_version",
+    "fingerprint",
+    "columns",
+    "codecs",
+    "shards",
+    "samples",
+)
 
 
 @dataclass(frozen=True)
@@ -274,14 +313,20 @@ class Manifest:
         known = {f.name for f in fields(cls)} - {"extra"}
         size = d.get("image_size")
         kw: dict[str, Any] = {
-            "schema_version": d["schema_version"], "kind": _str(d["kind"], "'kind'"), "layer": _str(d["layer"], "'layer'"),
+            "schema_version": d["schema_version"],
+            "kind": _str(d["kind"], "'kind'"),
+            "layer": _str(d["layer"], "'layer'"),
             "laserline_version": _str(d["laserline_version"], "'laserline_version'"),
-            "fingerprint": _str(d["fingerprint"], "'fingerprint'"), "columns": _strs(d["columns"], "'columns'"),
+            "fingerprint": _str(d["fingerprint"], "'fingerprint'"),
+            "columns": _strs(d["columns"], "'columns'"),
             "codecs": dict(_mapping(d["codecs"], "'codecs'")),
             "shards": tuple(None if e is None else ShardEntry.from_json(e) for e in _list(d["shards"], "'shards'")),
             "samples": _int(d["samples"], "'samples'"),
-            "dataset": d.get("dataset"), "split": d.get("split"),
-            "image_size": (_int(size[0], "'image_size'"), _int(size[1], "'image_size'")) if isinstance(size, list) else None,
+            "dataset": d.get("dataset"),
+            "split": d.get("split"),
+            "image_size": (_int(size[0], "'image_size'"), _int(size[1], "'image_size'"))
+            if isinstance(size, list)
+            else None,
             "image_size_per_shard": size == PER_SHARD_IMAGE_SIZE,
             "sizes": None if d.get("sizes") is None else tuple(Size.parse(x) for x in _strs(d["sizes"], "'sizes'")),
             "sizes_layout": d.get("sizes_layout"),
@@ -289,14 +334,22 @@ class Manifest:
             "source": None if d.get("source") is None else dict(_mapping(d["source"], "'source'")),
             "inputs": d.get("inputs"),
             "reference": None if d.get("reference") is None else _reference(d["reference"]),
-            "reference_combined": d.get("reference_combined"), "laser_height_m": d.get("laser_height_m"),
+            "reference_combined": d.get("reference_combined"),
+            "laser_height_m": d.get("laser_height_m"),
             "frames_requested": d.get("frames_requested"),
             "overlays": None if d.get("overlays") is None else _strs(d["overlays"], "'overlays'"),
-            "base": None if d.get("base") is None else BaseRef(_str(d["base"].get("fingerprint"), "base fingerprint"),
-                                                               _str(d["base"].get("path"), "base path")),
-            "sweep": None if d.get("sweep") is None else SweepSpec(tuple(float(h) for h in d["sweep"]["heights_m"]),
-                                                                   float(d["sweep"]["band_half_width_m"]),
-                                                                   bool(d["sweep"]["mounted"])),
+            "base": None
+            if d.get("base") is None
+            else BaseRef(
+                _str(d["base"].get("fingerprint"), "base fingerprint"), _str(d["base"].get("path"), "base path")
+            ),
+            "sweep": None
+            if d.get("sweep") is None
+            else SweepSpec(
+                tuple(float(h) for h in d["sweep"]["heights_m"]),
+                float(d["sweep"]["band_half_width_m"]),
+                bool(d["sweep"]["mounted"]),
+            ),
             "scenes": None if d.get("scenes") is None else _strs(d["scenes"], "'scenes'"),
             "skipped_scenes": None if d.get("skipped_scenes") is None else tuple(d["skipped_scenes"]),
             "folders_not_in_split": d.get("folders_not_in_split"),
@@ -308,22 +361,31 @@ class Manifest:
 
     def to_json(self) -> dict:
         """The JSON object (the file's format; see from_json)."""
-        d: dict[str, Any] = {k: getattr(self, k) for k in ("schema_version", "kind", "layer", "laserline_version",
-                                                           "fingerprint", "samples")}
+        d: dict[str, Any] = {
+            k: getattr(self, k)
+            for k in ("schema_version", "kind", "layer", "laserline_version", "fingerprint", "samples")
+        }
         d["columns"] = list(self.columns)
         d["codecs"] = dict(self.codecs)
         d["shards"] = [None if e is None else e.to_json() for e in self.shards]
-        image_size = PER_SHARD_IMAGE_SIZE if self.image_size_per_shard else \
-            (None if self.image_size is None else list(self.image_size))
+        image_size = (
+            PER_SHARD_IMAGE_SIZE
+            if self.image_size_per_shard
+            else (None if self.image_size is None else list(self.image_size))
+        )
         optional = {
-            "dataset": self.dataset, "split": self.split, "sizes_layout": self.sizes_layout, "image_size": image_size,
+            "dataset": self.dataset,
+            "split": self.split,
+            "sizes_layout": self.sizes_layout,
+            "image_size": image_size,
             "sizes": None if self.sizes is None else [str(s) for s in self.sizes],
             "params": None if self.params is None else dict(self.params),
             "source": None if self.source is None else dict(self.source),
             "inputs": None if self.inputs is None else dict(self.inputs),
             "reference": None if self.reference is None else self.reference.to_dict(),
             "reference_combined": None if self.reference_combined is None else dict(self.reference_combined),
-            "laser_height_m": self.laser_height_m, "frames_requested": self.frames_requested,
+            "laser_height_m": self.laser_height_m,
+            "frames_requested": self.frames_requested,
             "overlays": None if self.overlays is None else list(self.overlays),
             "base": None if self.base is None else {"fingerprint": self.base.fingerprint, "path": self.base.path},
             "sweep": None if self.sweep is None else self.sweep.to_json(),
@@ -354,8 +416,10 @@ class Manifest:
         if version != SCHEMA_VERSION:
             made_by = data.get("laserline_version", "an unknown version")
             raise InputFileError(
-                path, f"record schema {version!r} (written by laserline {made_by}); this laserline reads schema "
-                      f"{SCHEMA_VERSION} only (see laserline/records/schema.py): prepare the records again")
+                path,
+                f"record schema {version!r} (written by laserline {made_by}); this laserline reads schema "
+                f"{SCHEMA_VERSION} only (see laserline/records/schema.py): prepare the records again",
+            )
         try:
             return cls.from_json(data)
         except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
@@ -366,8 +430,16 @@ class Manifest:
 
     # -- made by a job ------------------------------------------------------------------------
     @classmethod
-    def build(cls, kind: Layer, fields_: Mapping[str, Any], job_fingerprint: str, shards: list[ShardEntry | None],
-              columns: list[str], reference: ReferenceSpec | None = None, base: BaseRef | None = None) -> Manifest:
+    def build(
+        cls,
+        kind: Layer,
+        fields_: Mapping[str, Any],
+        job_fingerprint: str,
+        shards: list[ShardEntry | None],
+        columns: list[str],
+        reference: ReferenceSpec | None = None,
+        base: BaseRef | None = None,
+    ) -> Manifest:
         """The manifest of a base set (kind BASE) or an overlay set (LASER, SWEEP): what made it
         (``fields_``: the Manifest's optional fields by name: dataset, split, image_size, sizes,
         params, source, inputs, ...), the job's fingerprint, the columns it holds (their codecs by
@@ -375,9 +447,19 @@ class Manifest:
         infinity anywhere is refused (ValueError naming where)."""
         if kind != Layer.BASE and base is None:
             raise ValueError("an overlay manifest names its base set")
-        m = cls(SCHEMA_VERSION, "base" if kind == Layer.BASE else "overlay", kind.value, __version__, job_fingerprint,
-                tuple(sorted(columns)), {c: split_column_name(c)[0].stored_codec for c in sorted(columns)},
-                tuple(shards), sum(int(s.samples) for s in shards if s is not None), reference=reference, base=base)
+        m = cls(
+            SCHEMA_VERSION,
+            "base" if kind == Layer.BASE else "overlay",
+            kind.value,
+            __version__,
+            job_fingerprint,
+            tuple(sorted(columns)),
+            {c: split_column_name(c)[0].stored_codec for c in sorted(columns)},
+            tuple(shards),
+            sum(int(s.samples) for s in shards if s is not None),
+            reference=reference,
+            base=base,
+        )
         given = dict(fields_)
         if given.get("image_size") == PER_SHARD_IMAGE_SIZE:
             given.update(image_size=None, image_size_per_shard=True)
@@ -423,4 +505,3 @@ def _refuse_non_finite(obj: Any, where: str) -> None:
     elif isinstance(obj, (list, tuple)):
         for i, v in enumerate(obj):
             _refuse_non_finite(v, f"{where}[{i}]")
-

@@ -65,7 +65,9 @@ class RecordSet:
         names = {s.file for s in self.shards}
         unlisted = sorted(p.name for p in self.directory.glob("shard-*.h5") if p.name not in names)
         if unlisted:
-            raise InputFileError(mpath, f"does not list {', '.join(unlisted[:5])}, which lie beside it: a shortened manifest")
+            raise InputFileError(
+                mpath, f"does not list {', '.join(unlisted[:5])}, which lie beside it: a shortened manifest"
+            )
         for k in range(len(self.shards)):
             self.verify_shard(k, with_overlay=False)
         if self.overlay is not None:
@@ -102,8 +104,11 @@ class RecordSet:
         names = [s.file for s in self.shards]
         expected = [f"shard-{k:05d}.h5" for k in range(len(names))]
         if names != expected:
-            raise InputFileError(mpath, f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
-                                        f"shard-00000.h5, shard-00001.h5, ... each once, in order")
+            raise InputFileError(
+                mpath,
+                f"lists shards {names[:4]}{'...' if len(names) > 4 else ''}; a record set lists "
+                f"shard-00000.h5, shard-00001.h5, ... each once, in order",
+            )
         for s in self.shards:
             if not (self.directory / s.file).is_file():
                 raise InputFileError(self.directory / s.file, "shard listed in the manifest is missing")
@@ -168,8 +173,11 @@ class RecordSet:
                 out[name] = ds[()]
             else:
                 if j >= ds.shape[0]:
-                    raise InputFileError(Path(src.filename), f"holds {ds.shape[0]} samples, the manifest says more "
-                                                             f"(sample {i} would be its row {j}): run inspect --verify")
+                    raise InputFileError(
+                        Path(src.filename),
+                        f"holds {ds.shape[0]} samples, the manifest says more "
+                        f"(sample {i} would be its row {j}): run inspect --verify",
+                    )
                 v = ds[j]
                 out[name] = v.decode() if isinstance(v, bytes) else v
         return out

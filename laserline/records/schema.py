@@ -20,9 +20,10 @@ whenever a column changes meaning; a reader refuses other versions with the reas
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from enum import Enum
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -31,10 +32,29 @@ from ..geometry.reference import ReferenceMaps
 from ..geometry.scan import LaserScan
 
 __all__ = [
-    "SCHEMA_VERSION", "Layer", "Column", "COLUMNS", "column_name", "split_column_name", "LaserPart", "Sample",
-    "ColumnSet", "RawSyncColumns", "AccelGravityColumns", "BagSyncColumns", "BagGravityColumns", "LaserPixelColumns",
-    "CombinedReferenceColumns", "BagLaserDepthColumns", "COLUMN_SETS",
-    "pack_columns", "SampleStack", "OVERLAY_DIR_FORMAT", "overlay_dir_name", "scan_columns", "scan_from_columns",
+    "SCHEMA_VERSION",
+    "Layer",
+    "Column",
+    "COLUMNS",
+    "column_name",
+    "split_column_name",
+    "LaserPart",
+    "Sample",
+    "ColumnSet",
+    "RawSyncColumns",
+    "AccelGravityColumns",
+    "BagSyncColumns",
+    "BagGravityColumns",
+    "LaserPixelColumns",
+    "CombinedReferenceColumns",
+    "BagLaserDepthColumns",
+    "COLUMN_SETS",
+    "pack_columns",
+    "SampleStack",
+    "OVERLAY_DIR_FORMAT",
+    "overlay_dir_name",
+    "scan_columns",
+    "scan_from_columns",
 ]
 
 SCHEMA_VERSION = 2  # 2: ReferenceSpec in the manifest, noise seeded by frame id, relative overlay base paths
@@ -91,7 +111,14 @@ class Column:
 _COLUMNS = [
     Column("rgb", "uint8", ("H", "W", 3), Layer.BASE, "colour image", resized=True),
     Column("depth", "float32", ("H", "W"), Layer.BASE, "ground-truth depth, metres, 0 = missing", resized=True),
-    Column("raw_depth", "float32", ("H", "W"), Layer.BASE, "the depth sensor's own depth, metres, 0 = missing", resized=True),
+    Column(
+        "raw_depth",
+        "float32",
+        ("H", "W"),
+        Layer.BASE,
+        "the depth sensor's own depth, metres, 0 = missing",
+        resized=True,
+    ),
     Column("intrinsics", "float32", (3, 3), Layer.BASE, "camera matrix K of the images", resized=True),
     Column("gravity_cam", "float32", (3,), Layer.BASE, "unit gravity (down) in the camera frame"),
     Column("camera_height_m", "float32", (), Layer.BASE, "camera centre above the floor plane, metres"),
@@ -99,43 +126,110 @@ _COLUMNS = [
     Column("scene", "str", (), Layer.BASE, "scene (NYU) or drive (KITTI)"),
     Column("quality", "str", (), Layer.BASE, "JSON: gravity and floor rules, confidence, flags (laserline.quality)"),
     # NYU raw scenes
-    Column("gravity_accel_cam", "float32", (3,), Layer.BASE, "NYU raw: the accelerometer's gravity in the camera frame"),
-    Column("gravity_accel_angle_deg", "float32", (), Layer.BASE, "NYU raw: angle between accelerometer and stored gravity"),
-    Column("time_s", "float64", (), Layer.BASE, "NYU raw: the depth frame's Unix time; bags: the image's header.stamp, seconds"),
+    Column(
+        "gravity_accel_cam", "float32", (3,), Layer.BASE, "NYU raw: the accelerometer's gravity in the camera frame"
+    ),
+    Column(
+        "gravity_accel_angle_deg", "float32", (), Layer.BASE, "NYU raw: angle between accelerometer and stored gravity"
+    ),
+    Column(
+        "time_s",
+        "float64",
+        (),
+        Layer.BASE,
+        "NYU raw: the depth frame's Unix time; bags: the image's header.stamp, seconds",
+    ),
     Column("rgb_offset_s", "float32", (), Layer.BASE, "NYU raw: colour image time minus depth time, seconds"),
     Column("accel_offset_s", "float32", (), Layer.BASE, "NYU raw: accelerometer time minus depth time, seconds"),
     Column("accel_counts", "float32", (4,), Layer.BASE, "NYU raw: accelerometer x, y, z counts and tilt (deg)"),
     # robot bags
     Column("scan_offset_s", "float32", (), Layer.BASE, "bags: the scan's header.stamp minus the image's, seconds"),
-    Column("depth_offset_s", "float32", (), Layer.BASE, "bags: the depth image's header.stamp minus the image's (NaN: none)"),
+    Column(
+        "depth_offset_s",
+        "float32",
+        (),
+        Layer.BASE,
+        "bags: the depth image's header.stamp minus the image's (NaN: none)",
+    ),
     Column("gravity_tf_cam", "float32", (3,), Layer.BASE, "bags: -z of the gravity frame (TF) in the camera frame"),
     Column("gravity_tf_angle_deg", "float32", (), Layer.BASE, "bags: angle between the TF gravity and the stored one"),
     Column("gravity_imu_cam", "float32", (3,), Layer.BASE, "bags: the IMU's gravity in the camera frame (NaN: none)"),
-    Column("gravity_imu_angle_deg", "float32", (), Layer.BASE, "bags: angle between the IMU gravity and the stored one"),
+    Column(
+        "gravity_imu_angle_deg", "float32", (), Layer.BASE, "bags: angle between the IMU gravity and the stored one"
+    ),
     Column("gravity_depth_cam", "float32", (3,), Layer.BASE, "bags: Gupta's gravity from the depth (NaN: no depth)"),
-    Column("gravity_depth_angle_deg", "float32", (), Layer.BASE, "bags: angle between the depth gravity and the stored one"),
-    Column("laser_depth_residual_m", "float32", (), Layer.BASE,
-           "bags: median distance of the laser's returns to the depth's local planes, metres (NaN: none meets one)"),
+    Column(
+        "gravity_depth_angle_deg", "float32", (), Layer.BASE, "bags: angle between the depth gravity and the stored one"
+    ),
+    Column(
+        "laser_depth_residual_m",
+        "float32",
+        (),
+        Layer.BASE,
+        "bags: median distance of the laser's returns to the depth's local planes, metres (NaN: none meets one)",
+    ),
     # one laser
-    Column("reference", "float32", ("H", "W"), Layer.LASER, "reference depth, metres (0 where laser_valid is 0)", resized=True),
+    Column(
+        "reference",
+        "float32",
+        ("H", "W"),
+        Layer.LASER,
+        "reference depth, metres (0 where laser_valid is 0)",
+        resized=True,
+    ),
     Column("scan_ranges", "float32", ("B",), Layer.LASER, "horizontal ranges from laser_origin_level, NaN = no return"),
     Column("scan_ranges_filtered", "float32", ("B",), Layer.LASER, "the ranges after median filter + interpolation"),
-    Column("scan_angles", "float32", ("B",), Layer.LASER, "bearing of each beam in the level frame, radians", shared=True),
+    Column(
+        "scan_angles", "float32", ("B",), Layer.LASER, "bearing of each beam in the level frame, radians", shared=True
+    ),
     Column("scan_angle_min_rad", "float64", (), Layer.LASER, "the first beam's bearing, exactly", shared=True),
-    Column("scan_angle_increment_rad", "float64", (), Layer.LASER, "the bearing step between beams, exactly", shared=True),
-    Column("scan_full_circle", "uint8", (), Layer.LASER, "1 = the beams go all round (the last meets the first)", shared=True),
+    Column(
+        "scan_angle_increment_rad", "float64", (), Layer.LASER, "the bearing step between beams, exactly", shared=True
+    ),
+    Column(
+        "scan_full_circle",
+        "uint8",
+        (),
+        Layer.LASER,
+        "1 = the beams go all round (the last meets the first)",
+        shared=True,
+    ),
     Column("laser_origin_level", "float32", (3,), Layer.LASER, "the laser's position in the level frame, metres"),
     Column("laser_height_m", "float32", (), Layer.LASER, "the laser plane's height above the floor, metres"),
     Column("laser_valid", "uint8", (), Layer.LASER, "1 = the scan has a return; 0 = empty scan, reference 0"),
-    Column("laser_pixels", "uint8", ("H", "W"), Layer.BASE,
-           "KITTI: 1 where one of the input laser's own points (the chosen ring or band) projects, as the ground truth's projection rounds"),
+    Column(
+        "laser_pixels",
+        "uint8",
+        ("H", "W"),
+        Layer.BASE,
+        "KITTI: 1 where one of the input laser's own points (the chosen ring or band) projects, "
+        "as the ground truth's projection rounds",
+    ),
     # all lasers in one (prep-nyu --combine-lasers; geometry/combine.py): in the base set
-    Column("reference_combined", "float32", ("H", "W"), Layer.BASE,
-           "one reference from every laser with a return: each owns the height band nearest its plane, metres",
-           resized=True),
+    Column(
+        "reference_combined",
+        "float32",
+        ("H", "W"),
+        Layer.BASE,
+        "one reference from every laser with a return: each owns the height band nearest its plane, metres",
+        resized=True,
+    ),
     # height sweeps
-    Column("height_above_floor_m", "float32", ("H", "W"), Layer.SWEEP, "each pixel's ground-truth point above the floor, NaN = none"),
-    Column("mounted_reference", "float32", ("K", "H", "W"), Layer.SWEEP, "reference with the laser mounted at each sweep height", resized=True),
+    Column(
+        "height_above_floor_m",
+        "float32",
+        ("H", "W"),
+        Layer.SWEEP,
+        "each pixel's ground-truth point above the floor, NaN = none",
+    ),
+    Column(
+        "mounted_reference",
+        "float32",
+        ("K", "H", "W"),
+        Layer.SWEEP,
+        "reference with the laser mounted at each sweep height",
+        resized=True,
+    ),
     Column("mounted_laser_valid", "uint8", ("K",), Layer.SWEEP, "1 where the mounted laser has a return"),
 ]
 COLUMNS: dict[str, Column] = {c.name: c for c in _COLUMNS}
@@ -251,7 +345,10 @@ class CombinedReferenceColumns(ColumnSet):
     resized: Mapping[Size, np.ndarray] = field(default_factory=dict)
 
     def columns(self, sizes: tuple[Size, ...] = ()) -> dict[str, Any]:
-        return {"reference_combined": self.full, **{column_name("reference_combined", s): self.resized[s] for s in sizes}}
+        return {
+            "reference_combined": self.full,
+            **{column_name("reference_combined", s): self.resized[s] for s in sizes},
+        }
 
     @classmethod
     def from_row(cls, row: Mapping[str, Any], sizes: tuple[Size, ...] = ()) -> CombinedReferenceColumns | None:
@@ -273,13 +370,21 @@ class LaserPart:
     def columns(self, sizes: tuple[Size, ...], image_shape: tuple[int, int]) -> dict[str, Any]:
         if self.maps is None:
             nan = np.full(self.beams, np.nan, np.float32)
-            row = {"reference": np.zeros(image_shape, np.float32), "scan_ranges": nan, "scan_ranges_filtered": nan,
-                   "laser_valid": np.uint8(0)}
+            row = {
+                "reference": np.zeros(image_shape, np.float32),
+                "scan_ranges": nan,
+                "scan_ranges_filtered": nan,
+                "laser_valid": np.uint8(0),
+            }
             row.update({column_name("reference", s): np.zeros((s.height, s.width), np.float32) for s in sizes})
         else:
             m = self.maps
-            row = {"reference": m.full, "scan_ranges": m.scan.ranges_m, "scan_ranges_filtered": m.scan_filtered.ranges_m,
-                   "laser_valid": np.uint8(1)}
+            row = {
+                "reference": m.full,
+                "scan_ranges": m.scan.ranges_m,
+                "scan_ranges_filtered": m.scan_filtered.ranges_m,
+                "laser_valid": np.uint8(1),
+            }
             row.update({column_name("reference", s): m.resized[s] for s in sizes})
         row["laser_origin_level"] = self.origin_level
         row["laser_height_m"] = np.float32(self.height_m)
@@ -290,10 +395,18 @@ class LaserPart:
         """The laser of a stored row (its scans, with the shard's shared scan columns)."""
         maps = None
         if int(row["laser_valid"]):
-            maps = ReferenceMaps(scan_from_columns(row), scan_from_columns(row, filtered=True), row["reference"],
-                                 {s: row[column_name("reference", s)] for s in sizes})
-        return cls(float(row["laser_height_m"]), np.asarray(row["laser_origin_level"], np.float64),
-                   len(row["scan_ranges"]), maps)
+            maps = ReferenceMaps(
+                scan_from_columns(row),
+                scan_from_columns(row, filtered=True),
+                row["reference"],
+                {s: row[column_name("reference", s)] for s in sizes},
+            )
+        return cls(
+            float(row["laser_height_m"]),
+            np.asarray(row["laser_origin_level"], np.float64),
+            len(row["scan_ranges"]),
+            maps,
+        )
 
 
 @dataclass(frozen=True)
@@ -323,9 +436,15 @@ class Sample:
         if layer_index > 0:
             return laser
         row: dict[str, Any] = {
-            "rgb": self.rgb, "depth": self.depth_m, "raw_depth": self.raw_depth_m, "intrinsics": self.camera.K,
-            "gravity_cam": self.gravity_cam, "camera_height_m": self.camera_height_m, "frame_id": self.frame_id,
-            "scene": self.scene, "quality": json.dumps(dict(self.quality), sort_keys=True, allow_nan=False),
+            "rgb": self.rgb,
+            "depth": self.depth_m,
+            "raw_depth": self.raw_depth_m,
+            "intrinsics": self.camera.K,
+            "gravity_cam": self.gravity_cam,
+            "camera_height_m": self.camera_height_m,
+            "frame_id": self.frame_id,
+            "scene": self.scene,
+            "quality": json.dumps(dict(self.quality), sort_keys=True, allow_nan=False),
         }
         for s in sizes:
             row[column_name("rgb", s)] = resize_image(self.rgb, s)
@@ -346,20 +465,40 @@ class Sample:
         depth = np.asarray(row["depth"], np.float32)
         camera = PinholeCamera.from_matrix(np.asarray(row["intrinsics"], np.float64), depth.shape[1], depth.shape[0])
         sets = tuple(cs for cls_ in COLUMN_SETS if (cs := cls_.from_row(row, sizes)) is not None)
-        return cls(str(row["frame_id"]), str(row["scene"]), np.asarray(row["rgb"]), depth,
-                   np.asarray(row["raw_depth"], np.float32), camera, np.asarray(row["gravity_cam"], np.float64),
-                   float(row["camera_height_m"]), json.loads(row["quality"]), (LaserPart.from_row(row, sizes),), sets)
+        return cls(
+            str(row["frame_id"]),
+            str(row["scene"]),
+            np.asarray(row["rgb"]),
+            depth,
+            np.asarray(row["raw_depth"], np.float32),
+            camera,
+            np.asarray(row["gravity_cam"], np.float64),
+            float(row["camera_height_m"]),
+            json.loads(row["quality"]),
+            (LaserPart.from_row(row, sizes),),
+            sets,
+        )
 
 
-COLUMN_SETS: tuple[type[ColumnSet], ...] = (RawSyncColumns, AccelGravityColumns, BagSyncColumns, BagGravityColumns,
-                                            BagLaserDepthColumns, LaserPixelColumns, CombinedReferenceColumns)
+COLUMN_SETS: tuple[type[ColumnSet], ...] = (
+    RawSyncColumns,
+    AccelGravityColumns,
+    BagSyncColumns,
+    BagGravityColumns,
+    BagLaserDepthColumns,
+    LaserPixelColumns,
+    CombinedReferenceColumns,
+)
 
 
 def scan_columns(angle_min_rad: float, angle_increment_rad: float, count: int, full_circle: bool) -> dict[str, Any]:
     """The shared scan columns of a shard, from its bearing grid."""
-    return {"scan_angles": (angle_min_rad + angle_increment_rad * np.arange(count)).astype(np.float32),
-            "scan_angle_min_rad": np.float64(angle_min_rad), "scan_angle_increment_rad": np.float64(angle_increment_rad),
-            "scan_full_circle": np.uint8(bool(full_circle))}
+    return {
+        "scan_angles": (angle_min_rad + angle_increment_rad * np.arange(count)).astype(np.float32),
+        "scan_angle_min_rad": np.float64(angle_min_rad),
+        "scan_angle_increment_rad": np.float64(angle_increment_rad),
+        "scan_full_circle": np.uint8(bool(full_circle)),
+    }
 
 
 def scan_from_columns(row: Mapping[str, Any], filtered: bool = False) -> LaserScan:
@@ -367,9 +506,14 @@ def scan_from_columns(row: Mapping[str, Any], filtered: bool = False) -> LaserSc
     ``scan_ranges_filtered``), exactly as prep made it: the replay of ``ReferenceSpec.make``
     on it gives the row's reference bit for bit."""
     ranges = np.asarray(row["scan_ranges_filtered" if filtered else "scan_ranges"], np.float64)
-    return LaserScan(float(row["scan_angle_min_rad"]), float(row["scan_angle_increment_rad"]), ranges,
-                     np.asarray(row["laser_origin_level"], np.float64), float(row["laser_height_m"]),
-                     bool(row["scan_full_circle"]))
+    return LaserScan(
+        float(row["scan_angle_min_rad"]),
+        float(row["scan_angle_increment_rad"]),
+        ranges,
+        np.asarray(row["laser_origin_level"], np.float64),
+        float(row["laser_height_m"]),
+        bool(row["scan_full_circle"]),
+    )
 
 
 class SampleStack:
@@ -416,7 +560,9 @@ def pack_columns(rows: list[dict[str, Any]], shared: dict[str, np.ndarray] | Non
         if len(shapes) > 1:
             raise ValueError(f"column {name!r}: the samples' shapes differ ({', '.join(map(str, sorted(shapes)))})")
         shape = cast[0].shape if cast else tuple(w if isinstance(w, int) else 0 for w in col.shape)
-        if len(shape) != len(col.shape) or any(isinstance(want, int) and got != want for want, got in zip(col.shape, shape)):
+        if len(shape) != len(col.shape) or any(
+            isinstance(want, int) and got != want for want, got in zip(col.shape, shape)
+        ):
             raise ValueError(f"column {name!r}: per-sample shape {shape}, schema says {col.shape}")
         if len(shape) >= 2:
             arrays[name] = SampleStack([np.ascontiguousarray(v) for v in cast], col.dtype, shape)

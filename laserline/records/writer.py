@@ -95,8 +95,14 @@ def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
         data = np.array(encoded, dtype=h5py.string_dtype("utf-8", max([1, *map(len, encoded)])))
         return f.create_dataset(name, data=data, track_times=False)
     if isinstance(value, SampleStack) and len(value) > 0:  # written sample by sample: no stacked copy, the same bytes
-        ds = f.create_dataset(name, shape=value.shape, dtype=value.dtype, chunks=(1,) + value.shape[1:],
-                              track_times=False, **CODECS[codec_of(name)])
+        ds = f.create_dataset(
+            name,
+            shape=value.shape,
+            dtype=value.dtype,
+            chunks=(1,) + value.shape[1:],
+            track_times=False,
+            **CODECS[codec_of(name)],
+        )
         for i, sample in enumerate(value.samples):
             ds[i] = sample
         return ds
@@ -106,6 +112,7 @@ def _create(f: h5py.File, name: str, value, shared: bool) -> h5py.Dataset:
         ds.attrs["shared"] = True
         return ds
     if value.ndim >= 2 and value.shape[0] > 0:
-        return f.create_dataset(name, data=value, chunks=(1,) + value.shape[1:], track_times=False,
-                                **CODECS[codec_of(name)])
+        return f.create_dataset(
+            name, data=value, chunks=(1,) + value.shape[1:], track_times=False, **CODECS[codec_of(name)]
+        )
     return f.create_dataset(name, data=value, track_times=False)

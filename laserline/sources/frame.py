@@ -10,8 +10,9 @@ robot's LaserScan). Nothing here does geometry; the sample makers of ``laserline
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence, TypeVar, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -78,7 +79,9 @@ class Frame:
     def __post_init__(self) -> None:
         shape = (self.camera.height, self.camera.width)
         if self.rgb.shape != shape + (3,) or self.rgb.dtype != np.uint8:
-            raise ValueError(f"frame {self.frame_id}: rgb must be {shape + (3,)} uint8, got {self.rgb.shape} {self.rgb.dtype}")
+            raise ValueError(
+                f"frame {self.frame_id}: rgb must be {shape + (3,)} uint8, got {self.rgb.shape} {self.rgb.dtype}"
+            )
         for name in ("depth_m", "raw_depth_m"):
             d = getattr(self, name)
             if d.shape != shape or d.dtype != np.float32:
@@ -111,4 +114,4 @@ class FrameSource(Protocol):
 
     def frame(self, i: int) -> Frame: ...
 
-    def subset(self, indices: Sequence[int]) -> "FrameSource": ...
+    def subset(self, indices: Sequence[int]) -> FrameSource: ...

@@ -31,7 +31,7 @@ class PrepOptions:
             raise ValueError(f"--size repeats a size: {', '.join(map(str, self.sizes))}")
         if self.shard_size < 1:
             raise ValueError(f"--shard-size must be >= 1, got {self.shard_size}")
-        self.spec  # checks the reference options
+        _ = self.spec  # checks the reference options
 
     @property
     def spec(self) -> ReferenceSpec:

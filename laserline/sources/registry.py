@@ -56,8 +56,9 @@ def by_dataset(dataset: str | None) -> Source:
     for s in SOURCES:
         if s.dataset == dataset:
             return s
-    raise LaserlineError(f"records of dataset {dataset!r}: not one laserline prepares "
-                         f"({', '.join(s.dataset for s in SOURCES)})")
+    raise LaserlineError(
+        f"records of dataset {dataset!r}: not one laserline prepares ({', '.join(s.dataset for s in SOURCES)})"
+    )
 
 
 def cli_modules() -> list[str]:

@@ -131,8 +131,11 @@ def read_scan_file(path: str | os.PathLike, sensor: SensorModel | None = None) -
         raise InputFileError(path, f"need >= 2 beams and a positive angle increment (got {len(ranges)} beams, {inc})")
     span = inc * (len(ranges) - 1)
     if span > 2 * math.pi + 1e-6:
-        raise InputFileError(path, f"{len(ranges)} beams at {inc:g} rad span {span / (2 * math.pi):.2f} turns: the angles "
-                                   f"do not fit the ranges (at most one turn)")
+        raise InputFileError(
+            path,
+            f"{len(ranges)} beams at {inc:g} rad span {span / (2 * math.pi):.2f} turns: the angles "
+            f"do not fit the ranges (at most one turn)",
+        )
     _no_return_outside_limits(ranges, obj, path, sensor)
     gravity = _vector(obj, "gravity_cam", path)
     if np.linalg.norm(gravity) < 1e-9:

@@ -96,9 +96,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import h5py
@@ -114,9 +114,18 @@ from ..outputs import make_output_dir, removed_if_failed
 from .raycast import MeshScene
 from .rooms import RoomView, build_meshes, make_room, render_view
 
-__all__ = ["synth_bag", "laser_edge_as_written",
-           "BAG_FORMATS", "BAG_NAMES", "GROUND_TRUTH_NAME", "TOPIC_TYPES", "FRAMES", "CirclePath",
-           "MIN_SECONDS", "MAX_SECONDS"]
+__all__ = [
+    "synth_bag",
+    "laser_edge_as_written",
+    "BAG_FORMATS",
+    "BAG_NAMES",
+    "GROUND_TRUTH_NAME",
+    "TOPIC_TYPES",
+    "FRAMES",
+    "CirclePath",
+    "MIN_SECONDS",
+    "MAX_SECONDS",
+]
 
 BAG_FORMATS = ("ros1", "ros2", "mcap")
 BAG_NAMES = {"ros1": "robot.bag", "ros2": "robot_ros2", "mcap": "robot_mcap"}
@@ -125,8 +134,15 @@ MIN_SECONDS, MAX_SECONDS = 0.1, 120.0  # at most ~10 min to write and ~1.5 GB a 
 GRAVITY_MPS2 = 9.80665
 T0_S = 1_700_000_000  # the sim clock's start (plus a drawn fraction of a second)
 
-FRAMES = {"odom": "odom", "base": "base_link", "laser": "laser", "imu": "imu_link", "camera": "camera_link",
-          "color": "camera_color_optical_frame", "depth": "camera_depth_optical_frame"}
+FRAMES = {
+    "odom": "odom",
+    "base": "base_link",
+    "laser": "laser",
+    "imu": "imu_link",
+    "camera": "camera_link",
+    "color": "camera_color_optical_frame",
+    "depth": "camera_depth_optical_frame",
+}
 TOPIC_TYPES = {
     "/tf_static": "tf2_msgs/msg/TFMessage",
     "/tf": "tf2_msgs/msg/TFMessage",
@@ -139,8 +155,14 @@ TOPIC_TYPES = {
     "/camera/depth/image_rect_raw": "sensor_msgs/msg/Image",
     "/camera/depth/camera_info": "sensor_msgs/msg/CameraInfo",
 }
-RATES_HZ = {"/tf": 50.0, "/odom": 50.0, "/scan": 40.0, "/imu/data": 100.0, "/camera/color/image_raw": 30.0,
-            "/camera/depth/image_rect_raw": 30.0}
+RATES_HZ = {
+    "/tf": 50.0,
+    "/odom": 50.0,
+    "/scan": 40.0,
+    "/imu/data": 100.0,
+    "/camera/color/image_raw": 30.0,
+    "/camera/depth/image_rect_raw": 30.0,
+}
 STAMP_JITTER_S = 0.001
 LATENCY_S = (0.005, 0.040)
 DEPTH_RANGE_M = (0.2, 10.0)  # the depth camera's valid range (outside: 0 / NaN)
@@ -189,7 +211,9 @@ class CirclePath:
     phase_rad: float
 
     def speed(self, t: np.ndarray) -> np.ndarray:
-        return self.speed_mps + self.wobble_mps * np.sin(2 * np.pi * np.asarray(t) / self.wobble_period_s + self.phase_rad)
+        return self.speed_mps + self.wobble_mps * np.sin(
+            2 * np.pi * np.asarray(t) / self.wobble_period_s + self.phase_rad
+        )
 
     def arc_length(self, t: np.ndarray) -> np.ndarray:
         w = 2 * np.pi / self.wobble_period_s
@@ -251,8 +275,10 @@ def _with_doorway(room: dict, rng: np.random.Generator) -> dict:
             continue
         d0 = float(rng.uniform(0.4, length - 0.4 - _DOOR_WIDTH_M))
         d1 = d0 + _DOOR_WIDTH_M
-        face = (0.0 if c[1 - axis] < 0 else (D, W)[axis])  # the wall's inner face coordinate
-        near = np.abs(np.clip(face, feet[:, 1 - axis], feet[:, 3 - axis]) - face) < 0.8 if len(feet) else np.zeros(0, bool)
+        face = 0.0 if c[1 - axis] < 0 else (D, W)[axis]  # the wall's inner face coordinate
+        near = (
+            np.abs(np.clip(face, feet[:, 1 - axis], feet[:, 3 - axis]) - face) < 0.8 if len(feet) else np.zeros(0, bool)
+        )
         along = (feet[:, 2 + axis] > d0 - 0.3) & (feet[:, axis] < d1 + 0.3) if len(feet) else np.zeros(0, bool)
         if np.any(near & along):
             continue
@@ -265,9 +291,12 @@ def _with_doorway(room: dict, rng: np.random.Generator) -> dict:
             T = np.eye(4)
             T[:3, 3] = cen
             pieces.append({**p, "extents": ext.tolist(), "transform": T.round(9).tolist()})
-        prims = room["primitives"][:wi] + pieces + room["primitives"][wi + 1:]
-        return {**room, "primitives": prims,
-                "doorway": {"wall": int(wi), "axis": axis, "from_m": d0, "to_m": d1, "height_m": _DOOR_HEIGHT_M}}
+        prims = room["primitives"][:wi] + pieces + room["primitives"][wi + 1 :]
+        return {
+            **room,
+            "primitives": prims,
+            "doorway": {"wall": int(wi), "axis": axis, "from_m": d0, "to_m": d1, "height_m": _DOOR_HEIGHT_M},
+        }
     return room
 
 
@@ -276,8 +305,9 @@ def _circle_points(centre: np.ndarray, radius: float, n: int = 72) -> np.ndarray
     return centre[..., None, :] + radius * np.stack([np.cos(a), np.sin(a)], -1)
 
 
-def _choose_path(room: dict, scene: MeshScene, rng: np.random.Generator, T_base_color: np.ndarray,
-                 T_base_laser: np.ndarray) -> CirclePath | None:
+def _choose_path(
+    room: dict, scene: MeshScene, rng: np.random.Generator, T_base_color: np.ndarray, T_base_laser: np.ndarray
+) -> CirclePath | None:
     """A circle whose every point keeps _ROBOT_CLEARANCE_M from the walls and the (inflated)
     furniture footprints, along which the colour camera sees the room (median depth of its
     central rays >= _MIN_VIEW_DEPTH_M at 24 points round it), and from whose start the laser
@@ -298,7 +328,12 @@ def _choose_path(room: dict, scene: MeshScene, rng: np.random.Generator, T_base_
         pts = _circle_points(centres, radius)  # (C, 72, 2)
         ok = np.ones(len(centres), bool)
         for f in feet:
-            inside = (pts[..., 0] > f[0] - c) & (pts[..., 0] < f[2] + c) & (pts[..., 1] > f[1] - c) & (pts[..., 1] < f[3] + c)
+            inside = (
+                (pts[..., 0] > f[0] - c)
+                & (pts[..., 0] < f[2] + c)
+                & (pts[..., 1] > f[1] - c)
+                & (pts[..., 1] < f[3] + c)
+            )
             ok &= ~inside.any(axis=1)
         cands = centres[ok]
         for k in rng.permutation(len(cands))[:12]:
@@ -351,7 +386,9 @@ class _Msgs:
         self.ros1 = ros1
         self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
         if "tf2_msgs/msg/TFMessage" not in self.ts.types:  # noetic's store lacks it; md5 94810edd...
-            self.ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage"))
+            self.ts.register(
+                get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage")
+            )
         self.T = self.ts.types
         self.seq: dict[str, int] = {}
 
@@ -359,7 +396,9 @@ class _Msgs:
         return bytes(self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype))
 
     def header(self, stamp_ns: int, frame_id: str, topic: str = "") -> object:
-        stamp = self.T["builtin_interfaces/msg/Time"](sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
+        stamp = self.T["builtin_interfaces/msg/Time"](
+            sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)
+        )
         if self.ros1:
             seq = self.seq.get(topic, 0)
             self.seq[topic] = seq + 1
@@ -373,39 +412,69 @@ class _Msgs:
         return self.T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
     def tf(self, topic: str, edges: list[tuple[str, str, np.ndarray]], stamp_ns: int) -> object:
-        ts = [self.T["geometry_msgs/msg/TransformStamped"](
-            header=self.header(stamp_ns, parent), child_frame_id=child,
-            transform=self.T["geometry_msgs/msg/Transform"](translation=self._vec(T[:3, 3]), rotation=self._quat(_quat(T[:3, :3]))))
-            for parent, child, T in edges]
+        ts = [
+            self.T["geometry_msgs/msg/TransformStamped"](
+                header=self.header(stamp_ns, parent),
+                child_frame_id=child,
+                transform=self.T["geometry_msgs/msg/Transform"](
+                    translation=self._vec(T[:3, 3]), rotation=self._quat(_quat(T[:3, :3]))
+                ),
+            )
+            for parent, child, T in edges
+        ]
         return self.T["tf2_msgs/msg/TFMessage"](transforms=ts)
 
     def odometry(self, topic: str, stamp_ns: int, T_odom_base: np.ndarray, speed: float, yaw_rate: float) -> object:
         T = self.T
-        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(T_odom_base[0, 3]), y=float(T_odom_base[1, 3]),
-                                                                                 z=float(T_odom_base[2, 3])),
-                                           orientation=self._quat(_quat(T_odom_base[:3, :3])))
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](
+                x=float(T_odom_base[0, 3]), y=float(T_odom_base[1, 3]), z=float(T_odom_base[2, 3])
+            ),
+            orientation=self._quat(_quat(T_odom_base[:3, :3])),
+        )
         cov = np.diag([1e-4, 1e-4, 1e6, 1e6, 1e6, 1e-3]).ravel()  # planar robot: z, roll, pitch unknown
         twist = T["geometry_msgs/msg/Twist"](linear=self._vec([speed, 0, 0]), angular=self._vec([0, 0, yaw_rate]))
-        return T["nav_msgs/msg/Odometry"](header=self.header(stamp_ns, FRAMES["odom"], topic), child_frame_id=FRAMES["base"],
-                                          pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
-                                          twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov.copy()))
+        return T["nav_msgs/msg/Odometry"](
+            header=self.header(stamp_ns, FRAMES["odom"], topic),
+            child_frame_id=FRAMES["base"],
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov.copy()),
+        )
 
-    def scan(self, topic: str, stamp_ns: int, ranges: np.ndarray, intensities: np.ndarray, angle_min: np.float32,
-             angle_inc: np.float32, time_inc: np.float32) -> object:
+    def scan(
+        self,
+        topic: str,
+        stamp_ns: int,
+        ranges: np.ndarray,
+        intensities: np.ndarray,
+        angle_min: np.float32,
+        angle_inc: np.float32,
+        time_inc: np.float32,
+    ) -> object:
         n = len(ranges)
         return self.T["sensor_msgs/msg/LaserScan"](
-            header=self.header(stamp_ns, FRAMES["laser"], topic), angle_min=float(angle_min),
+            header=self.header(stamp_ns, FRAMES["laser"], topic),
+            angle_min=float(angle_min),
             angle_max=float(np.float32(np.float64(angle_min) + (n - 1) * np.float64(angle_inc))),
-            angle_increment=float(angle_inc), time_increment=float(time_inc), scan_time=float(np.float32(1 / LASER_RATE_HZ)),
-            range_min=float(LASER.min_range_m), range_max=float(LASER.max_range_m),
-            ranges=np.asarray(ranges, np.float32), intensities=np.asarray(intensities, np.float32))
+            angle_increment=float(angle_inc),
+            time_increment=float(time_inc),
+            scan_time=float(np.float32(1 / LASER_RATE_HZ)),
+            range_min=float(LASER.min_range_m),
+            range_max=float(LASER.max_range_m),
+            ranges=np.asarray(ranges, np.float32),
+            intensities=np.asarray(intensities, np.float32),
+        )
 
     def imu(self, topic: str, stamp_ns: int, q_odom_imu: np.ndarray, omega: np.ndarray, accel: np.ndarray) -> object:
         return self.T["sensor_msgs/msg/Imu"](
-            header=self.header(stamp_ns, FRAMES["imu"], topic), orientation=self._quat(q_odom_imu),
-            orientation_covariance=np.diag([1e-4] * 3).ravel(), angular_velocity=self._vec(omega),
-            angular_velocity_covariance=np.diag([1e-5] * 3).ravel(), linear_acceleration=self._vec(accel),
-            linear_acceleration_covariance=np.diag([1e-3] * 3).ravel())
+            header=self.header(stamp_ns, FRAMES["imu"], topic),
+            orientation=self._quat(q_odom_imu),
+            orientation_covariance=np.diag([1e-4] * 3).ravel(),
+            angular_velocity=self._vec(omega),
+            angular_velocity_covariance=np.diag([1e-5] * 3).ravel(),
+            linear_acceleration=self._vec(accel),
+            linear_acceleration_covariance=np.diag([1e-3] * 3).ravel(),
+        )
 
     def image(self, topic: str, stamp_ns: int, frame: str, data: np.ndarray, encoding: str) -> object:
         h, w = data.shape[:2]
@@ -413,20 +482,40 @@ class _Msgs:
         if raw.dtype.byteorder == ">":
             raw = raw.astype(raw.dtype.newbyteorder("<"))
         flat = raw.view(np.uint8).reshape(-1)
-        return self.T["sensor_msgs/msg/Image"](header=self.header(stamp_ns, frame, topic), height=h, width=w, encoding=encoding,
-                                               is_bigendian=0, step=len(flat) // h, data=flat)
+        return self.T["sensor_msgs/msg/Image"](
+            header=self.header(stamp_ns, frame, topic),
+            height=h,
+            width=w,
+            encoding=encoding,
+            is_bigendian=0,
+            step=len(flat) // h,
+            data=flat,
+        )
 
     def compressed(self, topic: str, stamp_ns: int, frame: str, data: bytes, fmt: str) -> object:
-        return self.T["sensor_msgs/msg/CompressedImage"](header=self.header(stamp_ns, frame, topic), format=fmt,
-                                                         data=np.frombuffer(data, np.uint8).copy())
+        return self.T["sensor_msgs/msg/CompressedImage"](
+            header=self.header(stamp_ns, frame, topic), format=fmt, data=np.frombuffer(data, np.uint8).copy()
+        )
 
     def camera_info(self, topic: str, stamp_ns: int, frame: str, cam: PinholeCamera, D: np.ndarray) -> object:
         K = cam.K
         P = np.hstack([K, np.zeros((3, 1))])
         roi = self.T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        fields = dict(header=self.header(stamp_ns, frame, topic), height=cam.height, width=cam.width,
-                      distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi)
-        mats = {"D": np.asarray(D, np.float64).copy(), "K": K.ravel().copy(), "R": np.eye(3).ravel(), "P": P.ravel().copy()}
+        fields = dict(
+            header=self.header(stamp_ns, frame, topic),
+            height=cam.height,
+            width=cam.width,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
+        mats = {
+            "D": np.asarray(D, np.float64).copy(),
+            "K": K.ravel().copy(),
+            "R": np.eye(3).ravel(),
+            "P": P.ravel().copy(),
+        }
         fields.update({(k if self.ros1 else k.lower()): v for k, v in mats.items()})
         return self.T["sensor_msgs/msg/CameraInfo"](**fields)
 
@@ -446,22 +535,46 @@ class _Bags:
         zero = QosTime(0, 0)
 
         def qos(latched: bool) -> list:
-            return [Qos(QosHistory.KEEP_LAST, 1 if latched else 10, QosReliability.RELIABLE,
-                        QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE, zero, zero,
-                        QosLiveliness.AUTOMATIC, zero, False)]
+            return [
+                Qos(
+                    QosHistory.KEEP_LAST,
+                    1 if latched else 10,
+                    QosReliability.RELIABLE,
+                    QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+                    zero,
+                    zero,
+                    QosLiveliness.AUTOMATIC,
+                    zero,
+                    False,
+                )
+            ]
 
         for fmt in formats:
             path = staging / BAG_NAMES[fmt]
             if fmt == "ros1":
                 w = Writer1(path)
                 w.open()
-                conns = {t: w.add_connection(t, TOPIC_TYPES[t], typestore=self.m1.ts, callerid="/synth_bag",
-                                             latching=1 if t == "/tf_static" else None) for t in topics}
+                conns = {
+                    t: w.add_connection(
+                        t,
+                        TOPIC_TYPES[t],
+                        typestore=self.m1.ts,
+                        callerid="/synth_bag",
+                        latching=1 if t == "/tf_static" else None,
+                    )
+                    for t in topics
+                }
             else:
-                w = Writer2(path, version=8, storage_plugin=StoragePlugin.SQLITE3 if fmt == "ros2" else StoragePlugin.MCAP)
+                w = Writer2(
+                    path, version=8, storage_plugin=StoragePlugin.SQLITE3 if fmt == "ros2" else StoragePlugin.MCAP
+                )
                 w.open()
-                conns = {t: w.add_connection(t, TOPIC_TYPES[t], typestore=self.m2.ts, offered_qos_profiles=qos(t == "/tf_static"))
-                         for t in topics}
+                conns = {
+                    t: w.add_connection(
+                        t, TOPIC_TYPES[t], typestore=self.m2.ts, offered_qos_profiles=qos(t == "/tf_static")
+                    )
+                    for t in topics
+                }
             self.writers.append((w, fmt == "ros1", conns))
 
     def write(self, topic: str, log_ns: int, build) -> None:
@@ -548,8 +661,12 @@ def synth_bag(
         raise ValueError(f"depth_encoding {depth_encoding!r} is not 16UC1 or 32FC1")
     if compressed_format not in ("jpeg", "png"):
         raise ValueError(f"compressed_format {compressed_format!r} is not jpeg or png")
-    if len(laser_tf_error) != 6 or not np.isfinite(laser_tf_error).all() or \
-            max(abs(v) for v in laser_tf_error[:3]) > 45 or max(abs(v) for v in laser_tf_error[3:]) > 1:
+    if (
+        len(laser_tf_error) != 6
+        or not np.isfinite(laser_tf_error).all()
+        or max(abs(v) for v in laser_tf_error[:3]) > 45
+        or max(abs(v) for v in laser_tf_error[3:]) > 1
+    ):
         raise ValueError(f"laser_tf_error {laser_tf_error}: roll, pitch, yaw within 45 deg and x, y, z within 1 m")
     if not 0 <= scan_range_noise_m <= 1 or not 0 <= too_close_rays <= 100:
         raise ValueError("scan_range_noise_m must be in [0, 1] m and too_close_rays in [0, 100]")
@@ -565,9 +682,23 @@ def synth_bag(
             shutil.rmtree(staging)
         staging.mkdir()
         try:
-            _write(staging, formats, float(seconds), int(seed), W, H, compressed, compressed_format, image_encoding,
-                   depth_encoding, laser_upside_down, float(scan_range_noise_m), int(too_close_rays), progress,
-                   tuple(float(v) for v in laser_tf_error))
+            _write(
+                staging,
+                formats,
+                float(seconds),
+                int(seed),
+                W,
+                H,
+                compressed,
+                compressed_format,
+                image_encoding,
+                depth_encoding,
+                laser_upside_down,
+                float(scan_range_noise_m),
+                int(too_close_rays),
+                progress,
+                tuple(float(v) for v in laser_tf_error),
+            )
             for p in targets[:-1] + [targets[-1]]:  # the ground truth last: it marks a complete set
                 os.replace(staging / p.name, p)
         finally:
@@ -602,8 +733,16 @@ class _Recording:
     """What a recording is made of, drawn from the seed: the room and the robot's path through it,
     its fixed mountings, the cameras, and every topic's stamps and log times."""
 
-    def __init__(self, seed: int, seconds: float, W: int, H: int, laser_upside_down: bool, compressed: bool,
-                 laser_tf_error: tuple[float, ...] = (0.0,) * 6) -> None:
+    def __init__(
+        self,
+        seed: int,
+        seconds: float,
+        W: int,
+        H: int,
+        laser_upside_down: bool,
+        compressed: bool,
+        laser_tf_error: tuple[float, ...] = (0.0,) * 6,
+    ) -> None:
         rng_room = np.random.default_rng([seed, 0])
         rng_time = np.random.default_rng([seed, 1])
         self.static = _static_transforms(np.random.default_rng([seed, 3]), laser_upside_down)
@@ -682,8 +821,9 @@ class _Messages:
         rec = self.rec
         if i not in self.cache:
             Tc = self.T_world_camera[i]
-            _, rgb = render_view(rec.room, RoomView(Tc[:3, :3], Tc[:3, 3]), rec.color_cam, rec.scene,
-                                 rays_cam=rec.rays_color)
+            _, rgb = render_view(
+                rec.room, RoomView(Tc[:3, :3], Tc[:3, 3]), rec.color_cam, rec.scene, rays_cam=rec.rays_color
+            )
             self.depth_ds[i] = _cast_depth(rec.scene, Tc, rec.rays_pinhole).astype(np.float32)
             self.cache[i] = [rgb, 2 if self.opts.compressed else 1]
         entry = self.cache[i]
@@ -696,11 +836,13 @@ class _Messages:
         rec, bags = self.rec, self.bags
         if topic == "/tf_static":
             static = rec.static
-            edges = [(FRAMES["base"], FRAMES["laser"], rec.T_base_laser_tf),
-                     (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
-                     (FRAMES["base"], FRAMES["camera"], static["camera_link"]),
-                     (FRAMES["camera"], FRAMES["color"], static["color"]),
-                     (FRAMES["camera"], FRAMES["depth"], static["depth"])]
+            edges = [
+                (FRAMES["base"], FRAMES["laser"], rec.T_base_laser_tf),
+                (FRAMES["base"], FRAMES["imu"], rec.T_base_imu),
+                (FRAMES["base"], FRAMES["camera"], static["camera_link"]),
+                (FRAMES["camera"], FRAMES["color"], static["color"]),
+                (FRAMES["camera"], FRAMES["depth"], static["depth"]),
+            ]
             bags.write(topic, log, lambda m: m.tf(topic, edges, stamp))
         elif topic == "/tf":
             T_ob = invert(rec.T_world_odom) @ rec.path.T_world_base(rec.rel(stamp))[0]
@@ -753,18 +895,21 @@ class _Messages:
             bags.write(topic, log, lambda m: m.image(topic, stamp, FRAMES["color"], img, opts.image_encoding))
         elif topic == "/camera/color/image_raw/compressed":
             jpeg = opts.compressed_format == "jpeg"
-            ok_enc, buf = cv2.imencode(".jpg" if jpeg else ".png", self.color(i)[..., ::-1],
-                                       [cv2.IMWRITE_JPEG_QUALITY, 92] if jpeg else [])
+            ok_enc, buf = cv2.imencode(
+                ".jpg" if jpeg else ".png", self.color(i)[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92] if jpeg else []
+            )
             if not ok_enc:
                 raise LaserlineError("OpenCV could not encode a colour image")
             data = buf.tobytes()
             bags.write(topic, log, lambda m: m.compressed(topic, stamp, FRAMES["color"], data, opts.compressed_format))
         elif topic == "/camera/color/camera_info":
-            bags.write(topic, log, lambda m: m.camera_info(topic, stamp, FRAMES["color"], rec.color_cam,
-                                                           COLOR_DISTORTION))
+            bags.write(
+                topic, log, lambda m: m.camera_info(topic, stamp, FRAMES["color"], rec.color_cam, COLOR_DISTORTION)
+            )
         elif topic == "/camera/depth/camera_info":
-            bags.write(topic, log, lambda m: m.camera_info(topic, stamp, FRAMES["depth"], rec.depth_cam,
-                                                           DEPTH_DISTORTION))
+            bags.write(
+                topic, log, lambda m: m.camera_info(topic, stamp, FRAMES["depth"], rec.depth_cam, DEPTH_DISTORTION)
+            )
         elif topic == "/camera/depth/image_rect_raw":
             z = _cast_depth(rec.scene, self.T_world_depth[i], rec.rays_depth)
             valid = (z >= DEPTH_RANGE_M[0]) & (z <= DEPTH_RANGE_M[1])
@@ -777,19 +922,42 @@ class _Messages:
             raise AssertionError(topic)
 
 
-def _write(staging: Path, formats, seconds, seed, W, H, compressed, compressed_format, image_encoding, depth_encoding,
-           laser_upside_down, scan_range_noise_m, too_close_rays, progress, laser_tf_error) -> None:
+def _write(
+    staging: Path,
+    formats,
+    seconds,
+    seed,
+    W,
+    H,
+    compressed,
+    compressed_format,
+    image_encoding,
+    depth_encoding,
+    laser_upside_down,
+    scan_range_noise_m,
+    too_close_rays,
+    progress,
+    laser_tf_error,
+) -> None:
     rec = _Recording(seed, seconds, W, H, laser_upside_down, compressed, laser_tf_error)
-    opts = _MessageOptions(compressed, compressed_format, image_encoding, depth_encoding, scan_range_noise_m,
-                           too_close_rays)
+    opts = _MessageOptions(
+        compressed, compressed_format, image_encoding, depth_encoding, scan_range_noise_m, too_close_rays
+    )
     N = len(rec.stamps["/camera/color/image_raw"])
     gt_tmp = staging / GROUND_TRUTH_NAME
     bags = _Bags(staging, formats, list(rec.streams))
     closed = False
     try:
         with h5py.File(gt_tmp, "w") as f:
-            depth_ds = f.create_dataset("depth_m", shape=(N, H, W), dtype=np.float32, chunks=(1, H, W),
-                                        compression="gzip", compression_opts=4, shuffle=True)
+            depth_ds = f.create_dataset(
+                "depth_m",
+                shape=(N, H, W),
+                dtype=np.float32,
+                chunks=(1, H, W),
+                compression="gzip",
+                compression_opts=4,
+                shuffle=True,
+            )
             msgs = _Messages(rec, opts, bags, depth_ds, np.random.default_rng([seed, 2]))
             events = _events(rec.streams)
             if progress:
@@ -809,8 +977,16 @@ def _write(staging: Path, formats, seconds, seed, W, H, compressed, compressed_f
                 pass
 
 
-def _write_truth(f: h5py.File, rec: _Recording, msgs: _Messages, opts: _MessageOptions, seed: int, formats,
-                 laser_upside_down: bool, seconds: float) -> None:
+def _write_truth(
+    f: h5py.File,
+    rec: _Recording,
+    msgs: _Messages,
+    opts: _MessageOptions,
+    seed: int,
+    formats,
+    laser_upside_down: bool,
+    seconds: float,
+) -> None:
     """ground_truth.h5's datasets and attributes (the module doc's layout), beside its depth_m."""
     st, streams = rec.stamps, rec.streams
     img_s, dep_s, scan_s = st["/camera/color/image_raw"], st["/camera/depth/image_rect_raw"], st["/scan"]
@@ -818,34 +994,60 @@ def _write_truth(f: h5py.File, rec: _Recording, msgs: _Messages, opts: _MessageO
     T_world_camera = msgs.T_world_camera
     R_wc = T_world_camera[:, :3, :3]
     data = {
-        "image_stamp_ns": img_s, "depth_stamp_ns": dep_s, "scan_stamp_ns": scan_s, "imu_stamp_ns": st["/imu/data"],
-        "tf_stamp_ns": st["/tf"], "odom_stamp_ns": st["/odom"],
+        "image_stamp_ns": img_s,
+        "depth_stamp_ns": dep_s,
+        "scan_stamp_ns": scan_s,
+        "imu_stamp_ns": st["/imu/data"],
+        "tf_stamp_ns": st["/tf"],
+        "odom_stamp_ns": st["/odom"],
         "image_log_ns": streams["/camera/color/image_raw"][1],
         "depth_log_ns": streams["/camera/depth/image_rect_raw"][1],
-        "scan_log_ns": streams["/scan"][1], "imu_log_ns": streams["/imu/data"][1],
+        "scan_log_ns": streams["/scan"][1],
+        "imu_log_ns": streams["/imu/data"][1],
         "T_world_odom": rec.T_world_odom,
-        "T_world_base_at_image": rec.path.T_world_base(rec.rel(img_s)), "T_world_camera": T_world_camera,
-        "T_world_depth_camera": msgs.T_world_depth, "T_world_laser_at_scan": T_wl_scan,
-        "T_base_laser": rec.T_base_laser, "T_base_laser_tf": rec.T_base_laser_tf, "T_base_camera": rec.T_base_color,
+        "T_world_base_at_image": rec.path.T_world_base(rec.rel(img_s)),
+        "T_world_camera": T_world_camera,
+        "T_world_depth_camera": msgs.T_world_depth,
+        "T_world_laser_at_scan": T_wl_scan,
+        "T_base_laser": rec.T_base_laser,
+        "T_base_laser_tf": rec.T_base_laser_tf,
+        "T_base_camera": rec.T_base_color,
         "T_base_camera_depth": rec.T_base_depth,
         "T_base_imu": rec.T_base_imu,
         "gravity_cam": np.einsum("nji,j->ni", R_wc, np.array([0.0, 0.0, -1.0])),
         "camera_height_m": T_world_camera[:, 2, 3],
-        "K_color": rec.color_cam.K, "D_color": COLOR_DISTORTION, "K_depth": rec.depth_cam.K, "D_depth": DEPTH_DISTORTION,
-        "scan_ranges_true_m": msgs.scan_true, "scan_too_close": msgs.scan_too_close,
+        "K_color": rec.color_cam.K,
+        "D_color": COLOR_DISTORTION,
+        "K_depth": rec.depth_cam.K,
+        "D_depth": DEPTH_DISTORTION,
+        "scan_ranges_true_m": msgs.scan_true,
+        "scan_too_close": msgs.scan_too_close,
         "nearest_scan": np.abs(scan_s[None, :] - img_s[:, None]).argmin(axis=1).astype(np.int64),
         "nearest_depth": np.abs(dep_s[None, :] - img_s[:, None]).argmin(axis=1).astype(np.int64),
     }
     for k, v in data.items():
         f.create_dataset(k, data=np.asarray(v))
-    f.attrs.update({
-        "seed": seed, "formats": json.dumps(list(formats)), "image_topic": "/camera/color/image_raw",
-        "depth_topic": "/camera/depth/image_rect_raw", "scan_topic": "/scan", "imu_topic": "/imu/data",
-        "compressed_topic": "/camera/color/image_raw/compressed" if opts.compressed else "",
-        "room_json": json.dumps(rec.room, sort_keys=True), "T_base_laser": rec.T_base_laser.ravel(),
-        "T_base_camera_color": rec.T_base_color.ravel(), "image_size": [rec.color_cam.width, rec.color_cam.height],
-        "image_encoding": opts.image_encoding, "depth_encoding": opts.depth_encoding,
-        "laser_upside_down": bool(laser_upside_down), "scan_range_noise_m": opts.scan_range_noise_m,
-        "too_close_rays": opts.too_close_rays, "t0_ns": rec.t0_ns, "gravity_mps2": GRAVITY_MPS2,
-        "seconds": seconds, "laser_tf_error": list(rec.laser_tf_error),
-    })
+    f.attrs.update(
+        {
+            "seed": seed,
+            "formats": json.dumps(list(formats)),
+            "image_topic": "/camera/color/image_raw",
+            "depth_topic": "/camera/depth/image_rect_raw",
+            "scan_topic": "/scan",
+            "imu_topic": "/imu/data",
+            "compressed_topic": "/camera/color/image_raw/compressed" if opts.compressed else "",
+            "room_json": json.dumps(rec.room, sort_keys=True),
+            "T_base_laser": rec.T_base_laser.ravel(),
+            "T_base_camera_color": rec.T_base_color.ravel(),
+            "image_size": [rec.color_cam.width, rec.color_cam.height],
+            "image_encoding": opts.image_encoding,
+            "depth_encoding": opts.depth_encoding,
+            "laser_upside_down": bool(laser_upside_down),
+            "scan_range_noise_m": opts.scan_range_noise_m,
+            "too_close_rays": opts.too_close_rays,
+            "t0_ns": rec.t0_ns,
+            "gravity_mps2": GRAVITY_MPS2,
+            "seconds": seconds,
+            "laser_tf_error": list(rec.laser_tf_error),
+        }
+    )

@@ -104,9 +104,15 @@ def synth_nyu(
     cam = NYU_COLOR_CAMERA
     writer = LabeledMatWriter(out / "nyu_depth_v2_labeled.mat", frames, cam.width, cam.height)
     _, _, beams = beam_angles(sensor)
-    gt = {"gravity_cam": np.zeros((frames, 3)), "camera_height_m": np.zeros(frames), "R_world_cam": np.zeros((frames, 3, 3)),
-          "position_world": np.zeros((frames, 3)), "laser_ranges_m": np.zeros((frames, len(laser_heights_m), beams)),
-          "room_index": np.zeros(frames, np.int64), "hard_pose": np.zeros(frames, bool)}
+    gt = {
+        "gravity_cam": np.zeros((frames, 3)),
+        "camera_height_m": np.zeros(frames),
+        "R_world_cam": np.zeros((frames, 3, 3)),
+        "position_world": np.zeros((frames, 3)),
+        "laser_ranges_m": np.zeros((frames, len(laser_heights_m), beams)),
+        "room_index": np.zeros(frames, np.int64),
+        "hard_pose": np.zeros(frames, bool),
+    }
     rooms_json: list[str] = []
     room_of_frame: list[int] = []
     iterator = range(frames)
@@ -159,8 +165,14 @@ def _draw_view(room: dict, scene: MeshScene, rng: np.random.Generator, hard_pose
     sc = room.get("scale", 1.0)
     hard = bool(rng.random() < hard_pose_fraction)
     pitch, min_view = (HARD_PITCH_DEG, 0.5) if hard else (NYU_PITCH_DEG, 1.5)
-    view = place_camera(room, rng, height_range_m=(0.9 * sc, 1.7 * sc), pitch_range_deg=pitch, scene=scene,
-                        min_view_depth_m=min_view * sc)
+    view = place_camera(
+        room,
+        rng,
+        height_range_m=(0.9 * sc, 1.7 * sc),
+        pitch_range_deg=pitch,
+        scene=scene,
+        min_view_depth_m=min_view * sc,
+    )
     return _DrawnView(view, hard)
 
 
@@ -173,8 +185,9 @@ def _test_frames(room_of_frame: np.ndarray, n_rooms: int, seed: int, test_fracti
     return np.isin(room_of_frame, test_rooms)
 
 
-def _write_ground_truth(path: Path, gt: dict, rooms_json: list[str], laser_heights_m: tuple[float, ...],
-                        sensor: SensorModel, seed: int) -> None:
+def _write_ground_truth(
+    path: Path, gt: dict, rooms_json: list[str], laser_heights_m: tuple[float, ...], sensor: SensorModel, seed: int
+) -> None:
     """ground_truth.h5 (the module doc's layout), written under a temporary name and renamed."""
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
@@ -208,4 +221,3 @@ class GroundTruth:
         if k not in self._scenes:
             self._scenes[k] = MeshScene(build_meshes(self.rooms[k]))
         return true_laser_ranges(self.rooms[k], self.view(i), height_m, sensor or self.sensor, self._scenes[k])
-

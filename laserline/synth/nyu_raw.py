@@ -62,9 +62,16 @@ def _accel_counts(view: RoomView, rng: np.random.Generator, noise_counts: float)
     return np.rint(P.ACCEL_TO_CAMERA.T @ up_cam * P.ACCEL_COUNTS_PER_G + rng.normal(0, noise_counts, 3))
 
 
-def synth_nyu_raw(out_dir: str | os.PathLike, scenes: int = 2, frames_per_scene: int = 8, seed: int = 0,
-                  fps: float = 10.0, test_scenes: int = 1, accel_noise_counts: float = 2.0,
-                  progress: bool = False) -> Path:
+def synth_nyu_raw(
+    out_dir: str | os.PathLike,
+    scenes: int = 2,
+    frames_per_scene: int = 8,
+    seed: int = 0,
+    fps: float = 10.0,
+    test_scenes: int = 1,
+    accel_noise_counts: float = 2.0,
+    progress: bool = False,
+) -> Path:
     """Write ``scenes`` raw scene folders under ``out_dir`` (see the module doc); returns out_dir."""
     if scenes < 1 or frames_per_scene < 2:
         raise ValueError("need at least one scene of two frames")
@@ -74,8 +81,19 @@ def synth_nyu_raw(out_dir: str | os.PathLike, scenes: int = 2, frames_per_scene:
     cam = P.RGB_CAMERA
     lenses = (undistorted_rays(P.DEPTH_CAMERA, P.DEPTH_DISTORTION), undistorted_rays(P.RGB_CAMERA, P.RGB_DISTORTION))
     labeled = LabeledMatWriter(out / "nyu_depth_v2_labeled.mat", scenes, cam.width, cam.height)
-    truth: dict[str, list] = {k: [] for k in ("scene", "depth_file", "rgb_file", "accel_file", "time_s",
-                                              "gravity_cam", "camera_height_m", "depth_true_m")}
+    truth: dict[str, list] = {
+        k: []
+        for k in (
+            "scene",
+            "depth_file",
+            "rgb_file",
+            "accel_file",
+            "time_s",
+            "gravity_cam",
+            "camera_height_m",
+            "depth_true_m",
+        )
+    }
     names = []
     iterator = range(scenes)
     if progress:
@@ -100,9 +118,17 @@ def synth_nyu_raw(out_dir: str | os.PathLike, scenes: int = 2, frames_per_scene:
     return out
 
 
-def _write_scene(out: Path, k: int, rng: np.random.Generator, frames_per_scene: int, fps: float,
-                 accel_noise_counts: float, lenses: tuple[np.ndarray, np.ndarray], labeled: LabeledMatWriter,
-                 truth: dict[str, list]) -> str:
+def _write_scene(
+    out: Path,
+    k: int,
+    rng: np.random.Generator,
+    frames_per_scene: int,
+    fps: float,
+    accel_noise_counts: float,
+    lenses: tuple[np.ndarray, np.ndarray],
+    labeled: LabeledMatWriter,
+    truth: dict[str, list],
+) -> str:
     """Scene k: a room filmed along a short path, its files written, its labeled frame and truth
     rows added; returns its name. ``lenses``: the depth and colour cameras' undistorted rays."""
     cam = P.RGB_CAMERA
@@ -131,13 +157,17 @@ def _write_scene(out: Path, k: int, rng: np.random.Generator, frames_per_scene: 
         write_ppm(d / _raw_name("r", t), rgb)
     for t in t_acc:
         view = _pose_at(start, velocity, yaw_rate, t - t0)
-        write_accel_dump(d / _raw_name("a", t), _accel_counts(view, rng, accel_noise_counts),
-                         tilt_deg=float(np.degrees(np.arcsin(np.clip(view.gravity_cam[2], -1, 1)))))
+        write_accel_dump(
+            d / _raw_name("a", t),
+            _accel_counts(view, rng, accel_noise_counts),
+            tilt_deg=float(np.degrees(np.arcsin(np.clip(view.gravity_cam[2], -1, 1)))),
+        )
     for i, t in enumerate(t_depth):
         view = _pose_at(start, velocity, yaw_rate, t - t0)
         # P_rgb = R P_depth + T: the depth camera's axes are R's columns, its centre T
-        depth_view = RoomView(view.R_world_cam @ P.R_DEPTH_TO_RGB,
-                              view.position_world + view.R_world_cam @ P.T_DEPTH_TO_RGB_M)
+        depth_view = RoomView(
+            view.R_world_cam @ P.R_DEPTH_TO_RGB, view.position_world + view.R_world_cam @ P.T_DEPTH_TO_RGB_M
+        )
         z_depth, _ = render_view(room, depth_view, P.DEPTH_CAMERA, mesh, rays_cam=rays_depth)
         depth_file = _raw_name("d", t)
         write_pgm(d / depth_file, _disparity_from_depth(z_depth))
@@ -151,8 +181,9 @@ def _write_scene(out: Path, k: int, rng: np.random.Generator, frames_per_scene: 
         truth["camera_height_m"].append(view.camera_height_m)
         truth["depth_true_m"].append(np.clip(z_true, 0, P.MAX_DEPTH_M).astype(np.float32))
         if i == 0:  # the scene's labeled frame
-            labeled.write(k, rgb_true, z_true.astype(np.float32), z_true.astype(np.float32), np.zeros(4), name,
-                          scene_type)
+            labeled.write(
+                k, rgb_true, z_true.astype(np.float32), z_true.astype(np.float32), np.zeros(4), name, scene_type
+            )
     return name
 
 

@@ -1,4 +1,5 @@
-"""Synthetic indoor rooms with exact ground truth (the scene side; file writing is in synth/nyu.py and synth/nyu_raw.py).
+"""Synthetic indoor rooms with exact ground truth (the scene side; the files are written by
+synth/nyu.py and synth/nyu_raw.py).
 
 World frame: z up, floor at z = 0. A room is floor, four walls and a ceiling, with furniture
 boxes, tables, shelves and clutter that is not axis-aligned. A scene is a list of primitives
@@ -50,8 +51,13 @@ def _T(R: np.ndarray, t) -> list[list[float]]:
 
 
 def _box(extents, R, centre, color, pattern) -> dict:
-    return {"kind": "box", "extents": [float(e) for e in extents], "transform": _T(R, centre),
-            "color": [float(c) for c in color], "pattern": int(pattern)}
+    return {
+        "kind": "box",
+        "extents": [float(e) for e in extents],
+        "transform": _T(R, centre),
+        "color": [float(c) for c in color],
+        "pattern": int(pattern),
+    }
 
 
 def make_room(rng: np.random.Generator) -> dict:
@@ -82,9 +88,12 @@ class _RoomBuilder:
         """Floor, ceiling and four walls, 0.1 m thick."""
         W, D, H, rng, t = self.W, self.D, self.H, self.rng, 0.1
         wall_color = rng.uniform(0.5, 0.95, 3)
-        self.prims.append(_box([W + 2 * t, D + 2 * t, t], np.eye(3), [W / 2, D / 2, -t / 2], rng.uniform(0.2, 0.7, 3), 1))
-        self.prims.append(_box([W + 2 * t, D + 2 * t, t], np.eye(3), [W / 2, D / 2, H + t / 2], rng.uniform(0.8, 1.0, 3),
-                               0))
+        self.prims.append(
+            _box([W + 2 * t, D + 2 * t, t], np.eye(3), [W / 2, D / 2, -t / 2], rng.uniform(0.2, 0.7, 3), 1)
+        )
+        self.prims.append(
+            _box([W + 2 * t, D + 2 * t, t], np.eye(3), [W / 2, D / 2, H + t / 2], rng.uniform(0.8, 1.0, 3), 0)
+        )
         self.prims.append(_box([t, D + 2 * t, H], np.eye(3), [-t / 2, D / 2, H / 2], wall_color, 2))
         self.prims.append(_box([t, D + 2 * t, H], np.eye(3), [W + t / 2, D / 2, H / 2], wall_color * 0.95, 2))
         self.prims.append(_box([W, t, H], np.eye(3), [W / 2, -t / 2, H / 2], wall_color * 0.9, 2))
@@ -101,10 +110,18 @@ class _RoomBuilder:
                 continue
             if against_wall:
                 side = rng.integers(4)
-                x = [ex / 2 + 0.01, W - ex / 2 - 0.01, rng.uniform(ex / 2, W - ex / 2),
-                     rng.uniform(ex / 2, W - ex / 2)][side]
-                y = [rng.uniform(ey / 2, D - ey / 2), rng.uniform(ey / 2, D - ey / 2), ey / 2 + 0.01,
-                     D - ey / 2 - 0.01][side]
+                x = [
+                    ex / 2 + 0.01,
+                    W - ex / 2 - 0.01,
+                    rng.uniform(ex / 2, W - ex / 2),
+                    rng.uniform(ex / 2, W - ex / 2),
+                ][side]
+                y = [
+                    rng.uniform(ey / 2, D - ey / 2),
+                    rng.uniform(ey / 2, D - ey / 2),
+                    ey / 2 + 0.01,
+                    D - ey / 2 - 0.01,
+                ][side]
             else:
                 x, y = rng.uniform(ex / 2 + 0.3, W - ex / 2 - 0.3), rng.uniform(ey / 2 + 0.3, D - ey / 2 - 0.3)
             fp = [x - ex / 2, y - ey / 2, x + ex / 2, y + ey / 2]
@@ -172,8 +189,16 @@ class _RoomBuilder:
         Rc = _rot_z(yaw) @ _rot_x(rng.uniform(-0.25, 0.25)) @ _rot_y(rng.uniform(-0.25, 0.25))
         zc = 0.5 * float(np.abs(Rc[2]) @ e)  # rests on the floor
         if rng.random() < 0.3:
-            self.prims.append({"kind": "cylinder", "radius": float(e[0] / 2), "height": float(e[2]),
-                               "transform": _T(Rc, [x, y, zc]), "color": rng.uniform(0, 1, 3).tolist(), "pattern": 4})
+            self.prims.append(
+                {
+                    "kind": "cylinder",
+                    "radius": float(e[0] / 2),
+                    "height": float(e[2]),
+                    "transform": _T(Rc, [x, y, zc]),
+                    "color": rng.uniform(0, 1, 3).tolist(),
+                    "pattern": 4,
+                }
+            )
         else:
             self.prims.append(_box(e, Rc, [x, y, zc], rng.uniform(0, 1, 3), 4))
 
@@ -184,8 +209,13 @@ def scale_room(room: dict, scale: float) -> dict:
     rooms of varying scale cannot be measured from one image alone."""
     if scale <= 0:
         raise ValueError(f"scale must be positive, got {scale}")
-    out = {**room, "size": [float(v) * scale for v in room["size"]], "scale": float(room.get("scale", 1.0)) * scale,
-           "footprints": [[float(v) * scale for v in f] for f in room["footprints"]], "primitives": []}
+    out = {
+        **room,
+        "size": [float(v) * scale for v in room["size"]],
+        "scale": float(room.get("scale", 1.0)) * scale,
+        "footprints": [[float(v) * scale for v in f] for f in room["footprints"]],
+        "primitives": [],
+    }
     for p in room["primitives"]:
         q = dict(p)
         T = np.array(p["transform"], dtype=float)
@@ -288,12 +318,17 @@ def _texture(point: np.ndarray, normal: np.ndarray, pattern: np.ndarray) -> np.n
     checker = ((np.floor(x * 4 + 0.5) + np.floor(y * 4 + 0.5) + np.floor(z * 4 + 0.5)) % 2) * 0.25
     stripes = 0.125 * (1 + np.sin(25 * (x + y + z)))
     grain = 0.125 * (1 + np.sin(40 * x + 13 * np.sin(7 * y)) * np.cos(31 * z))
-    tex = np.select([pattern == 1, pattern == 2, pattern == 3, pattern == 4], [checker, stripes, grain, checker + grain / 2], 0.05)
+    tex = np.select(
+        [pattern == 1, pattern == 2, pattern == 3, pattern == 4], [checker, stripes, grain, checker + grain / 2], 0.05
+    )
     return 1.0 - tex
 
 
 def render_view(
-    room: dict, view: RoomView, camera: PinholeCamera = NYU_COLOR_CAMERA, scene: MeshScene | None = None,
+    room: dict,
+    view: RoomView,
+    camera: PinholeCamera = NYU_COLOR_CAMERA,
+    scene: MeshScene | None = None,
     rays_cam: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact camera-z depth (H, W) metres (0 = no hit) and textured RGB (H, W, 3) uint8.

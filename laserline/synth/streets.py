@@ -31,15 +31,53 @@ HDL64_AZIMUTH_STEP_DEG = 0.09
 DATE, DRIVE = "2011_09_26", "0001"
 
 # KITTI 2011_09_26 calibration (rectified camera 2 and the Velodyne), the published values.
-P_RECT_02 = np.array([[7.215377e02, 0.0, 6.095593e02, 4.485728e01], [0.0, 7.215377e02, 1.728540e02, 2.163791e-01],
-                      [0.0, 0.0, 1.0, 2.745884e-03]])
-R_RECT_00 = np.array([9.999239e-01, 9.837760e-03, -7.445048e-03, -9.869795e-03, 9.999421e-01, -4.278459e-03,
-                      7.402527e-03, 4.351614e-03, 9.999631e-01]).reshape(3, 3)
-VELO_R = np.array([7.533745e-03, -9.999714e-01, -6.166020e-04, 1.480249e-02, 7.280733e-04, -9.998902e-01,
-                   9.998621e-01, 7.523790e-03, 1.480755e-02]).reshape(3, 3)
+P_RECT_02 = np.array(
+    [
+        [7.215377e02, 0.0, 6.095593e02, 4.485728e01],
+        [0.0, 7.215377e02, 1.728540e02, 2.163791e-01],
+        [0.0, 0.0, 1.0, 2.745884e-03],
+    ]
+)
+R_RECT_00 = np.array(
+    [
+        9.999239e-01,
+        9.837760e-03,
+        -7.445048e-03,
+        -9.869795e-03,
+        9.999421e-01,
+        -4.278459e-03,
+        7.402527e-03,
+        4.351614e-03,
+        9.999631e-01,
+    ]
+).reshape(3, 3)
+VELO_R = np.array(
+    [
+        7.533745e-03,
+        -9.999714e-01,
+        -6.166020e-04,
+        1.480249e-02,
+        7.280733e-04,
+        -9.998902e-01,
+        9.998621e-01,
+        7.523790e-03,
+        1.480755e-02,
+    ]
+).reshape(3, 3)
 VELO_T = np.array([-4.069766e-03, -7.631618e-02, -2.717806e-01])
-IMU_R = np.array([9.999976e-01, 7.553071e-04, -2.035826e-03, -7.854027e-04, 9.998898e-01, -1.482298e-02,
-                  2.024406e-03, 1.482454e-02, 9.998881e-01]).reshape(3, 3)
+IMU_R = np.array(
+    [
+        9.999976e-01,
+        7.553071e-04,
+        -2.035826e-03,
+        -7.854027e-04,
+        9.998898e-01,
+        -1.482298e-02,
+        2.024406e-03,
+        1.482454e-02,
+        9.998881e-01,
+    ]
+).reshape(3, 3)
 IMU_T = np.array([-8.086759e-01, 3.195559e-01, -7.997231e-01])
 IMAGE_SIZE = (1242, 375)
 
@@ -60,15 +98,24 @@ def _write_calibration(date_dir: Path) -> None:
     lines = ["calib_time: 09-Jan-2012 13:57:47", "corner_dist: 9.950000e-02"]
     for i, tx in enumerate((0.0, -3.875744e02, P_RECT_02[0, 3], -3.395242e02)):
         P = np.c_[K, [tx, P_RECT_02[1, 3] if i == 2 else 0.0, P_RECT_02[2, 3] if i == 2 else 0.0]]
-        lines += [f"S_0{i}: 1.392000e+03 5.120000e+02", f"K_0{i}: {_fmt(K)}", f"D_0{i}: {_fmt(np.zeros(5))}",
-                  f"R_0{i}: {_fmt(np.eye(3))}", f"T_0{i}: {_fmt(np.zeros(3))}",
-                  f"S_rect_0{i}: {_fmt(IMAGE_SIZE)}", f"R_rect_0{i}: {_fmt(R_RECT_00 if i == 0 else np.eye(3))}",
-                  f"P_rect_0{i}: {_fmt(P)}"]
+        lines += [
+            f"S_0{i}: 1.392000e+03 5.120000e+02",
+            f"K_0{i}: {_fmt(K)}",
+            f"D_0{i}: {_fmt(np.zeros(5))}",
+            f"R_0{i}: {_fmt(np.eye(3))}",
+            f"T_0{i}: {_fmt(np.zeros(3))}",
+            f"S_rect_0{i}: {_fmt(IMAGE_SIZE)}",
+            f"R_rect_0{i}: {_fmt(R_RECT_00 if i == 0 else np.eye(3))}",
+            f"P_rect_0{i}: {_fmt(P)}",
+        ]
     (date_dir / "calib_cam_to_cam.txt").write_text("\n".join(lines) + "\n")
     (date_dir / "calib_velo_to_cam.txt").write_text(
         f"calib_time: 15-Mar-2012 11:37:16\nR: {_fmt(VELO_R)}\nT: {_fmt(VELO_T)}\n"
-        f"delta_f: 0.000000e+00 0.000000e+00\ndelta_c: 0.000000e+00 0.000000e+00\n")
-    (date_dir / "calib_imu_to_velo.txt").write_text(f"calib_time: 25-May-2012 16:47:16\nR: {_fmt(IMU_R)}\nT: {_fmt(IMU_T)}\n")
+        f"delta_f: 0.000000e+00 0.000000e+00\ndelta_c: 0.000000e+00 0.000000e+00\n"
+    )
+    (date_dir / "calib_imu_to_velo.txt").write_text(
+        f"calib_time: 25-May-2012 16:47:16\nR: {_fmt(IMU_R)}\nT: {_fmt(IMU_T)}\n"
+    )
 
 
 def _street(rng: np.random.Generator, length_m: float) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
@@ -100,20 +147,41 @@ def _street(rng: np.random.Generator, length_m: float) -> list[tuple[trimesh.Tri
             T = np.eye(4)
             T[:3, 3] = [x, side * (half + 0.6), 2.5]
             if rng.random() < 0.5:
-                out.append((trimesh.creation.cylinder(radius=0.08, height=5.0, sections=12, transform=T), np.array([0.3, 0.3, 0.3])))
+                out.append(
+                    (
+                        trimesh.creation.cylinder(radius=0.08, height=5.0, sections=12, transform=T),
+                        np.array([0.3, 0.3, 0.3]),
+                    )
+                )
             else:
                 T[2, 3] = 1.5
-                out.append((trimesh.creation.cylinder(radius=0.2, height=3.0, sections=12, transform=T), np.array([0.4, 0.3, 0.2])))
+                out.append(
+                    (
+                        trimesh.creation.cylinder(radius=0.2, height=3.0, sections=12, transform=T),
+                        np.array([0.4, 0.3, 0.2]),
+                    )
+                )
                 S = np.eye(4)
                 S[:3, 3] = [x, side * (half + 0.6), 4.0]
-                out.append((trimesh.creation.icosphere(subdivisions=2, radius=rng.uniform(1.2, 2.0)).apply_transform(S),
-                            np.array([0.2, 0.5, 0.2])))
+                out.append(
+                    (
+                        trimesh.creation.icosphere(subdivisions=2, radius=rng.uniform(1.2, 2.0)).apply_transform(S),
+                        np.array([0.2, 0.5, 0.2]),
+                    )
+                )
             x += rng.uniform(8, 20)
     return out
 
 
-def synth_kitti(out_dir: str | os.PathLike, frames: int = 10, seed: int = 0, step_m: float = 1.0,
-                band_elevation_deg: float = 2.0, scan_resolution_deg: float = 0.2, progress: bool = False) -> Path:
+def synth_kitti(
+    out_dir: str | os.PathLike,
+    frames: int = 10,
+    seed: int = 0,
+    step_m: float = 1.0,
+    band_elevation_deg: float = 2.0,
+    scan_resolution_deg: float = 0.2,
+    progress: bool = False,
+) -> Path:
     """Write a synthetic KITTI raw tree under out_dir (date 2011_09_26, drive 0001) and ground_truth.h5."""
     out = Path(out_dir)
     date_dir = out / DATE
@@ -176,8 +244,16 @@ def synth_kitti(out_dir: str | os.PathLike, frames: int = 10, seed: int = 0, ste
     return out
 
 
-def _write_frame(drive_dir: Path, i: int, scene: MeshScene, colours: np.ndarray, velo_world: np.ndarray,
-                 beam_dirs: np.ndarray, T_velo_cam2: np.ndarray, cam) -> np.ndarray:
+def _write_frame(
+    drive_dir: Path,
+    i: int,
+    scene: MeshScene,
+    colours: np.ndarray,
+    velo_world: np.ndarray,
+    beam_dirs: np.ndarray,
+    T_velo_cam2: np.ndarray,
+    cam,
+) -> np.ndarray:
     """Frame i: the Velodyne sweep (.bin) and camera 2's image (.png) from ``velo_world``; returns
     camera 2's true depth (H, W) float32 (0 = nothing hit)."""
     hit = scene.cast(velo_world, beam_dirs)
@@ -194,6 +270,8 @@ def _write_frame(drive_dir: Path, i: int, scene: MeshScene, colours: np.ndarray,
     hitp = cam_world + rays_velo * np.nan_to_num(ch["t_hit"], posinf=0)[:, None]
     tex = 0.85 + 0.15 * np.sin(3.0 * hitp[:, 0]) * np.cos(2.0 * hitp[:, 2])
     rgb = colours[ch["mesh"]] * np.where(ch["mesh"] >= 0, shade * tex, 1.0)[:, None]
-    cv2.imwrite(str(drive_dir / "image_02" / "data" / f"{i:010d}.png"),
-                np.clip(rgb.reshape(cam.height, cam.width, 3)[..., ::-1] * 255, 0, 255).astype(np.uint8))
+    cv2.imwrite(
+        str(drive_dir / "image_02" / "data" / f"{i:010d}.png"),
+        np.clip(rgb.reshape(cam.height, cam.width, 3)[..., ::-1] * 255, 0, 255).astype(np.uint8),
+    )
     return depth.astype(np.float32)

@@ -4,9 +4,9 @@ robot's bag (synth bag -> prep-bag -> predict --bag), on built-in synthetic data
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -21,8 +21,14 @@ from ..viz.previews import sample_preview
 __all__ = ["run_demo"]
 
 
-def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo: Callable[[str], None] = print,
-             train_iters: int = 300) -> list[str]:
+def run_demo(
+    out: Path,
+    frames: int = 16,
+    workers: int = 2,
+    seed: int = 0,
+    echo: Callable[[str], None] = print,
+    train_iters: int = 300,
+) -> list[str]:
     """Run the demo into out; returns the closing report lines. With torch installed (the [train]
     extra) it also trains the tiny model, evaluates it and draws the height-sweep plot."""
     out = Path(out)
@@ -65,13 +71,16 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
         f"  overlay (0.4 m):     {records / 'laser-0.40m'}",
         f"  previews:            {', '.join(str(p) for p in paths)}",
     ]
-    for label, chosen in (("NYU-like poses", [i for i, h in enumerate(hard) if not h]),
-                          ("hard poses (pitched up or at a close wall)", [i for i, h in enumerate(hard) if h])):
+    for label, chosen in (
+        ("NYU-like poses", [i for i, h in enumerate(hard) if not h]),
+        ("hard poses (pitched up or at a close wall)", [i for i, h in enumerate(hard) if h]),
+    ):
         if chosen:
             report.append(
                 f"  against ground truth, {label}: {len(chosen)} samples ({sum(flagged[i] for i in chosen)} flagged): "
                 f"gravity error median {np.median([grav[i] for i in chosen]):.2f} deg, camera height error median "
-                f"{100 * np.median([height[i] for i in chosen]):.1f} cm")
+                f"{100 * np.median([height[i] for i in chosen]):.1f} cm"
+            )
     report.append(f"  look inside:         laserline inspect {records} --samples 0-{min(3, len(rs) - 1)}")
     model_lines, checkpoint = _train_evaluate_sweep(out, records, train_iters, echo)
     report += model_lines
@@ -81,8 +90,10 @@ def run_demo(out: Path, frames: int = 16, workers: int = 2, seed: int = 0, echo:
 
 def _train_evaluate_sweep(out: Path, records: Path, iters: int, echo) -> tuple[list[str], Path | None]:
     if not torch_available():
-        return ["  model: skipped (torch is not installed: pip install -e '.[train]')",
-                *_obstacle_step(out, records, [])], None
+        return [
+            "  model: skipped (torch is not installed: pip install -e '.[train]')",
+            *_obstacle_step(out, records, []),
+        ], None
     from ..evaluation.report import format_table
     from ..evaluation.sweep import write_sweep_report
     from ..model.train import CONFIGS, train
@@ -108,13 +119,23 @@ def _obstacle_step(out: Path, records: Path, checkpoints: list[Path]) -> list[st
     """Obstacle maps (Figure 7) of the first 4 test samples: ground truth, lasers at 0.2 and 0.8 m, the model."""
     from .obstacles import run_obstacles
 
-    run = run_obstacles(records, out / "obstacles", list(range(min(4, len(RecordSet(records))))), checkpoints,
-                        (0.2, 0.8), progress=False)
-    lines = [f"  obstacle maps:       {out / 'obstacles'} (obstacles.h5, summary.csv, sample-*.png; band (0.05, 1] m, "
-             f"tau 0.1 m)"]
+    run = run_obstacles(
+        records,
+        out / "obstacles",
+        list(range(min(4, len(RecordSet(records))))),
+        checkpoints,
+        (0.2, 0.8),
+        progress=False,
+    )
+    lines = [
+        f"  obstacle maps:       {out / 'obstacles'} (obstacles.h5, summary.csv, sample-*.png; band (0.05, 1] m, "
+        f"tau 0.1 m)"
+    ]
     for r in run.summary:
-        lines.append(f"    {r['source']:<18} unsafe misses {r['unsafe_miss_rate']:.2f}, seen {r['seen_rate']:.2f}, "
-                     f"false alarms {r['false_alarm_rate']:.2f}, grid IoU {r['grid_iou']:.2f}")
+        lines.append(
+            f"    {r['source']:<18} unsafe misses {r['unsafe_miss_rate']:.2f}, seen {r['seen_rate']:.2f}, "
+            f"false alarms {r['false_alarm_rate']:.2f}, grid IoU {r['grid_iou']:.2f}"
+        )
     return lines
 
 
@@ -143,14 +164,18 @@ def _bag_step(out: Path, checkpoint: Path | None, workers: int, echo) -> list[st
         s = rs.row(i, ["frame_id", "gravity_cam"])
         k = int(np.flatnonzero(stamps == int(str(s["frame_id"]).rsplit("/", 1)[1]))[0])
         errors.append(angle_between_deg(s["gravity_cam"], g_true[k]))
-    lines = [f"  robot bag:           {bag} (ROS1; ROS2 and MCAP: laserline synth bag --out D)",
-             f"  records (bag):       {out / 'records-bag'} ({summary.samples_written} of {summary.frames_requested} "
-             f"frames; the real laser placed through TF, deskewed; gravity from base_link, max error "
-             f"{max(errors):.4f} deg against the bag's truth)"]
+    lines = [
+        f"  robot bag:           {bag} (ROS1; ROS2 and MCAP: laserline synth bag --out D)",
+        f"  records (bag):       {out / 'records-bag'} ({summary.samples_written} of {summary.frames_requested} "
+        f"frames; the real laser placed through TF, deskewed; gravity from base_link, max error "
+        f"{max(errors):.4f} deg against the bag's truth)",
+    ]
     if checkpoint is not None:
         from .predict_bag import predict_bag
 
         result = predict_bag(checkpoint, [bag], replace(options, every=3), out / "predictions-bag", obstacles=True)
-        lines.append(f"  predictions (bag):   {result.out} ({len(result.written)} frames, frames.csv, obstacles.h5; "
-                     f"the NYU-trained tiny model on the robot's frames)")
+        lines.append(
+            f"  predictions (bag):   {result.out} ({len(result.written)} frames, frames.csv, obstacles.h5; "
+            f"the NYU-trained tiny model on the robot's frames)"
+        )
     return lines

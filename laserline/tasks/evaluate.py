@@ -37,9 +37,15 @@ def skipped_frames(manifest: Manifest) -> list[dict]:
     return [s.to_json() for s in manifest.skipped]
 
 
-def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: bool = True,
-                        protocol: EvalProtocol | None = None, device: str = "cpu",
-                        allow_other_laser: bool = False, input_pixels: str = "both") -> dict:
+def evaluate_checkpoint(
+    checkpoint: str | Path,
+    records: str | Path,
+    refine: bool = True,
+    protocol: EvalProtocol | None = None,
+    device: str = "cpu",
+    allow_other_laser: bool = False,
+    input_pixels: str = "both",
+) -> dict:
     """Per-image metrics then their mean, at the ground truth's full resolution: the paper's
     (rms, rel, log10, delta) and KITTI's benchmark metrics (per-image mean and pixel-pooled),
     on all ground-truth pixels and/or without the input laser's own pixels (``input_pixels``:
@@ -83,14 +89,19 @@ def evaluate_checkpoint(checkpoint: str | Path, records: str | Path, refine: boo
         result["input_pixels"] = {"rule": input_pixel_rule(rs.manifest, available), "pixels": input_scored}
     skipped = skipped_frames(rs.manifest)
     requested = rs.manifest.frames_requested
-    result["frames"] = {"requested": len(rs) + len(skipped) if requested is None else requested,
-                        "scored": result["images"], "samples": len(rs), "skipped": skipped,
-                        "gt": (rs.manifest.params or {}).get("gt")}
+    result["frames"] = {
+        "requested": len(rs) + len(skipped) if requested is None else requested,
+        "scored": result["images"],
+        "samples": len(rs),
+        "skipped": skipped,
+        "gt": (rs.manifest.params or {}).get("gt"),
+    }
     return result
 
 
-def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine: bool = True, device: str = "cpu"
-                   ) -> list[dict]:
+def evaluate_sweep(
+    checkpoints: list[str | Path], sweep_dir: str | Path, refine: bool = True, device: str = "cpu"
+) -> list[dict]:
     """Metrics of each checkpoint at every height of a sweep set (evaluation.sweep.SweepScores):
     rows for CSV and plot, the "band" set and, for sweeps made with mount_laser, the "mounted" set."""
     rs, spec = read_sweep(sweep_dir)
@@ -103,8 +114,10 @@ def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine:
         size = predictor.meta.records_expect.size
         mounted_key = column_name("mounted_reference", Size.parse(size) if size else None)
         if mounted and predictor.reference_column != "reference":
-            raise LaserlineError(f"{ck}: takes a combined reference (trained with --reference combined); the sweep's "
-                                 f"mounted references are one laser's each: make the sweep without --mount-laser")
+            raise LaserlineError(
+                f"{ck}: takes a combined reference (trained with --reference combined); the sweep's "
+                f"mounted references are one laser's each: make the sweep without --mount-laser"
+            )
         if mounted and mounted_key not in rs.keys():
             raise LaserlineError(f"{sweep_dir}: no mounted references at {size or 'full resolution'} for {ck}")
         scores = SweepScores(list(spec.heights_m), spec.band_half_width_m, protocol)
@@ -113,8 +126,9 @@ def evaluate_sweep(checkpoints: list[str | Path], sweep_dir: str | Path, refine:
             s = rs.row(i, keys)
             gt = s["depth"].astype(np.float64)
             rgb, reference = predictor.record_inputs(rs, i)
-            scores.add_band(predictor.predict(rgb[None], reference[None], gt.shape, refine)[0], gt,
-                            s["height_above_floor_m"])
+            scores.add_band(
+                predictor.predict(rgb[None], reference[None], gt.shape, refine)[0], gt, s["height_above_floor_m"]
+            )
             for k in np.flatnonzero(s["mounted_laser_valid"]) if mounted else ():
                 mounted_ref = s[mounted_key][k]
                 scores.add_mounted(int(k), predictor.predict(rgb[None], mounted_ref[None], gt.shape, refine)[0], gt)

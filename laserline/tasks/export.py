@@ -22,7 +22,14 @@ from ..geometry.surface import depth_cloud_level, extruded_surface, scan_points
 from ..optional import import_open3d
 from ..outputs import OutputFolder, check_output_folder, output_folder
 from ..records import RecordSet
-from ..viz.export import LEVEL_FRAME, SCAN_COLOUR, check_picture_path, render_preview, write_point_cloud, write_surface_mesh
+from ..viz.export import (
+    LEVEL_FRAME,
+    SCAN_COLOUR,
+    check_picture_path,
+    render_preview,
+    write_point_cloud,
+    write_surface_mesh,
+)
 
 if TYPE_CHECKING:  # torch is imported only with a checkpoint
     from ..model.predictor import Predictor
@@ -43,10 +50,17 @@ class ExportedSample:
     counts: dict[str, int] = field(default_factory=dict)
 
 
-def export_records(records: str | os.PathLike, samples: list[int], out: str | os.PathLike,
-                   checkpoint: str | os.PathLike | None = None, refine: bool = True, device: str = "cpu",
-                   stride: int = 1, max_height_m: float = 4.0, picture: str | os.PathLike | None = None
-                   ) -> list[ExportedSample]:
+def export_records(
+    records: str | os.PathLike,
+    samples: list[int],
+    out: str | os.PathLike,
+    checkpoint: str | os.PathLike | None = None,
+    refine: bool = True,
+    device: str = "cpu",
+    stride: int = 1,
+    max_height_m: float = 4.0,
+    picture: str | os.PathLike | None = None,
+) -> list[ExportedSample]:
     """Export ``samples`` (indices) of a record set to ``out/<index>_<frame id>/`` (module doc).
 
     With ``checkpoint``, the prediction is made as ``laserline evaluate`` makes it
@@ -62,8 +76,9 @@ def export_records(records: str | os.PathLike, samples: list[int], out: str | os
     rs = RecordSet(records, verify=True)
     bad = [i for i in samples if not 0 <= i < len(rs)]
     if bad:
-        raise LaserlineError(f"--samples: {', '.join(map(str, bad[:5]))} outside 0..{len(rs) - 1} ({records} holds "
-                             f"{len(rs)})")
+        raise LaserlineError(
+            f"--samples: {', '.join(map(str, bad[:5]))} outside 0..{len(rs) - 1} ({records} holds {len(rs)})"
+        )
     if stride < 1:
         raise LaserlineError(f"--stride {stride}: give a whole number >= 1")
     predictor = None
@@ -86,9 +101,18 @@ def export_records(records: str | os.PathLike, samples: list[int], out: str | os
     return done
 
 
-def _export_sample(o3d, rs: RecordSet, i: int, out: Path, written: OutputFolder, predictor: Predictor | None,
-                   refine: bool, checkpoint: str | os.PathLike | None, stride: int, max_height_m: float
-                   ) -> ExportedSample:
+def _export_sample(
+    o3d,
+    rs: RecordSet,
+    i: int,
+    out: Path,
+    written: OutputFolder,
+    predictor: Predictor | None,
+    refine: bool,
+    checkpoint: str | os.PathLike | None,
+    stride: int,
+    max_height_m: float,
+) -> ExportedSample:
     """Sample i's files into ``out/<index>_<frame id>/`` (the prediction's cloud with a predictor)."""
     s = rs.sample(i)
     gt = np.asarray(s.depth_m, np.float64)
@@ -120,9 +144,16 @@ def _export_sample(o3d, rs: RecordSet, i: int, out: Path, written: OutputFolder,
         files["reference_surface_glb"] = written.add(f"{sub}/reference_surface.glb")
         write_surface_mesh(files["reference_surface"], files["reference_surface_glb"], verts, faces)
     counts["surface_vertices"], counts["surface_faces"] = len(verts), len(faces)
-    info = {"frame_id": s.frame_id, "sample": i, "frame": LEVEL_FRAME, "camera_height_m": cam_h,
-            "laser_origin_level": [float(v) for v in laser.origin_level], "stride": stride,
-            "checkpoint": None if checkpoint is None else str(checkpoint), "counts": counts,
-            "files": {k: p.name for k, p in files.items()}}
+    info = {
+        "frame_id": s.frame_id,
+        "sample": i,
+        "frame": LEVEL_FRAME,
+        "camera_height_m": cam_h,
+        "laser_origin_level": [float(v) for v in laser.origin_level],
+        "stride": stride,
+        "checkpoint": None if checkpoint is None else str(checkpoint),
+        "counts": counts,
+        "files": {k: p.name for k, p in files.items()},
+    }
     written.add(f"{sub}/sample.json").write_text(json.dumps(info, indent=2) + "\n")
     return ExportedSample(i, s.frame_id, out / sub, files, counts)

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -53,12 +53,12 @@ DEFAULT_LASER_HEIGHTS_M = (0.2, 0.8)  # the paper's Figure 7: a laser low on a r
 
 
 def laser_source_name(height_m: float) -> str:
-    """"laser_0.20m": the group of the laser simulated at ``height_m``."""
+    """ "laser_0.20m": the group of the laser simulated at ``height_m``."""
     return f"laser_{height_m:.2f}m"
 
 
 def model_source_name(checkpoint: str | os.PathLike) -> str:
-    """"model_<checkpoint folder name>"."""
+    """ "model_<checkpoint folder name>"."""
     return f"model_{Path(checkpoint).resolve().parent.name}"
 
 
@@ -125,8 +125,9 @@ def _chosen_samples(rs: RecordSet, records: Path, samples: list[int] | None) -> 
     chosen = list(range(len(rs))) if samples is None else list(dict.fromkeys(samples))
     bad = [i for i in chosen if not 0 <= i < len(rs)]
     if bad or not chosen:
-        raise LaserlineError(f"--samples: {bad[:5] or 'none'} outside 0..{len(rs) - 1} ({records} holds {len(rs)} "
-                             f"samples)")
+        raise LaserlineError(
+            f"--samples: {bad[:5] or 'none'} outside 0..{len(rs) - 1} ({records} holds {len(rs)} samples)"
+        )
     return chosen
 
 
@@ -138,8 +139,10 @@ def _laser_heights(rs: RecordSet, records: Path, laser_heights_m, simulated_else
         laser_heights_m = DEFAULT_LASER_HEIGHTS_M if spec is not None and spec.sensor is not None else ()
     heights = [float(h) for h in dict.fromkeys(round(float(h), 6) for h in laser_heights_m)]
     if heights and not simulated_elsewhere and (spec is None or spec.sensor is None):
-        raise LaserlineError(f"{records}: --laser-height-m needs records whose laser was simulated from depth "
-                             f"(prep-nyu); these are {rs.manifest.dataset!r}")
+        raise LaserlineError(
+            f"{records}: --laser-height-m needs records whose laser was simulated from depth "
+            f"(prep-nyu); these are {rs.manifest.dataset!r}"
+        )
     return heights
 
 
@@ -162,9 +165,10 @@ def _bearing_bins(rs: RecordSet, records: Path, chosen: list[int]) -> tuple[Bear
     try:
         return laser_bins, laser_bins.within(lo, hi), views
     except ValueError:
-        raise LaserlineError(f"{records}: the laser's bearings ({laser_bins.angles_rad[0]:.3f}.."
-                             f"{laser_bins.angles_rad[-1]:.3f} rad) miss the camera's view ({lo:.3f}..{hi:.3f} rad)"
-                             ) from None
+        raise LaserlineError(
+            f"{records}: the laser's bearings ({laser_bins.angles_rad[0]:.3f}.."
+            f"{laser_bins.angles_rad[-1]:.3f} rad) miss the camera's view ({lo:.3f}..{hi:.3f} rad)"
+        ) from None
 
 
 @dataclass
@@ -193,8 +197,15 @@ class _Tables:
         self.totals: dict[str, dict] = {src: {} for src in self.sources[1:]}
         self.per_sample_rows: list[list[dict]] = []
 
-    def add(self, row: int, i: int, maps: dict[str, ObstacleMap], view: np.ndarray, cells: np.ndarray,
-            protocol: ObstacleProtocol) -> None:
+    def add(
+        self,
+        row: int,
+        i: int,
+        maps: dict[str, ObstacleMap],
+        view: np.ndarray,
+        cells: np.ndarray,
+        protocol: ObstacleProtocol,
+    ) -> None:
         """Sample i's maps (source -> map) into row ``row``, scored against the truth's over ``view``
         (bins) and ``cells`` (the grid cells in view)."""
         truth = maps[GROUND_TRUTH]
@@ -209,41 +220,83 @@ class _Tables:
             self.grids[src][row] = mp.grid
             if src == GROUND_TRUTH:
                 continue
-            counts = {**scan_counts(self.ranges[src][row], self.ranges[GROUND_TRUTH][row], self.observed[row], view,
-                                    protocol.tolerance_m, self.looked_from[row]),
-                      **grid_counts(mp.grid, truth.grid, cells)}
+            counts = {
+                **scan_counts(
+                    self.ranges[src][row],
+                    self.ranges[GROUND_TRUTH][row],
+                    self.observed[row],
+                    view,
+                    protocol.tolerance_m,
+                    self.looked_from[row],
+                ),
+                **grid_counts(mp.grid, truth.grid, cells),
+            }
             self.totals[src] = add_counts(self.totals[src], counts)
-            rows_here.append({"sample": i, "frame_id": self.frame_ids[row], "source": src, "kind": self.kinds[src],
-                              **scores_from_counts(counts), **counts})
+            rows_here.append(
+                {
+                    "sample": i,
+                    "frame_id": self.frame_ids[row],
+                    "source": src,
+                    "kind": self.kinds[src],
+                    **scores_from_counts(counts),
+                    **counts,
+                }
+            )
         self.per_sample_rows.append(rows_here)
 
     def summary(self) -> list[dict]:
-        return [{"source": src, "kind": self.kinds[src], "frames": self.n, **scores_from_counts(self.totals[src]),
-                 **self.totals[src]} for src in self.sources[1:]]
+        return [
+            {
+                "source": src,
+                "kind": self.kinds[src],
+                "frames": self.n,
+                **scores_from_counts(self.totals[src]),
+                **self.totals[src],
+            }
+            for src in self.sources[1:]
+        ]
 
 
-def _laser_maps(heights: list[float], lasers: list, laser_bins: BearingBins, bins: BearingBins, grid: GridSpec,
-                camera_height_m: float, range_m: float) -> tuple[dict[str, LaserScan], dict[str, ObstacleMap]]:
+def _laser_maps(
+    heights: list[float],
+    lasers: list,
+    laser_bins: BearingBins,
+    bins: BearingBins,
+    grid: GridSpec,
+    camera_height_m: float,
+    range_m: float,
+) -> tuple[dict[str, LaserScan], dict[str, ObstacleMap]]:
     """Each simulated laser's scan (an empty one where its plane meets nothing) and obstacle map."""
     scans: dict[str, LaserScan] = {}
     maps: dict[str, ObstacleMap] = {}
     for h, laser in zip(heights, lasers):
         name = laser_source_name(h)
         if laser is None or laser.valid_count == 0:  # its plane meets nothing: no return at all
-            laser = LaserScan(laser_bins.angle_min_rad, laser_bins.angle_increment_rad,
-                              np.full(laser_bins.count, np.nan),
-                              np.array([0.0, 0.0, h - camera_height_m]), h)
+            laser = LaserScan(
+                laser_bins.angle_min_rad,
+                laser_bins.angle_increment_rad,
+                np.full(laser_bins.count, np.nan),
+                np.array([0.0, 0.0, h - camera_height_m]),
+                h,
+            )
         scans[name] = laser
         maps[name] = scan_obstacle_map(laser, bins, grid, range_m)
     return scans, maps
 
 
-def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: list[int] | None = None,
-                  checkpoints: list[str | os.PathLike] = (),
-                  laser_heights_m: list[float] | None = DEFAULT_LASER_HEIGHTS_M,
-                  protocol: ObstacleProtocol = ObstacleProtocol(), refine: bool = True, device: str = "cpu",
-                  figures: bool = True, progress: bool = True,
-                  laser_scans: Callable[[int, str, float], LaserScan | None] | None = None) -> ObstacleRun:
+def run_obstacles(
+    records: str | os.PathLike,
+    out: str | os.PathLike,
+    samples: list[int] | None = None,
+    checkpoints: list[str | os.PathLike] = (),
+    laser_heights_m: list[float] | None = DEFAULT_LASER_HEIGHTS_M,
+    protocol: ObstacleProtocol = ObstacleProtocol(),
+    refine: bool = True,
+    device: str = "cpu",
+    figures: bool = True,
+    progress: bool = True,
+    laser_scans: Callable[[int, str, float], LaserScan | None] | None = None,
+) -> ObstacleRun:
     """Obstacle maps and scores of every source for the chosen samples (0-based record indices;
     None = all); see the module docstring for what is written. laser_heights_m None: the default
     heights where the records' laser was simulated (prep-nyu), none where it is a real one's.
@@ -261,8 +314,9 @@ def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: l
     checkpoints = [Path(c) for c in checkpoints]
     names = [model_source_name(c) for c in checkpoints]
     if len(set(names)) != len(names):
-        raise LaserlineError(f"--checkpoint: two checkpoints share a folder name ({', '.join(names)}); their groups "
-                             f"are named after it")
+        raise LaserlineError(
+            f"--checkpoint: two checkpoints share a folder name ({', '.join(names)}); their groups are named after it"
+        )
     _check_out(out, records)
     models = _Models(checkpoints, rs, device, refine)
     laser_bins, bins, views = _bearing_bins(rs, records, chosen)
@@ -282,9 +336,16 @@ def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: l
         v_lo, v_hi = views[row]
         maps: dict[str, ObstacleMap] = {GROUND_TRUTH: depth_obstacle_map(depth, cam, g, ch, bins, grid, **band)}
         if laser_scans is None:
-            lasers = [None if m_ is None else m_.scan for m_ in
-                      spec.simulate_lasers(depth, cam, g, ch, tables.frame_ids[-1], tuple(heights), (), full=False)
-                      ] if heights else []
+            lasers = (
+                [
+                    None if m_ is None else m_.scan
+                    for m_ in spec.simulate_lasers(
+                        depth, cam, g, ch, tables.frame_ids[-1], tuple(heights), (), full=False
+                    )
+                ]
+                if heights
+                else []
+            )
         else:
             lasers = [laser_scans(i, tables.frame_ids[-1], h) for h in heights]
         scans, laser_maps = _laser_maps(heights, lasers, laser_bins, bins, grid, ch, protocol.range_m)
@@ -295,15 +356,34 @@ def run_obstacles(records: str | os.PathLike, out: str | os.PathLike, samples: l
             maps[name] = depth_obstacle_map(pred, cam, g, ch, bins, grid, **band)
         tables.add(row, i, maps, (c >= v_lo) & (c <= v_hi), grid.view_mask(v_lo, v_hi, protocol.range_m), protocol)
         if figures:
-            figure_inputs.append((i, s["rgb"], cam, g, scans, {src: tables.ranges[src][row] for src in sources},
-                                  maps[GROUND_TRUTH].grid, (v_lo, v_hi)))
+            figure_inputs.append(
+                (
+                    i,
+                    s["rgb"],
+                    cam,
+                    g,
+                    scans,
+                    {src: tables.ranges[src][row] for src in sources},
+                    maps[GROUND_TRUTH].grid,
+                    (v_lo, v_hi),
+                )
+            )
     summary = tables.summary()
     files = _write_outputs(out, chosen, tables, figure_inputs, summary, views, protocol, records, checkpoints)
     return ObstacleRun(out, summary, protocol.describe(), chosen, files)
 
 
-def _write_outputs(out: Path, chosen: list[int], tables: _Tables, figure_inputs: list, summary: list[dict],
-                   views: list, protocol: ObstacleProtocol, records: Path, checkpoints: list[Path]) -> list[Path]:
+def _write_outputs(
+    out: Path,
+    chosen: list[int],
+    tables: _Tables,
+    figure_inputs: list,
+    summary: list[dict],
+    views: list,
+    protocol: ObstacleProtocol,
+    records: Path,
+    checkpoints: list[Path],
+) -> list[Path]:
     """Every file into the command's output folder (an earlier output replaced; obstacles.h5 last:
     it names the run); a failure removes what was written. Returns the files written."""
     files: list[Path] = []
@@ -321,22 +401,66 @@ def _write_outputs(out: Path, chosen: list[int], tables: _Tables, figure_inputs:
 
             for i, rgb, cam, g, scans, src_ranges, truth_grid, fov in figure_inputs:
                 files.append(folder.add(f"sample-{i:05d}.png"))
-                obstacle_figure(files[-1], rgb, cam, g, scans, c, src_ranges, truth_grid, tables.grid, fov,
-                                protocol.range_m, f"sample {i} (frame {tables.frame_ids[chosen.index(i)]})")
+                obstacle_figure(
+                    files[-1],
+                    rgb,
+                    cam,
+                    g,
+                    scans,
+                    c,
+                    src_ranges,
+                    truth_grid,
+                    tables.grid,
+                    fov,
+                    protocol.range_m,
+                    f"sample {i} (frame {tables.frame_ids[chosen.index(i)]})",
+                )
         files.append(folder.add("summary.csv"))
         write_scores_csv(files[-1], summary, ("source", "kind", "frames"))
         files.append(folder.add("obstacles.h5"))
-        _write_h5(files[-1], c, tables.frame_ids, chosen, tables.in_view, np.array(views), tables.observed,
-                  tables.looked_from, tables.nearest_pixel, tables.ranges, tables.grids, tables.kinds, tables.grid,
-                  tables.heights, tables.laser_valid, protocol, records, checkpoints)
+        _write_h5(
+            files[-1],
+            c,
+            tables.frame_ids,
+            chosen,
+            tables.in_view,
+            np.array(views),
+            tables.observed,
+            tables.looked_from,
+            tables.nearest_pixel,
+            tables.ranges,
+            tables.grids,
+            tables.kinds,
+            tables.grid,
+            tables.heights,
+            tables.laser_valid,
+            protocol,
+            records,
+            checkpoints,
+        )
     return files
 
 
-def _write_h5(path: Path, bearings: np.ndarray, frame_ids: list[str], chosen: list[int], in_view: np.ndarray,
-              views: np.ndarray, observed: np.ndarray, looked_from: np.ndarray, nearest_pixel: np.ndarray,
-              ranges: dict, grids: dict, kinds: dict, grid: GridSpec, heights: list[float], laser_valid: dict,
-              protocol: ObstacleProtocol, records: Path,
-              checkpoints: list[Path]) -> None:
+def _write_h5(
+    path: Path,
+    bearings: np.ndarray,
+    frame_ids: list[str],
+    chosen: list[int],
+    in_view: np.ndarray,
+    views: np.ndarray,
+    observed: np.ndarray,
+    looked_from: np.ndarray,
+    nearest_pixel: np.ndarray,
+    ranges: dict,
+    grids: dict,
+    kinds: dict,
+    grid: GridSpec,
+    heights: list[float],
+    laser_valid: dict,
+    protocol: ObstacleProtocol,
+    records: Path,
+    checkpoints: list[Path],
+) -> None:
     import h5py
 
     with h5py.File(path, "w") as f:
@@ -346,9 +470,11 @@ def _write_h5(path: Path, bearings: np.ndarray, frame_ids: list[str], chosen: li
         f.attrs["protocol_json"] = json.dumps(asdict(protocol))
         f.attrs["records"] = str(records.resolve())
         f.attrs["checkpoints"] = json.dumps([str(c.resolve()) for c in checkpoints])
-        f.attrs["frame"] = ("level frame: origin at the camera centre, +z up, +x the camera's forward axis on the "
-                            "floor, +y left; bearings counter-clockwise from +x; ranges horizontal from the camera's "
-                            "vertical axis")
+        f.attrs["frame"] = (
+            "level frame: origin at the camera centre, +z up, +x the camera's forward axis on the "
+            "floor, +y left; bearings counter-clockwise from +x; ranges horizontal from the camera's "
+            "vertical axis"
+        )
         d = f.create_dataset("bearings_rad", data=np.asarray(bearings, np.float64))
         d.attrs["bin_width_rad"] = float(bearings[1] - bearings[0]) if len(bearings) > 1 else float("nan")
         f.create_dataset("frame_id", data=np.array(frame_ids, dtype=object), dtype=h5py.string_dtype())
@@ -359,12 +485,14 @@ def _write_h5(path: Path, bearings: np.ndarray, frame_ids: list[str], chosen: li
             g = f.create_group(src)
             g.attrs["kind"] = kinds[src]
             g.create_dataset("ranges_m", data=ranges[src])
-            gd = g.create_dataset("grid", data=grids[src], compression="gzip", compression_opts=4,
-                                  chunks=(1, grid.rows, grid.cols))
+            gd = g.create_dataset(
+                "grid", data=grids[src], compression="gzip", compression_opts=4, chunks=(1, grid.rows, grid.cols)
+            )
             gd.attrs["cell_m"] = grid.cell_m
             gd.attrs["origin_level_xy"] = np.asarray(grid.origin_level_xy, np.float64)
-            gd.attrs["axes"] = ("rows along +x (forward), columns along +y (left); cell (i, j) covers x0 + i*cell .. "
-                                "x0 + (i+1)*cell")
+            gd.attrs["axes"] = (
+                "rows along +x (forward), columns along +y (left); cell (i, j) covers x0 + i*cell .. x0 + (i+1)*cell"
+            )
             for k, v in (("cell_m", grid.cell_m), ("origin_level_xy", np.asarray(grid.origin_level_xy, np.float64))):
                 g.attrs[k] = v
             if src == GROUND_TRUTH:

@@ -24,9 +24,19 @@ from ..model.meta import CheckpointMeta
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_image
 from ..records import RecordSet
 
-__all__ = ["predict_records", "predict_image", "write_depth_png", "parse_intrinsics", "input_reference",
-           "input_combined_reference", "read_scan_files", "check_reference_input", "colour_png_path", "RECORDS_COMMAND",
-           "IMAGE_COMMAND"]
+__all__ = [
+    "predict_records",
+    "predict_image",
+    "write_depth_png",
+    "parse_intrinsics",
+    "input_reference",
+    "input_combined_reference",
+    "read_scan_files",
+    "check_reference_input",
+    "colour_png_path",
+    "RECORDS_COMMAND",
+    "IMAGE_COMMAND",
+]
 
 RECORDS_COMMAND = "predict --records"  # the commands an output folder's marker names (outputs.output_folder)
 IMAGE_COMMAND = "predict --image"
@@ -34,9 +44,15 @@ IMAGE_COMMAND = "predict --image"
 SAME_GRAVITY_DEG = 0.1  # scan files of one image must agree on the camera's gravity this closely
 
 
-def predict_records(checkpoint: str | Path | DepthPredictor, records: str | Path, out: str | Path,
-                    refine: bool = True, device: str = "cpu", limit: int | None = None,
-                    threads: int | None = None) -> list[Path]:
+def predict_records(
+    checkpoint: str | Path | DepthPredictor,
+    records: str | Path,
+    out: str | Path,
+    refine: bool = True,
+    device: str = "cpu",
+    limit: int | None = None,
+    threads: int | None = None,
+) -> list[Path]:
     """Predicted depth of every sample at its full resolution as 16-bit PNG (millimetres) and a
     colour visualisation; returns the PNG paths. ``checkpoint``: a checkpoint, an exported
     ``.onnx`` model, or a predictor (model.inference.open_predictor)."""
@@ -88,8 +104,10 @@ def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
     if text.strip().lower() == "nyu":
         nyu = NYU_COLOR_CAMERA
         if abs(width * nyu.height - height * nyu.width) > max(width, height) * 0.01 * nyu.height:
-            raise LaserlineError(f"--intrinsics nyu: the NYU camera is {nyu.width}x{nyu.height} (4:3); a "
-                                 f"{width}x{height} image is not a resized NYU frame (give fx,fy,cx,cy)")
+            raise LaserlineError(
+                f"--intrinsics nyu: the NYU camera is {nyu.width}x{nyu.height} (4:3); a "
+                f"{width}x{height} image is not a resized NYU frame (give fx,fy,cx,cy)"
+            )
         return nyu.resize(width, height)
     parts = text.split(",")
     if len(parts) != 4:
@@ -104,21 +122,24 @@ def parse_intrinsics(text: str, width: int, height: int) -> PinholeCamera:
     if not all(np.isfinite(values)) or fx <= 0 or fy <= 0:
         raise LaserlineError(f"--intrinsics {text!r}: focal lengths must be positive and every value finite")
     if not (0 <= cx < width and 0 <= cy < height):
-        raise LaserlineError(f"--intrinsics {text!r}: the principal point ({cx:g}, {cy:g}) lies outside the "
-                             f"{width}x{height} image")
+        raise LaserlineError(
+            f"--intrinsics {text!r}: the principal point ({cx:g}, {cy:g}) lies outside the {width}x{height} image"
+        )
     return PinholeCamera(fx, fy, cx, cy, width, height)
 
 
-def input_reference(spec: ReferenceSpec, scan: LaserScan, gravity_cam: np.ndarray, camera: PinholeCamera,
-                    size: Size) -> np.ndarray:
+def input_reference(
+    spec: ReferenceSpec, scan: LaserScan, gravity_cam: np.ndarray, camera: PinholeCamera, size: Size
+) -> np.ndarray:
     """(h, w) float32 reference of a raw scan (NaN = no return) for the network's input ``size``,
     made by ``spec`` for ``camera`` (the full image's) resized: for a record's own scan, gravity
     and intrinsics it equals the record's reference at that size bit for bit."""
     return spec.make(scan, camera, R_level_cam_from_gravity(gravity_cam), (size,), full=False).resized[size]
 
 
-def input_combined_reference(spec: ReferenceSpec, scans: list[LaserScan], gravity_cam: np.ndarray,
-                             camera: PinholeCamera, size: Size) -> np.ndarray:
+def input_combined_reference(
+    spec: ReferenceSpec, scans: list[LaserScan], gravity_cam: np.ndarray, camera: PinholeCamera, size: Size
+) -> np.ndarray:
     """(h, w) float32 reference combining raw scans (NaN = no return; scans without a return
     left out) by geometry.combine's rule, made by ``spec`` at the network's input ``size``: for a
     record's own scans, gravity and intrinsics it equals the record's ``reference_combined`` at
@@ -128,8 +149,9 @@ def input_combined_reference(spec: ReferenceSpec, scans: list[LaserScan], gravit
     return combined_reference(spec, filtered, camera, R, (size,), full=False).resized[size]
 
 
-def read_scan_files(paths: list[str | os.PathLike], sensor: SensorModel | None = None
-                    ) -> tuple[list[LaserScan], np.ndarray]:
+def read_scan_files(
+    paths: list[str | os.PathLike], sensor: SensorModel | None = None
+) -> tuple[list[LaserScan], np.ndarray]:
     """(scans, gravity) of one image's scan files: they must agree on the camera's gravity
     (within SAME_GRAVITY_DEG; the first file's is used). ``sensor``: the checkpoint's simulated
     sensor, whose range limits apply (sources.scan_file). InputFileError naming the file."""
@@ -142,14 +164,18 @@ def read_scan_files(paths: list[str | os.PathLike], sensor: SensorModel | None =
         if gravity is None:
             gravity = g
         elif not angle_between_deg(g, gravity) <= SAME_GRAVITY_DEG:
-            raise InputFileError(path, f"its gravity_cam is {angle_between_deg(g, gravity):.2f} deg from {paths[0]}'s; "
-                                       f"the scans of one image share the camera's gravity")
+            raise InputFileError(
+                path,
+                f"its gravity_cam is {angle_between_deg(g, gravity):.2f} deg from {paths[0]}'s; "
+                f"the scans of one image share the camera's gravity",
+            )
         scans.append(scan)
     return scans, gravity
 
 
-def check_reference_input(meta: CheckpointMeta, checkpoint: str | os.PathLike, lasers: int, combine_lasers: bool,
-                          source: str = "--scan") -> None:
+def check_reference_input(
+    meta: CheckpointMeta, checkpoint: str | os.PathLike, lasers: int, combine_lasers: bool, source: str = "--scan"
+) -> None:
     """Refuse inputs the checkpoint's network was not trained on (as ``check_records_match`` refuses
     records): a network on combined references (``--reference combined``) needs ``combine_lasers``
     and one scan per laser it combined; a network on one laser's reference takes one scan.
@@ -158,15 +184,21 @@ def check_reference_input(meta: CheckpointMeta, checkpoint: str | os.PathLike, l
     heights = meta.records_expect.combined_heights_m or ()
     said = ", ".join(f"{h:g}" for h in heights)
     if combined and not combine_lasers:
-        raise LaserlineError(f"{checkpoint}: takes a combined reference (trained with --reference combined, lasers at "
-                             f"{said} m); {source} gives {lasers} laser's scan: give one scan per laser with "
-                             f"--combine-lasers, or use a checkpoint trained with --reference laser")
+        raise LaserlineError(
+            f"{checkpoint}: takes a combined reference (trained with --reference combined, lasers at "
+            f"{said} m); {source} gives {lasers} laser's scan: give one scan per laser with "
+            f"--combine-lasers, or use a checkpoint trained with --reference laser"
+        )
     if combine_lasers and not combined:
-        raise LaserlineError(f"--combine-lasers: {checkpoint} takes one laser's reference (trained with --reference "
-                             f"laser); give one --scan without --combine-lasers")
+        raise LaserlineError(
+            f"--combine-lasers: {checkpoint} takes one laser's reference (trained with --reference "
+            f"laser); give one --scan without --combine-lasers"
+        )
     if combined and heights and lasers != len(heights):
-        raise LaserlineError(f"{source}: {lasers} scan(s), but {checkpoint} combines {len(heights)} lasers ({said} m); "
-                             f"give one scan per laser")
+        raise LaserlineError(
+            f"{source}: {lasers} scan(s), but {checkpoint} combines {len(heights)} lasers ({said} m); "
+            f"give one scan per laser"
+        )
 
 
 def _scan_error(paths: list, problem: str) -> LaserlineError:
@@ -175,10 +207,17 @@ def _scan_error(paths: list, problem: str) -> LaserlineError:
     return LaserlineError(f"--scan {', '.join(map(str, paths))}: {problem}")
 
 
-def predict_image(checkpoint: str | os.PathLike | DepthPredictor, image: str | os.PathLike,
-                  scan_file: str | os.PathLike | list[str | os.PathLike],
-                  intrinsics: str | PinholeCamera, out: str | os.PathLike, refine: bool = True,
-                  device: str = "cpu", combine_lasers: bool = False, threads: int | None = None) -> Path:
+def predict_image(
+    checkpoint: str | os.PathLike | DepthPredictor,
+    image: str | os.PathLike,
+    scan_file: str | os.PathLike | list[str | os.PathLike],
+    intrinsics: str | PinholeCamera,
+    out: str | os.PathLike,
+    refine: bool = True,
+    device: str = "cpu",
+    combine_lasers: bool = False,
+    threads: int | None = None,
+) -> Path:
     """One image plus its laser scan: the reference is made by the training records' own
     ReferenceSpec (median filter, interpolation, extrusion along gravity, clipping, rendered at
     the checkpoint's input size; equal to a record's reference for that record's scan), the depth

@@ -22,10 +22,10 @@ import io
 import os
 import time
 from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -66,8 +66,10 @@ class BagPrediction:
 
     def lines(self) -> list[str]:
         fps = len(self.written) / self.seconds if self.seconds > 0 else float("nan")
-        out = [f"wrote {len(self.written)} depth maps (uint16 mm) and colour images to {self.out} "
-               f"({fps:.2f} frames/s); frames.csv lists every frame"]
+        out = [
+            f"wrote {len(self.written)} depth maps (uint16 mm) and colour images to {self.out} "
+            f"({fps:.2f} frames/s); frames.csv lists every frame"
+        ]
         if self.video:
             out.append(f"wrote {self.video}")
         if self.obstacles:
@@ -81,15 +83,31 @@ class BagPrediction:
 def _video_panel(rgb: np.ndarray, reference: np.ndarray, depth: np.ndarray, max_depth_m: float) -> np.ndarray:
     from ..viz.previews import colorize_depth
 
-    return np.concatenate([rgb[..., ::-1], colorize_depth(reference, max_depth_m)[..., ::-1],
-                           colorize_depth(depth, max_depth_m)[..., ::-1]], axis=1)
+    return np.concatenate(
+        [
+            rgb[..., ::-1],
+            colorize_depth(reference, max_depth_m)[..., ::-1],
+            colorize_depth(depth, max_depth_m)[..., ::-1],
+        ],
+        axis=1,
+    )
 
 
-def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[str | os.PathLike],
-                options: BagOptions, out: str | os.PathLike, refine: bool = True, device: str = "cpu",
-                video: bool = False, resolution_deg: float = 0.25, limit: int | None = None, obstacles: bool = False,
-                max_height_m: float = 1.0, progress: Callable[[int, int], None] | None = None,
-                threads: int | None = DEFAULT_THREADS) -> BagPrediction:
+def predict_bag(
+    checkpoint: str | os.PathLike | DepthPredictor,
+    bags: Sequence[str | os.PathLike],
+    options: BagOptions,
+    out: str | os.PathLike,
+    refine: bool = True,
+    device: str = "cpu",
+    video: bool = False,
+    resolution_deg: float = 0.25,
+    limit: int | None = None,
+    obstacles: bool = False,
+    max_height_m: float = 1.0,
+    progress: Callable[[int, int], None] | None = None,
+    threads: int | None = DEFAULT_THREADS,
+) -> BagPrediction:
     """Depth for every matched colour frame of the bags (see the module doc). Frames that cannot
     be used (no partner, outside TF) are listed, not dropped; it is an error when none can.
 
@@ -102,8 +120,9 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
     check_output_folder(out, COMMAND)  # before any work: a foreign folder costs nothing
     bags = check_bag_names(bags)
     predictor = open_predictor(checkpoint, device, threads)
-    check_reference_input(predictor.meta, predictor.source, 1, False,
-                          source=f"a bag's --scan-topic {options.topics.scan}")
+    check_reference_input(
+        predictor.meta, predictor.source, 1, False, source=f"a bag's --scan-topic {options.topics.scan}"
+    )
     spec = predictor.reference_spec
     indexes = [index_bag(b, options) for b in bags]
     source = BagFrameSource(indexes)
@@ -112,8 +131,14 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
     cam = indexes[0].colour.camera
     full = Size(cam.width, cam.height)
     in_size = predictor.input_size(full)
-    maker = BagSampleMaker(spec, options.gravity, resolution_deg, (in_size,) if in_size != full else (),
-                           with_depth=options.gravity == "depth", full_reference=video or in_size == full)
+    maker = BagSampleMaker(
+        spec,
+        options.gravity,
+        resolution_deg,
+        (in_size,) if in_size != full else (),
+        with_depth=options.gravity == "depth",
+        full_reference=video or in_size == full,
+    )
     t0 = time.perf_counter()
     written: list[Path] = []
     skipped: list[tuple[str, str]] = []
@@ -138,8 +163,16 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
                 written.append(pngs.submit(folder.add(f"{name}.png"), depth))
                 sync = frame.column_set(BagSyncColumns)
                 d_off = float(sync.depth_offset_s)
-                rows.append([fid, fid.rsplit("/", 1)[1], f"{float(sync.scan_offset_s):+.4f}",
-                             f"{d_off:+.4f}" if np.isfinite(d_off) else "", f"{name}.png", "ok"])
+                rows.append(
+                    [
+                        fid,
+                        fid.rsplit("/", 1)[1],
+                        f"{float(sync.scan_offset_s):+.4f}",
+                        f"{d_off:+.4f}" if np.isfinite(d_off) else "",
+                        f"{name}.png",
+                        "ok",
+                    ]
+                )
                 if movie is not None:
                     movie.add(frame.rgb, maps.full, depth)
                 if maps_of is not None:
@@ -152,8 +185,9 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
             if movie is not None:
                 movie.close()
         if not written:
-            raise LaserlineError(f"no frame could be predicted: all {n} were skipped "
-                                 f"({skipped[0][0]}: {skipped[0][1]})")
+            raise LaserlineError(
+                f"no frame could be predicted: all {n} were skipped ({skipped[0][0]}: {skipped[0][1]})"
+            )
         if movie is not None and (not movie.path.exists() or movie.path.stat().st_size == 0):
             raise LaserlineError(f"--video: {movie.path} was not written")
         h5 = maps_of.write() if maps_of is not None else None
@@ -161,8 +195,9 @@ def predict_bag(checkpoint: str | os.PathLike | DepthPredictor, bags: Sequence[s
     return BagPrediction(out, written, skipped, None if movie is None else movie.path, time.perf_counter() - t0, h5)
 
 
-def prepared_frames(source: BagFrameSource, maker: BagSampleMaker, n: int, ahead: int = AHEAD
-                    ) -> Iterator[tuple[str, Frame | None, Sample | None, FrameError | None]]:
+def prepared_frames(
+    source: BagFrameSource, maker: BagSampleMaker, n: int, ahead: int = AHEAD
+) -> Iterator[tuple[str, Frame | None, Sample | None, FrameError | None]]:
     """(frame id, frame, sample, None) of the first ``n`` frames in order, or (frame id, None,
     None, the FrameError) for a frame that cannot be used: read, decoded and made into samples
     (its reference rendered) in one thread of their own, up to ``ahead`` frames before the
@@ -238,8 +273,9 @@ class _Video:
 
         panel = _video_panel(rgb, reference_m, depth_m, self.max_depth_m)
         if self.writer is None:
-            self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), 10.0,
-                                          (panel.shape[1], panel.shape[0]))
+            self.writer = cv2.VideoWriter(
+                str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (panel.shape[1], panel.shape[0])
+            )
             if not self.writer.isOpened():
                 raise LaserlineError(f"--video: OpenCV cannot write an mp4 to {self.path} on this machine")
         self.writer.write(np.ascontiguousarray(panel))
@@ -268,12 +304,16 @@ class _ObstacleMaps:
         from ..viz.obstacles import obstacle_figure
 
         g, h = sample.gravity_cam.astype(np.float64), float(sample.camera_height_m)
-        maps = {"prediction": depth_obstacle_map(depth_m, frame.camera, g, h, self.bins, self.grid, self.max_height_m,
-                                                 max_range_m=self.range_m),
-                "laser": scan_obstacle_map(sample.lasers[0].maps.scan, self.bins, self.grid, self.range_m)}
+        maps = {
+            "prediction": depth_obstacle_map(
+                depth_m, frame.camera, g, h, self.bins, self.grid, self.max_height_m, max_range_m=self.range_m
+            ),
+            "laser": scan_obstacle_map(sample.lasers[0].maps.scan, self.bins, self.grid, self.range_m),
+        }
         if has_depth:
-            maps["ground_truth"] = depth_obstacle_map(frame.depth_m, frame.camera, g, h, self.bins, self.grid,
-                                                      self.max_height_m, max_range_m=self.range_m)
+            maps["ground_truth"] = depth_obstacle_map(
+                frame.depth_m, frame.camera, g, h, self.bins, self.grid, self.max_height_m, max_range_m=self.range_m
+            )
         self.frame_ids.append(frame.frame_id)
         for name, m in maps.items():
             self.ranges.setdefault(name, []).append(m.ranges_m.astype(np.float32))
@@ -281,18 +321,30 @@ class _ObstacleMaps:
         lo, hi = camera_bearing_span(frame.camera, g)
         truth = maps.get("ground_truth", maps["prediction"])
         figure = self.folder.add(f"obstacles/{frame.frame_id.replace('/', '_')}.png")
-        obstacle_figure(figure, frame.rgb, frame.camera, g,
-                        {"laser": sample.lasers[0].maps.scan}, self.bins.angles_rad,
-                        {k: m.ranges_m for k, m in maps.items()}, truth.grid, self.grid, (lo, hi), self.range_m,
-                        title=frame.frame_id)
+        obstacle_figure(
+            figure,
+            frame.rgb,
+            frame.camera,
+            g,
+            {"laser": sample.lasers[0].maps.scan},
+            self.bins.angles_rad,
+            {k: m.ranges_m for k, m in maps.items()},
+            truth.grid,
+            self.grid,
+            (lo, hi),
+            self.range_m,
+            title=frame.frame_id,
+        )
 
     def write(self) -> Path:
         import h5py
 
         buf = io.BytesIO()
         with h5py.File(buf, "w") as f:
-            f.attrs["frame"] = ("level frame: origin at the camera centre, +z up, +x the camera's forward axis on the "
-                                "floor, +y left; ranges are horizontal distances from the camera's vertical axis")
+            f.attrs["frame"] = (
+                "level frame: origin at the camera centre, +z up, +x the camera's forward axis on the "
+                "floor, +y left; ranges are horizontal distances from the camera's vertical axis"
+            )
             f.attrs["band_m"] = [0.05, self.max_height_m]
             f.create_dataset("bearings_rad", data=self.bins.angles_rad)
             f.create_dataset("frame_id", data=np.array(self.frame_ids, dtype=object), dtype=h5py.string_dtype())

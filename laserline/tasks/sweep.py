@@ -17,9 +17,10 @@ a robot's laser cannot be re-mounted after the fact). Scored by ``evaluate --swe
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -68,8 +69,9 @@ class RecordRows:
         return RecordRows(self.directory, self.keys, [self.indices[j] for j in indices])
 
 
-def mounted_references(sample: Mapping[str, Any], spec: ReferenceSpec, heights_m: Sequence[float],
-                       sizes: Sequence[Size | None]) -> tuple[dict[Size | None, np.ndarray], np.ndarray]:
+def mounted_references(
+    sample: Mapping[str, Any], spec: ReferenceSpec, heights_m: Sequence[float], sizes: Sequence[Size | None]
+) -> tuple[dict[Size | None, np.ndarray], np.ndarray]:
     """Reference maps with the laser mounted at each height above the floor, replayed from a
     stored sample (depth, intrinsics, gravity_cam, camera_height_m, frame_id) through ``spec``:
     ({size (None = full): (n_heights, h, w)}, laser_valid (n_heights,) uint8: 0 where the laser
@@ -78,8 +80,16 @@ def mounted_references(sample: Mapping[str, Any], spec: ReferenceSpec, heights_m
     h, w = depth.shape
     cam = PinholeCamera.from_matrix(sample["intrinsics"], w, h)
     resized = tuple(s for s in sizes if s is not None)
-    lasers = spec.simulate_lasers(depth, cam, sample["gravity_cam"], float(sample["camera_height_m"]),
-                                  str(sample["frame_id"]), tuple(heights_m), resized, full=None in sizes)
+    lasers = spec.simulate_lasers(
+        depth,
+        cam,
+        sample["gravity_cam"],
+        float(sample["camera_height_m"]),
+        str(sample["frame_id"]),
+        tuple(heights_m),
+        resized,
+        full=None in sizes,
+    )
     maps = {s: np.zeros((len(heights_m),) + ((h, w) if s is None else (s.height, s.width)), np.float32) for s in sizes}
     valid = np.zeros(len(heights_m), np.uint8)
     for k, laser in enumerate(lasers):
@@ -113,8 +123,11 @@ class SweepMaker:
 
     def __call__(self, row: Mapping[str, Any], timings: Timings) -> SweepRow:
         with timings.stage("height"):
-            values: dict[str, Any] = {"height_above_floor_m": height_above_floor(
-                row["depth"], row["intrinsics"], row["gravity_cam"], float(row["camera_height_m"]))}
+            values: dict[str, Any] = {
+                "height_above_floor_m": height_above_floor(
+                    row["depth"], row["intrinsics"], row["gravity_cam"], float(row["camera_height_m"])
+                )
+            }
         if self.mount_laser:
             with timings.stage("mount"):
                 maps, valid = mounted_references(row, self.spec, self.heights_m, self.record_sizes)
@@ -140,13 +153,21 @@ def _check_sweep_request(rs: RecordSet, records: Path, out: Path, mount_laser: b
         raise OutputDirectoryError(f"{out}: holds a record set that is not a sweep set; choose another --out")
     spec = rs.reference_spec
     if mount_laser and (spec is None or spec.sensor is None):
-        raise LaserlineError(f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
-                             f"these are {m.dataset!r}")
+        raise LaserlineError(
+            f"{records}: --mount-laser needs records whose laser was simulated from depth (prep-nyu); "
+            f"these are {m.dataset!r}"
+        )
 
 
-def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: Sequence[float],
-               band_half_width_m: float = 0.05, mount_laser: bool = False, progress: bool = True,
-               workers: int = 1) -> Path:
+def make_sweep(
+    records: str | os.PathLike,
+    out: str | os.PathLike,
+    heights_m: Sequence[float],
+    band_half_width_m: float = 0.05,
+    mount_laser: bool = False,
+    progress: bool = True,
+    workers: int = 1,
+) -> Path:
     """Write (or resume) the sweep overlay of a record set at ``out``; returns ``out``."""
     records, out = Path(records), Path(out)
     rs = RecordSet(records, verify=True)
@@ -156,13 +177,29 @@ def make_sweep(records: str | os.PathLike, out: str | os.PathLike, heights_m: Se
     maker = SweepMaker(sweep.heights_m, sweep.mounted, rs.reference_spec, tuple(m.sizes or ()) or (None,))
     starts = np.cumsum([0] + [s.samples for s in rs.shards])
     shards = [list(range(int(a), int(b))) for a, b in zip(starts[:-1], starts[1:])]
-    fields = {"dataset": m.dataset, "split": m.split, "image_size": m.image_size,
-              "image_size_per_shard": m.image_size_per_shard, "sizes": m.sizes, "sweep": sweep,
-              "params": sweep.to_json(), "source": {"records": m.fingerprint}}
+    fields = {
+        "dataset": m.dataset,
+        "split": m.split,
+        "image_size": m.image_size,
+        "image_size_per_shard": m.image_size_per_shard,
+        "sizes": m.sizes,
+        "sweep": sweep,
+        "params": sweep.to_json(),
+        "source": {"records": m.fingerprint},
+    }
     base = BaseRef(m.fingerprint, os.path.relpath(records.resolve(), out.resolve()))
-    run_prep(out, RecordRows(records, _KEYS), shards, maker, {k: v for k, v in fields.items() if v is not None},
-             workers=workers, progress=progress, inputs={"records/manifest.json": records / MANIFEST_NAME},
-             layer=Layer.SWEEP, base=base)
+    run_prep(
+        out,
+        RecordRows(records, _KEYS),
+        shards,
+        maker,
+        {k: v for k, v in fields.items() if v is not None},
+        workers=workers,
+        progress=progress,
+        inputs={"records/manifest.json": records / MANIFEST_NAME},
+        layer=Layer.SWEEP,
+        base=base,
+    )
     return out
 
 

@@ -27,9 +27,9 @@ import csv
 import os
 import shutil
 import subprocess
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -45,8 +45,7 @@ from ..records import RecordSet
 from ..records.schema import scan_from_columns
 from ..viz.export import extruded_surface, scan_points
 
-__all__ = ["ViewFrame", "ViewResult", "view_records", "view_bags", "view_predictions", "spawn_viewer",
-           "SURFACE_TOP_M"]
+__all__ = ["ViewFrame", "ViewResult", "view_records", "view_bags", "view_predictions", "spawn_viewer", "SURFACE_TOP_M"]
 
 SURFACE_TOP_M = 2.0  # the extruded laser surface's top above the floor, at most
 LASER_COLOUR = (255, 60, 60)
@@ -118,8 +117,14 @@ def _log_frame(rec: _Recording, f: ViewFrame, bins: BearingBins, grid: GridSpec)
     rr, log = rec.rr, rec.stream.log
     R = R_level_cam_from_gravity(np.asarray(f.gravity_cam, np.float64))
     log("level/camera", rr.Transform3D(mat3x3=R))
-    log("level/camera", rr.Pinhole(image_from_camera=f.camera.K, resolution=[f.camera.width, f.camera.height],
-                                   camera_xyz=rr.ViewCoordinates.RDF))
+    log(
+        "level/camera",
+        rr.Pinhole(
+            image_from_camera=f.camera.K,
+            resolution=[f.camera.width, f.camera.height],
+            camera_xyz=rr.ViewCoordinates.RDF,
+        ),
+    )
     log("level/camera/image", rr.Image(np.ascontiguousarray(f.rgb)))
     depths = {"ground_truth": f.ground_truth_m, "reference": f.reference_m, "prediction": f.prediction_m}
     for name, depth in depths.items():
@@ -129,19 +134,32 @@ def _log_frame(rec: _Recording, f: ViewFrame, bins: BearingBins, grid: GridSpec)
     log("level/laser/returns", rr.Points3D(returns, colors=[LASER_COLOUR], radii=0.02))
     verts, faces = extruded_surface(f.scan_filtered, f.camera, R, f.camera_height_m, SURFACE_TOP_M)
     if len(faces):
-        log("level/laser/surface", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
-                                             vertex_colors=[(255, 120, 60, 110)] * len(verts)))
+        log(
+            "level/laser/surface",
+            rr.Mesh3D(vertex_positions=verts, triangle_indices=faces, vertex_colors=[(255, 120, 60, 110)] * len(verts)),
+        )
     maps = {"laser": scan_obstacle_map(f.scan, bins, grid, grid.rows * grid.cell_m)}
     for name in ("prediction", "ground_truth"):
         if depths[name] is not None:
-            maps[name] = depth_obstacle_map(depths[name], f.camera, f.gravity_cam, f.camera_height_m, bins, grid,
-                                            max_range_m=grid.rows * grid.cell_m)
+            maps[name] = depth_obstacle_map(
+                depths[name],
+                f.camera,
+                f.gravity_cam,
+                f.camera_height_m,
+                bins,
+                grid,
+                max_range_m=grid.rows * grid.cell_m,
+            )
     for name, m in maps.items():
         ok = np.isfinite(m.ranges_m)
         a, r = bins.angles_rad[ok], m.ranges_m[ok]
         floor = np.full(len(r), -f.camera_height_m)
-        log(f"level/obstacles/{name}", rr.Points3D(np.stack([r * np.cos(a), r * np.sin(a), floor], -1),
-                                                   colors=[OBSTACLE_COLOURS[name]], radii=0.03))
+        log(
+            f"level/obstacles/{name}",
+            rr.Points3D(
+                np.stack([r * np.cos(a), r * np.sin(a), floor], -1), colors=[OBSTACLE_COLOURS[name]], radii=0.03
+            ),
+        )
         log(f"obstacles/{name}", rr.Image((np.asarray(m.grid) > 0).astype(np.uint8) * 255))
 
 
@@ -150,8 +168,14 @@ def _bins_and_grid(range_m: float, resolution_deg: float = 0.25) -> tuple[Bearin
     return BearingBins(a0, inc, count), GridSpec.ahead(range_m)
 
 
-def view_records(records: str | os.PathLike, out: str | os.PathLike,
-                 model: str | os.PathLike | DepthPredictor | None = None, refine: bool = True, device: str = "cpu", limit: int | None = None) -> ViewResult:
+def view_records(
+    records: str | os.PathLike,
+    out: str | os.PathLike,
+    model: str | os.PathLike | DepthPredictor | None = None,
+    refine: bool = True,
+    device: str = "cpu",
+    limit: int | None = None,
+) -> ViewResult:
     """Every sample of a record set (timeline ``sample``), with a model's prediction where given."""
     rs = RecordSet(records, verify=True)
     predictor = None if model is None else open_predictor(model, device)
@@ -170,19 +194,38 @@ def view_records(records: str | os.PathLike, out: str | os.PathLike,
                 rgb_in, ref_in = predictor.record_inputs(rs, i)
                 prediction = predictor.predict(rgb_in[None], ref_in[None], gt.shape, refine)[0]
             rec.stream.set_time("sample", sequence=i)
-            _log_frame(rec, ViewFrame(s["rgb"], camera, np.asarray(s["gravity_cam"], np.float64),
-                                      float(s["camera_height_m"]), scan_from_columns(s),
-                                      scan_from_columns(s, filtered=True), np.asarray(s["reference"], np.float32), gt,
-                                      prediction), bins, grid)
+            _log_frame(
+                rec,
+                ViewFrame(
+                    s["rgb"],
+                    camera,
+                    np.asarray(s["gravity_cam"], np.float64),
+                    float(s["camera_height_m"]),
+                    scan_from_columns(s),
+                    scan_from_columns(s, filtered=True),
+                    np.asarray(s["reference"], np.float32),
+                    gt,
+                    prediction,
+                ),
+                bins,
+                grid,
+            )
         return ViewResult(rec.finish(), n, "sample")
     except BaseException:
         rec.abandon()
         raise
 
 
-def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike,
-              model: str | os.PathLike | DepthPredictor | None = None, refine: bool = True, device: str = "cpu",
-              limit: int | None = None, resolution_deg: float = 0.25) -> ViewResult:
+def view_bags(
+    bags: Sequence[str | os.PathLike],
+    options,
+    out: str | os.PathLike,
+    model: str | os.PathLike | DepthPredictor | None = None,
+    refine: bool = True,
+    device: str = "cpu",
+    limit: int | None = None,
+    resolution_deg: float = 0.25,
+) -> ViewResult:
     """Every matched colour frame of the bags (timeline ``stamp``), read and placed as predict
     --bag does (its frames, maker and reference), with the TF tree; a model's prediction where given.
     Without a model the reference recipe is prep-bag's default (geometry.reference.ReferenceSpec())."""
@@ -203,8 +246,13 @@ def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike
     cam = indexes[0].colour.camera
     full = Size(cam.width, cam.height)
     in_size = full if predictor is None else predictor.input_size(full)
-    maker = BagSampleMaker(spec, options.gravity, resolution_deg, (in_size,) if in_size != full else (),
-                           with_depth=options.gravity == "depth")
+    maker = BagSampleMaker(
+        spec,
+        options.gravity,
+        resolution_deg,
+        (in_size,) if in_size != full else (),
+        with_depth=options.gravity == "depth",
+    )
     n = len(source) if limit is None else min(limit, len(source))
     rec = _Recording(Path(out))
     shown = skipped = 0
@@ -228,8 +276,22 @@ def view_bags(bags: Sequence[str | os.PathLike], options, out: str | os.PathLike
             _log_tf(rec, indexes[bag].tree, stamp_ns, static=bag not in logged_static)
             logged_static.add(bag)
             gt = frame.depth_m if options.topics.depth is not None else None
-            _log_frame(rec, ViewFrame(frame.rgb, frame.camera, sample.gravity_cam, float(sample.camera_height_m),
-                                      maps.scan, maps.scan_filtered, maps.full, gt, prediction), bins, grid)
+            _log_frame(
+                rec,
+                ViewFrame(
+                    frame.rgb,
+                    frame.camera,
+                    sample.gravity_cam,
+                    float(sample.camera_height_m),
+                    maps.scan,
+                    maps.scan_filtered,
+                    maps.full,
+                    gt,
+                    prediction,
+                ),
+                bins,
+                grid,
+            )
             shown += 1
         if not shown:
             raise LaserlineError(f"no frame could be shown: all {n} were skipped")
@@ -251,8 +313,9 @@ def _log_tf(rec: _Recording, tree, stamp_ns: int, static: bool) -> None:
         except TransformError:
             continue
         path = "tf/" + "/".join(reversed([_entity_name(f) for f in tree.ancestors(child)]))
-        rec.stream.log(path, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), rr.TransformAxes3D(0.1),
-                       static=is_static)
+        rec.stream.log(
+            path, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), rr.TransformAxes3D(0.1), static=is_static
+        )
 
 
 def _entity_name(frame: str) -> str:
@@ -271,8 +334,11 @@ def view_predictions(folder: str | os.PathLike, out: str | os.PathLike) -> ViewR
     stamps = {}
     if (folder / "frames.csv").is_file():
         with open(folder / "frames.csv", newline="") as fh:
-            stamps = {row["depth_png"]: int(row["stamp_ns"]) for row in csv.DictReader(fh)
-                      if row.get("depth_png") and row.get("stamp_ns")}
+            stamps = {
+                row["depth_png"]: int(row["stamp_ns"])
+                for row in csv.DictReader(fh)
+                if row.get("depth_png") and row.get("stamp_ns")
+            }
     timeline = "stamp" if stamps else "sample"
     rec = _Recording(Path(out))
     try:

@@ -28,10 +28,19 @@ import numpy as np
 
 from ..errors import LaserlineError
 
-__all__ = ["LEVEL_FRAME", "SCAN_COLOUR", "write_point_cloud", "write_surface_mesh", "render_preview", "check_picture_path"]
+__all__ = [
+    "LEVEL_FRAME",
+    "SCAN_COLOUR",
+    "write_point_cloud",
+    "write_surface_mesh",
+    "render_preview",
+    "check_picture_path",
+]
 
-LEVEL_FRAME = ("level frame: origin at the camera centre, +z up (against gravity), +x the camera's forward axis "
-               "on the horizontal plane, +y left; metres; the floor at z = -camera_height_m")
+LEVEL_FRAME = (
+    "level frame: origin at the camera centre, +z up (against gravity), +x the camera's forward axis "
+    "on the horizontal plane, +y left; metres; the floor at z = -camera_height_m"
+)
 SCAN_COLOUR = (1.0, 0.1, 0.1)
 SURFACE_RGBA = (255, 160, 0, 160)
 
@@ -65,8 +74,10 @@ def check_picture_path(path: str | os.PathLike, option: str = "--picture") -> Pa
     path = Path(path)
     formats = sorted(FigureCanvasAgg.get_supported_filetypes())
     if path.suffix[1:].lower() not in formats:
-        raise LaserlineError(f"{option} {path}: matplotlib cannot write a {path.suffix or 'suffix-less'} picture; "
-                             f"end the name in .png (or one of .{', .'.join(formats)})")
+        raise LaserlineError(
+            f"{option} {path}: matplotlib cannot write a {path.suffix or 'suffix-less'} picture; "
+            f"end the name in .png (or one of .{', .'.join(formats)})"
+        )
     if not path.parent.is_dir():
         raise LaserlineError(f"{option} {path}: its folder {path.parent} does not exist")
     return path
@@ -95,8 +106,14 @@ def render_preview(folder: str | os.PathLike, path: str | os.PathLike, max_point
     ax.scatter(P[pick, 0], P[pick, 1], P[pick, 2], c=C[pick], s=0.5, linewidths=0)
     if (folder / "reference_surface.ply").exists():
         mesh = trimesh.load(folder / "reference_surface.ply", process=False)
-        ax.plot_trisurf(mesh.vertices[:, 0], mesh.vertices[:, 1], mesh.vertices[:, 2], triangles=mesh.faces,
-                        color=(1.0, 0.63, 0.0, 0.35), linewidth=0)
+        ax.plot_trisurf(
+            mesh.vertices[:, 0],
+            mesh.vertices[:, 1],
+            mesh.vertices[:, 2],
+            triangles=mesh.faces,
+            color=(1.0, 0.63, 0.0, 0.35),
+            linewidth=0,
+        )
     ax.scatter(scan[:, 0], scan[:, 1], scan[:, 2], c="red", s=2, linewidths=0)
     ax.scatter([0], [0], [0], c="black", s=20, marker="^")
     ax.set_xlabel("x forward (m)")

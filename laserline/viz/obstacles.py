@@ -16,7 +16,17 @@ from ..geometry.scan import LaserScan
 __all__ = ["obstacle_figure", "source_colour"]
 
 _FIXED = {"ground_truth": "black"}
-_CYCLE = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+_CYCLE = [
+    "tab:red",
+    "tab:blue",
+    "tab:green",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+]
 
 
 def source_colour(name: str, order: list[str]) -> str:
@@ -27,10 +37,20 @@ def source_colour(name: str, order: list[str]) -> str:
     return _CYCLE[others.index(name) % len(_CYCLE)]
 
 
-def obstacle_figure(path: str | os.PathLike, rgb: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray,
-                    scans: dict[str, LaserScan], bearings_rad: np.ndarray, ranges_m: dict[str, np.ndarray],
-                    truth_grid: np.ndarray, grid: GridSpec, fov_rad: tuple[float, float], range_m: float,
-                    title: str = "") -> None:
+def obstacle_figure(
+    path: str | os.PathLike,
+    rgb: np.ndarray,
+    camera: PinholeCamera,
+    gravity_cam: np.ndarray,
+    scans: dict[str, LaserScan],
+    bearings_rad: np.ndarray,
+    ranges_m: dict[str, np.ndarray],
+    truth_grid: np.ndarray,
+    grid: GridSpec,
+    fov_rad: tuple[float, float],
+    range_m: float,
+    title: str = "",
+) -> None:
     """Write the figure to ``path`` (PNG). scans: the lasers to draw on the image ({source: scan});
     ranges_m: {source: (B,) virtual scan over bearings_rad (B,)}; truth_grid (rows, cols) uint8."""
     import matplotlib
@@ -58,13 +78,23 @@ def obstacle_figure(path: str | os.PathLike, rgb: np.ndarray, camera: PinholeCam
     # top view: forward (+x) up, left (+y) to the left, as a robot's map
     x0, y0 = grid.origin_level_xy
     occ = np.ma.masked_equal(np.asarray(truth_grid, np.uint8)[:, ::-1], 0)  # columns flipped: +y (left) on the left
-    ax_map.imshow(occ, cmap="Greys", vmin=0, vmax=1.6, origin="lower", interpolation="nearest", alpha=0.6,
-                  extent=(-(y0 + grid.cols * grid.cell_m), -y0, x0, x0 + grid.rows * grid.cell_m))
+    ax_map.imshow(
+        occ,
+        cmap="Greys",
+        vmin=0,
+        vmax=1.6,
+        origin="lower",
+        interpolation="nearest",
+        alpha=0.6,
+        extent=(-(y0 + grid.cols * grid.cell_m), -y0, x0, x0 + grid.rows * grid.cell_m),
+    )
     for name in order:
         r = np.asarray(ranges_m[name], np.float64)
         ok = np.isfinite(r)
         x, y = r[ok] * np.cos(bearings_rad[ok]), r[ok] * np.sin(bearings_rad[ok])
-        ax_map.scatter(-y, x, s=3 if name != "ground_truth" else 5, color=source_colour(name, order), label=name, zorder=3)
+        ax_map.scatter(
+            -y, x, s=3 if name != "ground_truth" else 5, color=source_colour(name, order), label=name, zorder=3
+        )
     for b in fov_rad:
         ax_map.plot([0, -range_m * np.sin(b)], [0, range_m * np.cos(b)], color="0.4", lw=1, ls="--")
     finite = [np.nanmax(v) for v in ranges_m.values() if np.isfinite(v).any()]

@@ -37,8 +37,13 @@ def _scan_points_level(angles: np.ndarray, ranges: np.ndarray, origin: np.ndarra
 
 
 def draw_scan_on_image(
-    rgb: np.ndarray, camera: PinholeCamera, gravity_cam: np.ndarray, angles: np.ndarray, ranges: np.ndarray,
-    ranges_filtered: np.ndarray, origin_level: np.ndarray,
+    rgb: np.ndarray,
+    camera: PinholeCamera,
+    gravity_cam: np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    ranges_filtered: np.ndarray,
+    origin_level: np.ndarray,
 ) -> np.ndarray:
     """The image with the filtered scan (yellow line) and raw returns (red dots) projected onto it:
     where the laser plane meets the scene."""
@@ -59,8 +64,13 @@ def draw_scan_on_image(
 
 
 def scan_top_view(
-    angles: np.ndarray, ranges: np.ndarray, ranges_filtered: np.ndarray, origin_level: np.ndarray,
-    camera: PinholeCamera | None = None, size_px: int = 480, extent_m: float = 6.0,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    ranges_filtered: np.ndarray,
+    origin_level: np.ndarray,
+    camera: PinholeCamera | None = None,
+    size_px: int = 480,
+    extent_m: float = 6.0,
 ) -> np.ndarray:
     """Bird's-eye view (+x up the image, +y to the left): laser at the bottom centre, returns in
     red, the filtered polyline in yellow, the camera's horizontal field of view in grey."""
@@ -137,7 +147,9 @@ def sample_preview(sample: dict, max_depth_m: float = 10.0) -> np.ndarray:
     for k, t in enumerate(lines):
         cv2.putText(info, t[:90], (8, 26 + 22 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
     row1 = [
-        _label(draw_scan_on_image(rgb, camera, sample["gravity_cam"], angles, ranges, filt, origin), "image + laser plane"),
+        _label(
+            draw_scan_on_image(rgb, camera, sample["gravity_cam"], angles, ranges, filt, origin), "image + laser plane"
+        ),
         _label(colorize_depth(depth, max_depth_m), "ground truth depth"),
         _label(colorize_depth(ref, max_depth_m), "reference depth"),
     ]

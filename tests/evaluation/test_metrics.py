@@ -61,8 +61,8 @@ def test_crops():
 
 
 def test_height_above_floor_known_answer():
-    from laserline.geometry.gravity import height_above_floor
     from laserline.geometry.camera import PinholeCamera
+    from laserline.geometry.gravity import height_above_floor
 
     cam = PinholeCamera(100.0, 100.0, 49.5, 39.5, 100, 80)
     # upright camera 1.5 m up looking at a wall 2 m away: the pixel row v sees height 1.5 - (v - cy) / fy * 2

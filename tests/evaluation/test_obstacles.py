@@ -32,13 +32,14 @@ class TestScanCounts:
         assert c["both_bins"] == 4  # 0, 1, 2, 7
         assert c["unsafe_miss"] == 2 and c["unsafe_no_return"] == 1  # bins 2 (farther by 0.3), 3 (free)
         assert c["seen"] == 2  # bins 0, 1 (|s - t| <= tau)
-        # bin 5: 4.5 < looked 5.0 - tau, in space the truth sees free; bin 7: 2.5 < 3.0 - tau; bin 6: 3.0 is beyond 2.0 looked
+        # bin 5: 4.5 < looked 5.0 - tau, in space the truth sees free; bin 7: 2.5 < 3.0 - tau;
+        # bin 6: 3.0 is beyond 2.0 looked
         assert c["false_alarm"] == 2
         err = np.array([0.05, 0.09, 0.3, 0.5])
-        assert c["abs_err_sum"] == pytest.approx(err.sum()) and c["sq_err_sum"] == pytest.approx((err ** 2).sum())
+        assert c["abs_err_sum"] == pytest.approx(err.sum()) and c["sq_err_sum"] == pytest.approx((err**2).sum())
         s = scores_from_counts({**c, **grid_counts(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2), bool))})
         assert s["range_mae_m"] == pytest.approx(err.mean())
-        assert s["range_rmse_m"] == pytest.approx(np.sqrt((err ** 2).mean()))
+        assert s["range_rmse_m"] == pytest.approx(np.sqrt((err**2).mean()))
         assert s["unsafe_miss_rate"] == pytest.approx(2 / 5) and s["seen_rate"] == pytest.approx(2 / 5)
         assert s["false_alarm_rate"] == pytest.approx(2 / 6)
         assert np.isnan(s["grid_precision"]) and np.isnan(s["grid_iou"])  # nothing occupied anywhere
@@ -60,7 +61,9 @@ class TestScanCounts:
     def test_the_truth_against_itself(self):
         c = scan_counts(self.truth, self.truth, self.observed, self.view, 0.1)
         s = scores_from_counts({**c, "cells": 0, "tp": 0, "fp": 0, "fn": 0})
-        assert s["range_mae_m"] == 0 and s["unsafe_miss_rate"] == 0 and s["false_alarm_rate"] == 0 and s["seen_rate"] == 1
+        assert (
+            s["range_mae_m"] == 0 and s["unsafe_miss_rate"] == 0 and s["false_alarm_rate"] == 0 and s["seen_rate"] == 1
+        )
 
     def test_tolerance_moves_the_line(self):
         c = scan_counts(self.source, self.truth, self.observed, self.view, 0.35)
@@ -98,7 +101,9 @@ def test_protocol_is_stated_and_checked(tmp_path):
     assert "(0.05, 1] m" in text and "tau 0.1 m" in text and "0.05 m cells" in text and "pooled" in text
     with pytest.raises(ValueError, match="band"):
         ObstacleProtocol(max_height_m=0.5, min_height_m=0.6)
-    write_scores_csv(tmp_path / "s.csv", [{"source": "x", "range_mae_m": 0.5, **{k: 1 for k in COUNT_NAMES}}], ("source",))
+    write_scores_csv(
+        tmp_path / "s.csv", [{"source": "x", "range_mae_m": 0.5, **{k: 1 for k in COUNT_NAMES}}], ("source",)
+    )
     head, row = (tmp_path / "s.csv").read_text().splitlines()
     assert head.startswith("source,range_mae_m,range_rmse_m,unsafe_miss_rate") and row.startswith("x,0.5,")
 
@@ -116,8 +121,21 @@ def test_obstacles_command_on_tiny_records(tiny_records, tmp_path):
 
     ck = train([str(tiny_records)], tmp_path / "tiny-rgbref", CONFIGS["tiny"], iters=2, progress=False)
     out = tmp_path / "obs"
-    args = ["obstacles", "--records", str(tiny_records), "--samples", "0-1", "--checkpoint", str(ck),
-            "--laser-height-m", "0.2", "--laser-height-m", "0.8", "--out", str(out)]
+    args = [
+        "obstacles",
+        "--records",
+        str(tiny_records),
+        "--samples",
+        "0-1",
+        "--checkpoint",
+        str(ck),
+        "--laser-height-m",
+        "0.2",
+        "--laser-height-m",
+        "0.8",
+        "--out",
+        str(out),
+    ]
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert "laser_0.20m" in r.output and "model_tiny-rgbref" in r.output and "tau 0.1 m" in r.output
@@ -144,19 +162,31 @@ def test_obstacles_command_on_tiny_records(tiny_records, tmp_path):
     assert summary[0].startswith("source,kind,frames,range_mae_m") and len(summary) == 4
     # (besides the output folder's marker and lock: outputs.output_folder)
     assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {
-        "obstacles.h5", "summary.csv", "sample-00000.csv", "sample-00000.png", "sample-00001.csv", "sample-00001.png"}
+        "obstacles.h5",
+        "summary.csv",
+        "sample-00000.csv",
+        "sample-00000.png",
+        "sample-00001.csv",
+        "sample-00001.png",
+    }
     # a re-run into its own output replaces it
     r = CliRunner().invoke(main, args[:4] + ["0", "--no-lasers", "--no-figures", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {"obstacles.h5", "summary.csv",
-                                                                             "sample-00000.csv"}
+    assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {
+        "obstacles.h5",
+        "summary.csv",
+        "sample-00000.csv",
+    }
     # refusals: one line, nothing written
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    for bad, message in ((["--out", str(foreign)], "not empty"), (["--samples", "7", "--out", str(tmp_path / "n")], "outside"),
-                         (["--samples", "0", "--out", str(tiny_records)], "record set itself"),
-                         (["--max-height-m", "-1", "--out", str(tmp_path / "n")], "--max-height-m")):
+    for bad, message in (
+        (["--out", str(foreign)], "not empty"),
+        (["--samples", "7", "--out", str(tmp_path / "n")], "outside"),
+        (["--samples", "0", "--out", str(tiny_records)], "record set itself"),
+        (["--max-height-m", "-1", "--out", str(tmp_path / "n")], "--max-height-m"),
+    ):
         r = CliRunner().invoke(main, ["obstacles", "--records", str(tiny_records), "--no-figures", *bad])
         assert r.exit_code == 2 and message in r.output and "Traceback" not in r.output, r.output
     assert not (tmp_path / "n").exists() and [p.name for p in foreign.iterdir()] == ["notes.txt"]

@@ -17,13 +17,26 @@ def test_table_one_row_per_model():
 
 
 def test_report_names_sets_frames_and_skipped():
-    kitti = {"images": 1, "pixels": 100, "per_image_mean": {n: 1.0 for n in KITTI_METRIC_NAMES},
-             "pooled": {n: 2.0 for n in KITTI_METRIC_NAMES}}
+    kitti = {
+        "images": 1,
+        "pixels": 100,
+        "per_image_mean": {n: 1.0 for n in KITTI_METRIC_NAMES},
+        "pooled": {n: 2.0 for n in KITTI_METRIC_NAMES},
+    }
     assert "mean of 1 image(s)" in format_kitti_table(kitti) and "pooled 100 px" in format_kitti_table(kitti)
-    r = {"images": 1, "protocol": "crop eigen_nyu", "refine": True,
-         "frames": {"requested": 2, "samples": 1, "scored": 1, "gt": "benchmark",
-                    "skipped": [{"frame_id": "a/7", "reason": "no_benchmark_gt", "problem": "none"}]},
-         "sets": {"all": {"paper": _paper(0.1), "kitti": kitti, "pixels": 100}}}
+    r = {
+        "images": 1,
+        "protocol": "crop eigen_nyu",
+        "refine": True,
+        "frames": {
+            "requested": 2,
+            "samples": 1,
+            "scored": 1,
+            "gt": "benchmark",
+            "skipped": [{"frame_id": "a/7", "reason": "no_benchmark_gt", "problem": "none"}],
+        },
+        "sets": {"all": {"paper": _paper(0.1), "kitti": kitti, "pixels": 100}},
+    }
     text = format_report("m", r)
     assert text.startswith("1 images scored; crop eigen_nyu; refinement on")
     assert "frames: 2 requested, 1 in the records, 1 scored; ground truth: benchmark" in text

@@ -45,6 +45,7 @@ def checkpoint(small_records, tmp_path_factory):
 
 # -- 1. two runs on one output ------------------------------------------------------------------
 
+
 def test_a_second_prep_on_the_same_output_is_refused_naming_the_first(mat, tmp_path):
     out = tmp_path / "r"
     args = ["prep-nyu", "--mat", mat, "--shard-size", "1", "--out", out]
@@ -66,6 +67,7 @@ def test_a_second_prep_on_the_same_output_is_refused_naming_the_first(mat, tmp_p
 
 # -- 2. a killed parent ---------------------------------------------------------------------------
 
+
 def _children(pid: int) -> list[int]:
     out = []
     for task in Path(f"/proc/{pid}/task").iterdir():
@@ -84,8 +86,11 @@ def _alive(pid: int) -> bool:
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from Linux's /proc")
 def test_killing_the_parent_ends_its_workers(mat, tmp_path):
     out = tmp_path / "r"
-    parent = subprocess.Popen(CLI + ["prep-nyu", "--mat", str(mat), "--shard-size", "1", "--workers", "2", "--out", str(out)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    parent = subprocess.Popen(
+        CLI + ["prep-nyu", "--mat", str(mat), "--shard-size", "1", "--workers", "2", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     while not (out / "shard-00000.h5").exists() and time.time() < deadline:
         time.sleep(0.02)
@@ -103,6 +108,7 @@ def test_killing_the_parent_ends_its_workers(mat, tmp_path):
 
 
 # -- 3. outputs that lie --------------------------------------------------------------------------
+
 
 def test_predict_says_so_when_it_cannot_write_and_leaves_none_of_its_pngs(checkpoint, small_records, tmp_path):
     """Issue 18, item 9: a failed predict removes the PNGs it wrote before the failure."""
@@ -136,6 +142,7 @@ def test_a_full_disk_is_one_line_and_the_next_run_gives_the_same_bytes(mat, tmp_
 
 # -- 4. NaN in the input --------------------------------------------------------------------------
 
+
 def test_nan_inf_and_negative_depth_are_stored_as_missing_and_train(synth_set, tmp_path):
     pytest.importorskip("torch", reason="torch is the [train] extra")
     from laserline.sources.nyu.reader import LabeledMatWriter, NyuLabeled
@@ -162,12 +169,17 @@ def test_nan_inf_and_negative_depth_are_stored_as_missing_and_train(synth_set, t
 
 # -- 5. manifests that disagree with their shards ---------------------------------------------------
 
-@pytest.mark.parametrize("change,problem", [
-    (lambda m: m["shards"].append(dict(m["shards"][0])), "each once, in order"),
-    (lambda m: (m["shards"].pop(), m.update(samples=m["shards"][0]["samples"])), "does not list shard-00001.h5"),
-    (lambda m: m["shards"][0].update(samples=m["shards"][0]["samples"] + 1), "says"),
-    (lambda m: m.update(samples=m["samples"] + 3), "samples, its shards list"),
-], ids=["shard listed twice", "shortened list", "wrong shard count", "wrong total"])
+
+@pytest.mark.parametrize(
+    "change,problem",
+    [
+        (lambda m: m["shards"].append(dict(m["shards"][0])), "each once, in order"),
+        (lambda m: (m["shards"].pop(), m.update(samples=m["shards"][0]["samples"])), "does not list shard-00001.h5"),
+        (lambda m: m["shards"][0].update(samples=m["shards"][0]["samples"] + 1), "says"),
+        (lambda m: m.update(samples=m["samples"] + 3), "samples, its shards list"),
+    ],
+    ids=["shard listed twice", "shortened list", "wrong shard count", "wrong total"],
+)
 def test_inconsistent_manifests_fail_verification(small_records, tmp_path, change, problem):
     import shutil
 
@@ -194,6 +206,7 @@ def test_a_corrupt_shard_is_named(small_records, tmp_path):
 
 # -- 6. unverified records (corrupt checkpoints: tests/model/test_checkpoint.py) ------------------------
 
+
 def test_predict_verifies_the_records(checkpoint, small_records, tmp_path):
     import shutil
 
@@ -208,6 +221,7 @@ def test_predict_verifies_the_records(checkpoint, small_records, tmp_path):
 
 # -- 7. training over an existing run --------------------------------------------------------------
 
+
 def test_train_refuses_another_runs_output_and_a_resume_drops_the_rows_after_it(small_records, tmp_path):
     pytest.importorskip("torch", reason="torch is the [train] extra")
     out = tmp_path / "m"
@@ -219,10 +233,34 @@ def test_train_refuses_another_runs_output_and_a_resume_drops_the_rows_after_it(
     assert [r["iteration"] for r in rows] == [10]
     # as if the run had gone on past its last checkpoint and been killed at iteration 15
     log.write_text(log.read_text() + json.dumps({**rows[0], "iteration": 15}) + "\n")
-    cli("train", "--records", small_records, "--iters", "20", "--out", out, "--resume", out / "checkpoint.pt", check_rc=0)
+    cli(
+        "train",
+        "--records",
+        small_records,
+        "--iters",
+        "20",
+        "--out",
+        out,
+        "--resume",
+        out / "checkpoint.pt",
+        check_rc=0,
+    )
     assert [json.loads(x)["iteration"] for x in log.read_text().splitlines()] == [10, 20]
-    line = one_error_line(cli("train", "--records", small_records, "--iters", "30", "--out", out, "--resume",
-                              out / "checkpoint.pt", "--batch", "2"))
+    line = one_error_line(
+        cli(
+            "train",
+            "--records",
+            small_records,
+            "--iters",
+            "30",
+            "--out",
+            out,
+            "--resume",
+            out / "checkpoint.pt",
+            "--batch",
+            "2",
+        )
+    )
     assert "trained with other options (batch differ)" in line
     cli("train", "--records", small_records, "--iters", "2", "--out", out, "--overwrite", check_rc=0)
     assert [json.loads(x)["iteration"] for x in log.read_text().splitlines()] == [2]
@@ -237,6 +275,7 @@ def test_train_on_records_without_the_configs_size_leaves_nothing(mat, tmp_path)
 
 # -- 8. inputs that cannot be right -----------------------------------------------------------------
 
+
 def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, small_records, tmp_path):
     import cv2
 
@@ -244,14 +283,34 @@ def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, s
     image = tmp_path / "f.png"
     assert cv2.imwrite(str(image), s["rgb"][..., ::-1])
     turns = tmp_path / "turns.json"
-    turns.write_text(json.dumps({"angle_min_rad": -3.0, "angle_increment_rad": 0.1, "ranges_m": [2.0] * 721,
-                                 "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+    turns.write_text(
+        json.dumps(
+            {
+                "angle_min_rad": -3.0,
+                "angle_increment_rad": 0.1,
+                "ranges_m": [2.0] * 721,
+                "gravity_cam": [0, 1, 0],
+                "laser_below_camera_m": 0.5,
+            }
+        )
+    )
     good = tmp_path / "good.json"
-    good.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": [2.0] * 301,
-                                "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+    good.write_text(
+        json.dumps(
+            {
+                "angle_min_rad": -1.5,
+                "angle_increment_rad": 0.01,
+                "ranges_m": [2.0] * 301,
+                "gravity_cam": [0, 1, 0],
+                "laser_below_camera_m": 0.5,
+            }
+        )
+    )
     base = ["predict", "--checkpoint", checkpoint, "--image", image, "--out", tmp_path / "p"]
     assert "turns.json: 721 beams" in one_error_line(cli(*base, "--scan", turns, "--intrinsics", "nyu"))
-    assert "principal point (900, 200) lies outside" in one_error_line(cli(*base, "--scan", good, "--intrinsics", "500,500,900,200"))
+    assert "principal point (900, 200) lies outside" in one_error_line(
+        cli(*base, "--scan", good, "--intrinsics", "500,500,900,200")
+    )
     wide = tmp_path / "wide.png"
     assert cv2.imwrite(str(wide), np.zeros((375, 1242, 3), np.uint8))
     base[base.index(image)] = wide
@@ -261,14 +320,27 @@ def test_predict_refuses_scans_and_intrinsics_that_cannot_be_right(checkpoint, s
 
 # -- classes: option values, paths, messages ---------------------------------------------------------
 
-@pytest.mark.parametrize("args,option", [
-    (["--height-m", "100"], "--height-m"), (["--height-m", "nan"], "--height-m"), (["--height-m", "-1"], "--height-m"),
-    (["--height-m", "0"], "--height-m"), (["--camera-height-m", "inf"], "--camera-height-m"),
-    (["--size", "100000x100000"], "too large"), (["--size", "8000x8000", "--shard-size", "64"], "--size"),
-    (["--sensor", "resolution_deg=1e-9"], "--sensor"), (["--sensor", "fov_deg=90,fov_deg=180"], "--sensor"),
-    (["--frames", "5-3"], "--frames"), (["--frames", ""], "--frames"), (["--size", "64x48", "--size", "64x48"], "--size"),
-    (["--seed", "-1"], "--seed"), (["--shard-size", "1000000000"], "--shard-size"),
-], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+
+@pytest.mark.parametrize(
+    "args,option",
+    [
+        (["--height-m", "100"], "--height-m"),
+        (["--height-m", "nan"], "--height-m"),
+        (["--height-m", "-1"], "--height-m"),
+        (["--height-m", "0"], "--height-m"),
+        (["--camera-height-m", "inf"], "--camera-height-m"),
+        (["--size", "100000x100000"], "too large"),
+        (["--size", "8000x8000", "--shard-size", "64"], "--size"),
+        (["--sensor", "resolution_deg=1e-9"], "--sensor"),
+        (["--sensor", "fov_deg=90,fov_deg=180"], "--sensor"),
+        (["--frames", "5-3"], "--frames"),
+        (["--frames", ""], "--frames"),
+        (["--size", "64x48", "--size", "64x48"], "--size"),
+        (["--seed", "-1"], "--seed"),
+        (["--shard-size", "1000000000"], "--shard-size"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else None,
+)
 def test_prep_nyu_option_values_out_of_range(mat, tmp_path, args, option):
     out = tmp_path / "r"
     r = cli("prep-nyu", "--mat", mat, "--out", out, *args)
@@ -276,10 +348,15 @@ def test_prep_nyu_option_values_out_of_range(mat, tmp_path, args, option):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args,option", [
-    (["--polar-deg", "200"], "--polar-deg"), (["--resolution-deg", "1e-7"], "--resolution-deg"),
-    (["--resolution-deg", "1000"], "--resolution-deg"), (["--polar-halfwidth-deg", "nan"], "--polar-halfwidth-deg"),
-])
+@pytest.mark.parametrize(
+    "args,option",
+    [
+        (["--polar-deg", "200"], "--polar-deg"),
+        (["--resolution-deg", "1e-7"], "--resolution-deg"),
+        (["--resolution-deg", "1000"], "--resolution-deg"),
+        (["--polar-halfwidth-deg", "nan"], "--polar-halfwidth-deg"),
+    ],
+)
 def test_prep_kitti_option_values_out_of_range(tmp_path, args, option):
     out = tmp_path / "r"
     r = cli("prep-kitti", "--base", tmp_path, "--date", "2011_09_26", "--drive", "1", "--out", out, *args)
@@ -287,10 +364,15 @@ def test_prep_kitti_option_values_out_of_range(tmp_path, args, option):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args,option", [
-    (["--device", "bogus"], "--device"), (["--epochs", "nan"], "--epochs"), (["--workers", "1000000000"], "--workers"),
-    (["--lr", "-1"], "--lr"),
-])
+@pytest.mark.parametrize(
+    "args,option",
+    [
+        (["--device", "bogus"], "--device"),
+        (["--epochs", "nan"], "--epochs"),
+        (["--workers", "1000000000"], "--workers"),
+        (["--lr", "-1"], "--lr"),
+    ],
+)
 def test_train_option_values_out_of_range(small_records, tmp_path, args, option):
     pytest.importorskip("torch", reason="torch is the [train] extra")
     r = cli("train", "--records", small_records, "--out", tmp_path / "m", *args)
@@ -305,9 +387,20 @@ def test_predict_never_writes_over_its_inputs(checkpoint, small_records, tmp_pat
     assert cv2.imwrite(str(image), RecordSet(small_records).row(0)["rgb"][..., ::-1])
     before = image.read_bytes()
     scan = tmp_path / "s.json"
-    scan.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": [2.0] * 301,
-                                "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
-    r = cli("predict", "--checkpoint", checkpoint, "--image", image, "--scan", scan, "--intrinsics", "nyu", "--out", image)
+    scan.write_text(
+        json.dumps(
+            {
+                "angle_min_rad": -1.5,
+                "angle_increment_rad": 0.01,
+                "ranges_m": [2.0] * 301,
+                "gravity_cam": [0, 1, 0],
+                "laser_below_camera_m": 0.5,
+            }
+        )
+    )
+    r = cli(
+        "predict", "--checkpoint", checkpoint, "--image", image, "--scan", scan, "--intrinsics", "nyu", "--out", image
+    )
     assert r.returncode == 2 and "is the input image" in r.stderr and image.read_bytes() == before
     r = cli("predict", "--checkpoint", checkpoint, "--records", small_records, "--out", small_records)
     assert r.returncode == 2 and "holds a record set" in r.stderr and not list(small_records.glob("*.png"))
@@ -319,8 +412,15 @@ def test_a_prep_that_writes_no_sample_says_so(mat, tmp_path):
     path = tmp_path / "blank.mat"
     w = LabeledMatWriter(path, 2)
     for i in range(2):
-        w.write(i, np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32), np.zeros((480, 640), np.float32),
-                np.zeros(4), "blank_0001", "office")
+        w.write(
+            i,
+            np.zeros((480, 640, 3), np.uint8),
+            np.zeros((480, 640), np.float32),
+            np.zeros((480, 640), np.float32),
+            np.zeros(4),
+            "blank_0001",
+            "office",
+        )
     w.close()
     r = cli("prep-nyu", "--mat", path, "--out", tmp_path / "r")
     assert "no sample was written: all 2 frame(s) were skipped" in one_error_line(r)
@@ -360,8 +460,9 @@ def test_kitti_messages_name_the_problem(tmp_path):
         read_velodyne_bin(tmp_path / "empty.bin")
     d = tmp_path / "2011_09_26"
     d.mkdir()
-    (d / "calib_cam_to_cam.txt").write_text("P_rect_02: " + " ".join(["1"] * 12) + "\nR_rect_00: " + " ".join(["1"] * 9)
-                                            + "\nS_rect_02: 1242 375\n")
+    (d / "calib_cam_to_cam.txt").write_text(
+        "P_rect_02: " + " ".join(["1"] * 12) + "\nR_rect_00: " + " ".join(["1"] * 9) + "\nS_rect_02: 1242 375\n"
+    )
     (d / "calib_velo_to_cam.txt").write_text("R: 1 2 abc 4 5 6 7 8 9\nT: 0 0 0\n")
     with pytest.raises(InputFileError, match="R: 'abc' is not a number"):
         load_calib(d)
@@ -372,6 +473,7 @@ def test_kitti_messages_name_the_problem(tmp_path):
 
 
 # -- issue 18: the last ways to get a wrong answer with exit 0 ---------------------------------------
+
 
 def test_a_second_train_on_one_out_is_refused_naming_the_first(small_records, tmp_path):
     """Item 3: train takes the output lock prep takes; the first run's log is left alone."""
@@ -506,8 +608,17 @@ def test_sentinel_ranges_are_no_return_without_a_warning(checkpoint, small_recor
 
     def scan(name, values):
         path = tmp_path / name
-        path.write_text(json.dumps({"angle_min_rad": -1.5, "angle_increment_rad": 0.01, "ranges_m": values,
-                                    "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}))
+        path.write_text(
+            json.dumps(
+                {
+                    "angle_min_rad": -1.5,
+                    "angle_increment_rad": 0.01,
+                    "ranges_m": values,
+                    "gravity_cam": [0, 1, 0],
+                    "laser_below_camera_m": 0.5,
+                }
+            )
+        )
         return path
 
     base = ["predict", "--checkpoint", checkpoint, "--image", image, "--intrinsics", "nyu"]
@@ -528,8 +639,20 @@ def test_a_resume_whose_bag_changed_is_refused_naming_it(tiny_bag, tmp_path):
 
     bag = tmp_path / "robot.bag"
     shutil.copy(tiny_bag, bag)
-    args = ["prep-bag", bag, "--image-topic", "/camera/color/image_raw", "--scan-topic", "/scan", "--floor-frame",
-            "base_link", "--out", tmp_path / "r", "--shard-size", "4"]
+    args = [
+        "prep-bag",
+        bag,
+        "--image-topic",
+        "/camera/color/image_raw",
+        "--scan-topic",
+        "/scan",
+        "--floor-frame",
+        "base_link",
+        "--out",
+        tmp_path / "r",
+        "--shard-size",
+        "4",
+    ]
     cli(*args, check_rc=0)
     assert "shards reused from an earlier run 3" in cli(*args, check_rc=0).stdout
     data = bytearray(bag.read_bytes())

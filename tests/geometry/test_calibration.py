@@ -38,8 +38,12 @@ class Room:
 
     def __init__(self, lean_deg: float = 0.0) -> None:
         a = np.radians(lean_deg)
-        walls = [((np.cos(a), 0.0, np.sin(a)), 3.0), ((-np.cos(a), 0.0, np.sin(a)), 2.5),
-                 ((0.0, np.cos(a), np.sin(a)), 2.0), ((0.0, -np.cos(a), np.sin(a)), 2.8)]
+        walls = [
+            ((np.cos(a), 0.0, np.sin(a)), 3.0),
+            ((-np.cos(a), 0.0, np.sin(a)), 2.5),
+            ((0.0, np.cos(a), np.sin(a)), 2.0),
+            ((0.0, -np.cos(a), np.sin(a)), 2.8),
+        ]
         self.n = np.array([(0.0, 0.0, -1.0), (0.0, 0.0, 1.0)] + [w[0] for w in walls])
         self.d = np.array([0.0, 2.5] + [w[1] for w in walls])  # floor z = 0 (n = -z, d = 0), ceiling z = 2.5
 

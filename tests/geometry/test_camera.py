@@ -32,7 +32,9 @@ class TestPinholeCamera:
 
     def test_crop_shifts_the_principal_point(self):
         c = NYU_COLOR_CAMERA.crop(40, 45, 560, 425)
-        assert (c.cx, c.cy, c.width, c.height) == pytest.approx((NYU_COLOR_CAMERA.cx - 40, NYU_COLOR_CAMERA.cy - 45, 560, 425))
+        assert (c.cx, c.cy, c.width, c.height) == pytest.approx(
+            (NYU_COLOR_CAMERA.cx - 40, NYU_COLOR_CAMERA.cy - 45, 560, 425)
+        )
 
     def test_wrong_depth_shape_raises(self):
         with pytest.raises(ValueError, match="depth must be"):

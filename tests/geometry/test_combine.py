@@ -20,7 +20,9 @@ WALL_X_M = 3.0  # and the wall behind it
 SPEC = ReferenceSpec()
 
 
-def plane_scan(x_m: float, height_m: float, origin_xy=(0.0, 0.0), fov_deg: float = 170.0, step_deg: float = 0.25) -> LaserScan:
+def plane_scan(
+    x_m: float, height_m: float, origin_xy=(0.0, 0.0), fov_deg: float = 170.0, step_deg: float = 0.25
+) -> LaserScan:
     """The exact scan of the vertical plane x = x_m (level frame) by a laser at ``height_m``
     above the floor, ``origin_xy`` its position in the level frame."""
     n = int(round(fov_deg / step_deg)) + 1
@@ -109,8 +111,13 @@ class TestOneLaser:
 
     def test_scans_without_a_return_are_left_out(self):
         empty = plane_scan(WALL_X_M, 1.4)
-        empty = LaserScan(empty.angle_min_rad, empty.angle_increment_rad, np.full(len(empty.ranges_m), np.nan),
-                          empty.origin_level, empty.height_m)
+        empty = LaserScan(
+            empty.angle_min_rad,
+            empty.angle_increment_rad,
+            np.full(len(empty.ranges_m), np.nan),
+            empty.origin_level,
+            empty.height_m,
+        )
         kept = filtered_scans(SPEC, [plane_scan(WALL_X_M, 0.8), empty])
         assert len(kept) == 1 and kept[0].height_m == 0.8
         with pytest.raises(NoReturnsError, match="none of the 1"):
@@ -125,7 +132,10 @@ class TestStepScene:
         cam, R, _ = scene(size)
         low, high = lasers()
         combined = combined_reference(SPEC, [low, high], cam, R).full.astype(np.float64)
-        singles = [render_reference_depth(s, cam, R, SPEC.min_depth_m, SPEC.max_depth_m).astype(np.float64) for s in (low, high)]
+        singles = [
+            render_reference_depth(s, cam, R, SPEC.min_depth_m, SPEC.max_depth_m).astype(np.float64)
+            for s in (low, high)
+        ]
         p = cam.pixel_rays() @ R.T * combined[..., None]
         x, h = p[..., 0], p[..., 2] + CAMERA_HEIGHT_M  # the combined surface's point: ahead, above the floor
         below, above = h < 0.5 - 1e-5, h > 0.5 + 1e-5
@@ -162,7 +172,10 @@ class TestStepScene:
         lower, upper = h < 0.5, h >= 0.5
         assert rms(combined, lower) < 0.5 * rms(singles[1], lower)  # the 0.8 m laser alone sees past the box
         assert rms(combined, upper) < 0.5 * rms(singles[0], upper)  # the 0.2 m laser alone misses the wall over it
-        assert rms(combined, lower) <= rms(singles[0], lower) + 1e-6 and rms(combined, upper) <= rms(singles[1], upper) + 1e-6
+        assert (
+            rms(combined, lower) <= rms(singles[0], lower) + 1e-6
+            and rms(combined, upper) <= rms(singles[1], upper) + 1e-6
+        )
 
     def test_per_ray_a_crop_is_the_same_surface(self):
         cam, R, _ = scene(Size(160, 120))

@@ -103,8 +103,13 @@ def test_restarts_sharing_their_steps_give_bit_for_bit_the_answers_of_independen
     depth, _ = room_view(-25, 8)
     depth[:, : CAM.width // 3] = 0.0  # less of the room: the restarts wander more
     nn = gv._valid_normals(gupta_normals(depth, None, CAM, radius=10))
-    starts = [gv.GUPTA_Y0] + [gv._rotation_about([1, 0, 0], np.radians(p)) @ gv._rotation_about([0, 0, 1], np.radians(r))
-                              @ np.array(gv.GUPTA_Y0) for p in (-40.0, -20.0, 0.0, 20.0) for r in (-20.0, 0.0, 20.0)]
+    starts = [gv.GUPTA_Y0] + [
+        gv._rotation_about([1, 0, 0], np.radians(p))
+        @ gv._rotation_about([0, 0, 1], np.radians(r))
+        @ np.array(gv.GUPTA_Y0)
+        for p in (-40.0, -20.0, 0.0, 20.0)
+        for r in (-20.0, 0.0, 20.0)
+    ]
     steps: dict = {}
     shared = [gv._gupta(nn, y0, steps=steps) for y0 in starts]
     alone = [gv._gupta(nn, y0) for y0 in starts]

@@ -21,7 +21,12 @@ def load(name_depth: str, name_raw: str, scale: float):
     "depth,raw,scale,camera",
     [
         ("labeled_0001/depth_0.1mm.png", "labeled_0001/rawdepth_0.1mm.png", 10000.0, NYU_COLOR_CAMERA),
-        ("rcnn_demo/depth_crop_mm.png", "rcnn_demo/rawdepth_crop_mm.png", 1000.0, NYU_COLOR_CAMERA.crop(40, 45, 560, 425)),
+        (
+            "rcnn_demo/depth_crop_mm.png",
+            "rcnn_demo/rawdepth_crop_mm.png",
+            1000.0,
+            NYU_COLOR_CAMERA.crop(40, 45, 560, 425),
+        ),
     ],
 )
 def test_real_frames_give_an_upright_gravity_and_a_floor(depth, raw, scale, camera):

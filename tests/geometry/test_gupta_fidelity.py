@@ -53,7 +53,9 @@ def collinear_windows(valid: np.ndarray, r: int) -> np.ndarray:
     return kdet == 0
 
 
-def reference_normals(depth: np.ndarray, missing: np.ndarray, camera: PinholeCamera, r: int, exact_rank: bool) -> np.ndarray:
+def reference_normals(
+    depth: np.ndarray, missing: np.ndarray, camera: PinholeCamera, r: int, exact_rank: bool
+) -> np.ndarray:
     """(H, W, 3) float64 least-squares plane normals n . p = 1 (MATLAB semantics, see the module)."""
     H, W = depth.shape
     valid = ~missing & (depth > 0)
@@ -62,17 +64,32 @@ def reference_normals(depth: np.ndarray, missing: np.ndarray, camera: PinholeCam
     w = valid.astype(np.float64)
     iz = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0)  # 1/Z
     # normal equations sum a a^T n = sum a / Z, a = (X/Z, Y/Z, 1)
-    xx, xy, x1, yy, y1, n11, bx, by, b1 = (direct_window_sum(p, r) for p in (x * x, x * y, x, y * y, y, w, x * iz, y * iz, iz))
+    xx, xy, x1, yy, y1, n11, bx, by, b1 = (
+        direct_window_sum(p, r) for p in (x * x, x * y, x, y * y, y, w, x * iz, y * iz, iz)
+    )
     A = np.stack([np.stack([xx, xy, x1], -1), np.stack([xy, yy, y1], -1), np.stack([x1, y1, n11], -1)], -2)
     b = np.stack([bx, by, b1], -1)
+
     # adjugate (cofactor) solution, as MATLAB's: exactly 0 for an all-zero window
-    c = lambda i, j: A[..., (i + 1) % 3, (j + 1) % 3] * A[..., (i + 2) % 3, (j + 2) % 3] - A[..., (i + 1) % 3, (j + 2) % 3] * A[..., (i + 2) % 3, (j + 1) % 3]  # noqa: E731
+    def c(i, j):
+        return (
+            A[..., (i + 1) % 3, (j + 1) % 3] * A[..., (i + 2) % 3, (j + 2) % 3]
+            - A[..., (i + 1) % 3, (j + 2) % 3] * A[..., (i + 2) % 3, (j + 1) % 3]
+        )
+
     adj = np.stack([np.stack([c(j, i) for j in range(3)], -1) for i in range(3)], -2)
     n = np.einsum("...ij,...j->...i", adj, b)
     with np.errstate(divide="ignore", invalid="ignore"):
         n = n / np.linalg.norm(n, axis=-1, keepdims=True)
         n = n * np.where(n[..., 2] < 0, -1.0, 1.0)[..., None]  # z >= 0 first (sign 0 -> +1)
-        rays = np.stack(np.broadcast_arrays(((np.arange(W) - camera.cx) / camera.fx)[None, :], ((np.arange(H) - camera.cy) / camera.fy)[:, None], 1.0), -1)
+        rays = np.stack(
+            np.broadcast_arrays(
+                ((np.arange(W) - camera.cx) / camera.fx)[None, :],
+                ((np.arange(H) - camera.cy) / camera.fy)[:, None],
+                1.0,
+            ),
+            -1,
+        )
         facing = np.sum(n * rays * depth[..., None], -1)  # against the unmasked point
     n = n * np.where(facing < 0, -1.0, 1.0)[..., None]
     if exact_rank:

@@ -51,11 +51,14 @@ class TestScanPixelMask:
         r[7:] *= 2.0  # an occlusion edge between beams 6 and 7
         # bearings count counter-clockwise (+y is left): bearing a is column cx - fx tan(a)
         u6, u7 = (int(round(CAM.cx - CAM.fx * np.tan(np.radians(a)))) for a in (0, 10))
-        m = scan_pixel_mask(LaserScan(low.angle_min_rad, low.angle_increment_rad, r, low.origin_level, 1.0), CAM, UPRIGHT)
-        assert not m[:, u7 + 1: u6].any() and m[29, u6] and m[26:28, u7].any()
-        joined = scan_pixel_mask(LaserScan(low.angle_min_rad, low.angle_increment_rad, r, low.origin_level, 1.0), CAM,
-                                 UPRIGHT, max_jump=1.5)
-        assert joined[:, u7 + 1: u6].any(axis=0).all()
+        m = scan_pixel_mask(
+            LaserScan(low.angle_min_rad, low.angle_increment_rad, r, low.origin_level, 1.0), CAM, UPRIGHT
+        )
+        assert not m[:, u7 + 1 : u6].any() and m[29, u6] and m[26:28, u7].any()
+        joined = scan_pixel_mask(
+            LaserScan(low.angle_min_rad, low.angle_increment_rad, r, low.origin_level, 1.0), CAM, UPRIGHT, max_jump=1.5
+        )
+        assert joined[:, u7 + 1 : u6].any(axis=0).all()
 
     def test_no_return_and_bad_rotation(self):
         s = wall_scan(3.0, 0.0)

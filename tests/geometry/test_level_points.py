@@ -40,8 +40,12 @@ def test_heights_and_points_are_back_project_levels(room):
     grid = LevelPoints.from_depth(depth, None, CAM, R)
     assert grid.grid_shape == depth.shape
     np.testing.assert_allclose(grid.heights_m.reshape(depth.shape), P[..., 2], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(grid.points(np.array([0, 5, CAM.width * 3 + 2])),
-                               P.reshape(-1, 3)[[0, 5, CAM.width * 3 + 2]], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        grid.points(np.array([0, 5, CAM.width * 3 + 2])),
+        P.reshape(-1, 3)[[0, 5, CAM.width * 3 + 2]],
+        rtol=0,
+        atol=1e-12,
+    )
 
 
 def test_from_points_keeps_the_points():

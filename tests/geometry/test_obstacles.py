@@ -24,7 +24,10 @@ from laserline.geometry.scan import LaserScan
 
 CAMERA_HEIGHT_M = 1.2
 WALL_X = 3.52  # mid-cell (row 70 of 5 cm cells)
-BOX = ((2.001, -0.299, 0.0), (2.399, 0.199, 0.4))  # (x, y, height above floor) min and max corners: cells 40-47 x 194-203
+BOX = (
+    (2.001, -0.299, 0.0),
+    (2.399, 0.199, 0.4),
+)  # (x, y, height above floor) min and max corners: cells 40-47 x 194-203
 SLAB = ((2.8, 0.35, 1.10), (3.0, 0.8, 1.15))  # hangs above the 1 m band
 LASER_BINS = BearingBins(-np.pi / 2, np.radians(0.25), 721)  # the paper's laser: 180 deg at 0.25 deg
 
@@ -114,8 +117,9 @@ class TestBins:
         angles = LASER_BINS.angles_rad.astype(np.float32)  # as the records store scan_angles
         bins = BearingBins.from_angles(angles)
         assert bins.count == 721 and bins.angle_min_rad == pytest.approx(-np.pi / 2, abs=1e-6)
-        assert bins.index(np.array([-np.pi / 2, 0.0, np.radians(0.124), np.radians(0.126), np.pi / 2 + 0.003]))\
-            .tolist() == [0, 360, 360, 361, -1]
+        assert bins.index(
+            np.array([-np.pi / 2, 0.0, np.radians(0.124), np.radians(0.126), np.pi / 2 + 0.003])
+        ).tolist() == [0, 360, 360, 361, -1]
 
     def test_uneven_grid_refused(self):
         with pytest.raises(ValueError, match="evenly"):
@@ -157,7 +161,7 @@ class TestVirtualScanOfARoom:
         assert np.all(np.diff(seen) == 1) and len(seen) > 0.85 * bins.count
         assert np.isfinite(m.observed_m).all()
         wall = (c + half < lo_box) | (c - half > hi_box)
-        wall[: seen[0]] = wall[seen[-1] + 1:] = False
+        wall[: seen[0]] = wall[seen[-1] + 1 :] = False
         assert wall.sum() > 150
         # the nearest point in a bin lies in the bin: its range is the wall's at some bearing there
         lo_r, hi_r = wall_bounds(c[wall], half)
@@ -225,8 +229,9 @@ class TestVirtualScanOfARoom:
     def test_papers_band_keeps_the_floor_out_and_a_top_at_M_in(self, room):
         R, depth, _ = room
         bins, grid = LASER_BINS.within(*camera_bearing_span(NYU_COLOR_CAMERA, gravity(R))), GridSpec.ahead(10.0, 0.05)
-        m = depth_obstacle_map(depth, NYU_COLOR_CAMERA, gravity(R), CAMERA_HEIGHT_M, bins, grid, max_height_m=BOX[1][2],
-                               min_height_m=0.0)  # (0, 0.4]: the box's top lies exactly at M
+        m = depth_obstacle_map(
+            depth, NYU_COLOR_CAMERA, gravity(R), CAMERA_HEIGHT_M, bins, grid, max_height_m=BOX[1][2], min_height_m=0.0
+        )  # (0, 0.4]: the box's top lies exactly at M
         rows = set(np.nonzero(m.grid)[0].tolist())
         assert rows == set(range(40, 48)) | {70}  # the floor (height 0) is not in (0, M]
         assert m.grid[41:48, 194:204].all()  # the top (at M) is in: its footprint behind the front row
@@ -243,7 +248,9 @@ class TestVirtualScanOfARoom:
     def test_bad_band_refused(self, room):
         R, depth, _ = room
         with pytest.raises(ValueError, match="band"):
-            depth_obstacle_map(depth, NYU_COLOR_CAMERA, gravity(R), CAMERA_HEIGHT_M, LASER_BINS, GridSpec.ahead(), 0.5, 0.6)
+            depth_obstacle_map(
+                depth, NYU_COLOR_CAMERA, gravity(R), CAMERA_HEIGHT_M, LASER_BINS, GridSpec.ahead(), 0.5, 0.6
+            )
 
 
 class TestLaserScan:

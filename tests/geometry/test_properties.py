@@ -30,8 +30,9 @@ from laserline.geometry.scan import LaserScan
 
 
 def _settings(n: int):
-    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+    return settings(
+        max_examples=n, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+    )
 
 
 MIN_D, MAX_D = 0.01, 200.0  # wide clip range, so that clipping hides no error
@@ -39,6 +40,7 @@ W, H = 40, 30
 
 
 # --- random poses, cameras, scans ----------------------------------------------------------------
+
 
 def gravity_near_down(tilt_deg: float, azimuth_rad: float) -> np.ndarray:
     """A unit gravity tilt_deg away from the camera's down axis (0, 1, 0), towards azimuth."""
@@ -49,7 +51,10 @@ def gravity_near_down(tilt_deg: float, azimuth_rad: float) -> np.ndarray:
 poses = st.builds(gravity_near_down, st.floats(0.0, 30.0), st.floats(0.0, 2 * np.pi))
 small_cameras = st.builds(
     lambda f, aspect, dcx, dcy: PinholeCamera(f, f * aspect, (W - 1) / 2 + dcx, (H - 1) / 2 + dcy, W, H),
-    st.floats(18.0, 45.0), st.floats(0.9, 1.1), st.floats(-4.0, 4.0), st.floats(-3.0, 3.0),
+    st.floats(18.0, 45.0),
+    st.floats(0.9, 1.1),
+    st.floats(-4.0, 4.0),
+    st.floats(-3.0, 3.0),
 )
 
 
@@ -95,6 +100,7 @@ def scans(draw, off_axis: bool):
 
 
 # --- the independent brute force ----------------------------------------------------------------
+
 
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
@@ -184,18 +190,22 @@ def check_against_brute_force(scan: LaserScan, camera: PinholeCamera, R: np.ndar
     ref = render_reference_depth(scan, camera, R, MIN_D, MAX_D).astype(np.float64).ravel()
     rays = (camera.pixel_rays() @ R.T).reshape(-1, 3)
     exact = brute_force_depth(scan, rays)
-    spread = np.maximum(np.abs(brute_force_depth(scan, _turn(rays, EPS_TURN)) - exact),
-                        np.abs(brute_force_depth(scan, _turn(rays, -EPS_TURN)) - exact))
+    spread = np.maximum(
+        np.abs(brute_force_depth(scan, _turn(rays, EPS_TURN)) - exact),
+        np.abs(brute_force_depth(scan, _turn(rays, -EPS_TURN)) - exact),
+    )
     err = np.abs(ref - exact) - (1e-3 + 0.5 * spread)
     worst = int(np.argmax(err))
     assert err[worst] <= 0, (
         f"pixel {np.unravel_index(worst, (camera.height, camera.width))}: render {ref[worst]:.6f} m, "
-        f"brute force {exact[worst]:.6f} m, turned rays within {spread[worst]:.6f} m")
+        f"brute force {exact[worst]:.6f} m, turned rays within {spread[worst]:.6f} m"
+    )
     on = np.flatnonzero((ref > MIN_D) & (ref < MAX_D))
     assert distance_to_surface(scan, ref[on, None] * rays[on, :2]).max() <= 1e-3
 
 
 # --- tests ------------------------------------------------------------------------------------
+
 
 class TestBruteForce:
     """The checker itself, on answers known in closed form (else the property tests prove little)."""
@@ -210,7 +220,9 @@ class TestBruteForce:
         # beyond a 20 deg span the edge arc of radius 3 holds: depth 3 / |ray_xy|
         arc = LaserScan(-np.radians(10), np.radians(20), np.array([3.0, 3.0]), np.zeros(3), 0.8)
         outside = np.abs(np.arctan2(rays[:, 1], rays[:, 0])) > np.radians(10)
-        np.testing.assert_allclose(brute_force_depth(arc, rays)[outside], 3 / np.hypot(rays[outside, 0], rays[outside, 1]))
+        np.testing.assert_allclose(
+            brute_force_depth(arc, rays)[outside], 3 / np.hypot(rays[outside, 0], rays[outside, 1])
+        )
 
     def test_laser_behind_the_camera_known_answer(self):
         # a circle of radius 5 around a laser 0.27 m behind: hit where |t d - O| = 5
@@ -261,15 +273,23 @@ class TestRenderReferenceDepthProperties:
         R = R_level_cam_from_gravity(g)
         ref = render_reference_depth(scan, cam, R, MIN_D, MAX_D)
         k = len(scan.ranges_m) // 3
-        rolled = LaserScan(scan.angle_min_rad + k * scan.angle_increment_rad + 2 * np.pi * turn, scan.angle_increment_rad,
-                           np.roll(scan.ranges_m, -k), scan.origin_level, 0.8, True)
+        rolled = LaserScan(
+            scan.angle_min_rad + k * scan.angle_increment_rad + 2 * np.pi * turn,
+            scan.angle_increment_rad,
+            np.roll(scan.ranges_m, -k),
+            scan.origin_level,
+            0.8,
+            True,
+        )
         other = render_reference_depth(rolled, cam, R, MIN_D, MAX_D)
         # the rolled wrap chord is an interior chord of the original and vice versa: the same
         # polyline, so only float32 rounding (ill-conditioned pixels aside) differs
         rays = (cam.pixel_rays() @ R.T).reshape(-1, 3)
         exact = brute_force_depth(scan, rays)
-        spread = np.maximum(np.abs(brute_force_depth(scan, _turn(rays, EPS_TURN)) - exact),
-                            np.abs(brute_force_depth(scan, _turn(rays, -EPS_TURN)) - exact))
+        spread = np.maximum(
+            np.abs(brute_force_depth(scan, _turn(rays, EPS_TURN)) - exact),
+            np.abs(brute_force_depth(scan, _turn(rays, -EPS_TURN)) - exact),
+        )
         assert np.all(np.abs(ref - other).ravel() <= 1e-3 + spread)
 
     def test_smoke_shape_dtype_and_clipping(self):
@@ -295,10 +315,14 @@ class TestRenderOutsideTheSpan:
     """Partial scans whose span does not hold the camera (seen from the laser), or whose angles
     are not given within [-pi, pi]: outside what the property tests above draw."""
 
-    @pytest.mark.xfail(strict=True, reason=(
-        "off-axis renderer: edge arcs are tried only for pixels that hit no chord, so where the camera "
-        "lies outside a partial scan's span (seen from the laser) a ray that crosses an edge arc first "
-        "and a chord later gets the chord's (farther) depth"))
+    @pytest.mark.xfail(
+        strict=True,
+        reason=(
+            "off-axis renderer: edge arcs are tried only for pixels that hit no chord, so where the camera "
+            "lies outside a partial scan's span (seen from the laser) a ray that crosses an edge arc first "
+            "and a chord later gets the chord's (farther) depth"
+        ),
+    )
     def test_nearest_hit_when_the_ray_crosses_an_edge_arc_before_a_chord(self):
         # Laser 0.3 m behind the camera; a two-beam scan at -24 deg (2.4 m) and -14 deg (0.5 m).
         # The camera is at bearing 0 from the laser: beyond the -14 deg edge, inside its 0.5 m
@@ -456,7 +480,9 @@ class TestGuptaNormalsUnderRotation:
             denom = NCAM.pixel_rays() @ (R.T @ n)
             assert denom.min() > 0.05  # the plane fills the image
             N = gupta_normals(2.0 / denom, None, NCAM, radius=3)
-            np.testing.assert_allclose(N.reshape(-1, 3) @ R.T, np.broadcast_to(n, (NCAM.height * NCAM.width, 3)), atol=1e-7)
+            np.testing.assert_allclose(
+                N.reshape(-1, 3) @ R.T, np.broadcast_to(n, (NCAM.height * NCAM.width, 3)), atol=1e-7
+            )
 
 
 # --- gravity under a horizontal flip ------------------------------------------------------------

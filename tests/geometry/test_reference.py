@@ -20,8 +20,6 @@ def ray_cast_reference(scan, camera, R_level_cam, max_depth):
     return np.clip(np.where(np.isfinite(t), t, max_depth), 0.1, max_depth)
 
 
-
-
 def random_scan(rng, full=False):
     n = 360 if full else 721
     inc = 2 * np.pi / n if full else np.radians(0.25)
@@ -70,7 +68,9 @@ class TestRenderReferenceDepth:
 
     def test_rejects_nan(self):
         scan = random_scan(np.random.default_rng(0))
-        bad = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, np.r_[np.nan, scan.ranges_m[1:]], scan.origin_level, 0.8)
+        bad = LaserScan(
+            scan.angle_min_rad, scan.angle_increment_rad, np.r_[np.nan, scan.ranges_m[1:]], scan.origin_level, 0.8
+        )
         with pytest.raises(ValueError, match="without NaN"):
             render_reference_depth(bad, NYU_COLOR_CAMERA, np.eye(3))
 

@@ -89,7 +89,9 @@ class TestRegisterDepth:
         corners = []
         for du in (-0.5, 0.5):
             for dv in (-0.5, 0.5):
-                cam = PinholeCamera(RGB_CAM.fx, RGB_CAM.fy, RGB_CAM.cx - du, RGB_CAM.cy - dv, RGB_CAM.width, RGB_CAM.height)
+                cam = PinholeCamera(
+                    RGB_CAM.fx, RGB_CAM.fy, RGB_CAM.cx - du, RGB_CAM.cy - dv, RGB_CAM.width, RGB_CAM.height
+                )
                 corners.append(plane_depth(cam, cam.pixel_rays(), n_c, c_c))
         lo, hi = np.min(corners, axis=0), np.max(corners, axis=0)
         ok = reg > 0
@@ -140,8 +142,12 @@ class TestDistortionModel:
         u, v = np.meshgrid(np.arange(160.0), np.arange(120.0))
         back = distort_points(rays[..., :2].reshape(-1, 2), LENS_CAM, DISTORTION)
         np.testing.assert_allclose(back, np.c_[u.ravel(), v.ravel()], atol=1e-6)
-        cv = cv2.undistortPoints(np.c_[u.ravel(), v.ravel()][:, None], LENS_CAM.K, DISTORTION,
-                                 criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+        cv = cv2.undistortPoints(
+            np.c_[u.ravel(), v.ravel()][:, None],
+            LENS_CAM.K,
+            DISTORTION,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12),
+        )
         np.testing.assert_allclose(rays[..., :2].reshape(-1, 2), cv.reshape(-1, 2), atol=1e-6)
 
     def test_no_distortion_rays_are_the_pinhole_rays(self):

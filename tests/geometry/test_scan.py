@@ -49,7 +49,10 @@ class TestSimulateFromDepth:
         theta = scan.angles_rad[ok]
         R_wl = R @ R_lc.T
         dirs = np.stack([np.cos(theta), np.sin(theta), 0 * theta], -1) @ R_wl.T
-        t = np.min(np.where(dirs[:, :2] != 0, (np.where(dirs[:, :2] > 0, [5.0, 4.0], 0.0) - pos[:2]) / dirs[:, :2], np.inf), axis=1)
+        t = np.min(
+            np.where(dirs[:, :2] != 0, (np.where(dirs[:, :2] > 0, [5.0, 4.0], 0.0) - pos[:2]) / dirs[:, :2], np.inf),
+            axis=1,
+        )
         err = np.abs(scan.ranges_m[ok] - t)
         assert np.median(err) < 1e-9  # exact on the walls' planes
         assert err.max() < 5e-3  # the depth map's triangles cut the room's corners by a chord
@@ -78,7 +81,14 @@ class TestSimulateFromDepth:
         rng = np.random.default_rng(3)
         H, W = 14, 17
         v, u = np.mgrid[0:H, 0:W].astype(float)
-        P = np.stack([3.0 + 0.3 * rng.standard_normal((H, W)), u * 0.1 - 0.8, v * 0.02 - 0.14 + 0.08 * rng.standard_normal((H, W))], -1)
+        P = np.stack(
+            [
+                3.0 + 0.3 * rng.standard_normal((H, W)),
+                u * 0.1 - 0.8,
+                v * 0.02 - 0.14 + 0.08 * rng.standard_normal((H, W)),
+            ],
+            -1,
+        )
         valid = rng.random((H, W)) > 0.15
         P[rng.random((H, W)) < 0.05] = np.nan
         P[2, 3, 1] = np.inf
@@ -101,8 +111,10 @@ class TestSimulateFromDepth:
                     if neg.all() or not neg.any():
                         continue
                     lone = int(np.flatnonzero(neg)[0] if neg.sum() == 1 else np.flatnonzero(~neg)[0])
-                    ends = [p[lone, :2] + p[lone, 2] / (p[lone, 2] - p[o, 2]) * (p[o, :2] - p[lone, :2])
-                            for o in ((lone + 1) % 3, (lone + 2) % 3)]
+                    ends = [
+                        p[lone, :2] + p[lone, 2] / (p[lone, 2] - p[o, 2]) * (p[o, :2] - p[lone, :2])
+                        for o in ((lone + 1) % 3, (lone + 2) % 3)
+                    ]
                     want.append(ends)
         got = plane_crossings(P, valid, 0.0)
         assert len(want) > 20
@@ -127,12 +139,18 @@ class TestSensorNoise:
         assert np.nanstd(out) == pytest.approx(0.02, rel=0.05)
         assert np.isnan(apply_sensor_noise(np.array([6.0]), s, rng)).all()
 
-    @pytest.mark.parametrize("fields,problem", [
-        ({"fov_deg": 400}, "fov_deg 400 is not in"), ({"fov_deg": float("nan")}, "fov_deg nan"),
-        ({"resolution_deg": 1e-9}, "resolution_deg 1e-09 is not in"), ({"resolution_deg": float("nan")}, "resolution_deg nan"),
-        ({"max_range_m": float("inf")}, "range 0.05..inf"), ({"range_noise_m": -1.0}, "range_noise_m -1.0"),
-        ({"dropout": 1.0}, "dropout 1.0"),
-    ])
+    @pytest.mark.parametrize(
+        "fields,problem",
+        [
+            ({"fov_deg": 400}, "fov_deg 400 is not in"),
+            ({"fov_deg": float("nan")}, "fov_deg nan"),
+            ({"resolution_deg": 1e-9}, "resolution_deg 1e-09 is not in"),
+            ({"resolution_deg": float("nan")}, "resolution_deg nan"),
+            ({"max_range_m": float("inf")}, "range 0.05..inf"),
+            ({"range_noise_m": -1.0}, "range_noise_m -1.0"),
+            ({"dropout": 1.0}, "dropout 1.0"),
+        ],
+    )
     def test_bad_sensor_raises_naming_the_field(self, fields, problem):
         with pytest.raises(ValueError, match=problem):
             SensorModel(**fields)
@@ -165,8 +183,13 @@ class TestFilterScan:
             filter_scan(self.scan([1.0, 2.0]), median_window=4)
 
     @settings(max_examples=300, deadline=None)
-    @given(st.lists(st.one_of(st.none(), st.floats(0.05, 60.0), st.sampled_from([1.0, 2.5, 2.5000001])),
-                    min_size=1, max_size=60), st.sampled_from([1, 3, 5, 7]), st.booleans())
+    @given(
+        st.lists(
+            st.one_of(st.none(), st.floats(0.05, 60.0), st.sampled_from([1.0, 2.5, 2.5000001])), min_size=1, max_size=60
+        ),
+        st.sampled_from([1, 3, 5, 7]),
+        st.booleans(),
+    )
     def test_the_median_is_numpys_nanmedian_bit_for_bit(self, values, window, full):
         """Ties, even counts of returns in a window, empty windows, the wrap: np.nanmedian of each
         return's window (the filter before issue 23 called it) then the interpolation, to the bit."""
@@ -197,10 +220,18 @@ class TestScanFromPoints:
         inc = np.radians(1.0)
         count = 10  # partial: bins at 0 .. 9 deg
         pts = level_points(
-            [r * np.array([np.cos(a), np.sin(a)]) for r, a in
-             [(2.0, 0.0), (3.0, 0.2 * inc), (7.0, -0.3 * inc),  # bin 0: 2, 3, 7
-              (4.0, 3 * inc), (2.0, 3.4 * inc),                # bin 3: 4, 2
-              (5.0, 9.1 * inc)]])                              # bin 9: 5
+            [
+                r * np.array([np.cos(a), np.sin(a)])
+                for r, a in [
+                    (2.0, 0.0),
+                    (3.0, 0.2 * inc),
+                    (7.0, -0.3 * inc),  # bin 0: 2, 3, 7
+                    (4.0, 3 * inc),
+                    (2.0, 3.4 * inc),  # bin 3: 4, 2
+                    (5.0, 9.1 * inc),
+                ]
+            ]
+        )  # bin 9: 5
         near = scan_from_points(pts, np.zeros(3), 0.0, inc, count, "nearest", 0.8)
         med = scan_from_points(pts, np.zeros(3), 0.0, inc, count, "median", 0.8)
         want_near = np.full(count, np.nan)

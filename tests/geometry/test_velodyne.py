@@ -94,8 +94,13 @@ class TestRecoverRings:
         np.testing.assert_array_equal(recover_rings(pts), truth)
 
     @settings(max_examples=20, deadline=None, derandomize=True, database=None)
-    @given(seed=st.integers(0, 2**31 - 1), rings=st.integers(1, 12), per_ring=st.integers(20, 400),
-           start=st.floats(-np.pi, 2.5), dropout=st.floats(0.0, 0.3))
+    @given(
+        seed=st.integers(0, 2**31 - 1),
+        rings=st.integers(1, 12),
+        per_ring=st.integers(20, 400),
+        start=st.floats(-np.pi, 2.5),
+        dropout=st.floats(0.0, 0.3),
+    )
     def test_rings_survive_dropouts_and_ranges(self, seed, rings, per_ring, start, dropout):
         rng = np.random.default_rng(seed)
         polars = rng.uniform(80.0, 115.0, rings)
@@ -223,11 +228,13 @@ class TestProjectToDepth:
     P = K @ T
 
     def test_known_pixels_by_hand(self):
-        pts = np.array([
-            [10.27, 0.06, -0.08],  # cam (0, 0, 10): principal point (50, 40)
-            [10.27, -0.94, 0.42],  # cam (1, -0.5, 10): u = 100 * 0.1 + 50 = 60, v = 100 * -0.05 + 40 = 35
-            [5.27, 0.06 - 0.5, -0.08 - 0.25],  # cam (0.5, 0.25, 5): (60, 45)
-        ])
+        pts = np.array(
+            [
+                [10.27, 0.06, -0.08],  # cam (0, 0, 10): principal point (50, 40)
+                [10.27, -0.94, 0.42],  # cam (1, -0.5, 10): u = 100 * 0.1 + 50 = 60, v = 100 * -0.05 + 40 = 35
+                [5.27, 0.06 - 0.5, -0.08 - 0.25],  # cam (0.5, 0.25, 5): (60, 45)
+            ]
+        )
         d = project_to_depth(pts, self.P, 100, 80)
         assert d.shape == (80, 100) and d.dtype == np.float32
         assert d[40, 50] == pytest.approx(10.0) and d[35, 60] == pytest.approx(10.0) and d[45, 60] == pytest.approx(5.0)
@@ -252,13 +259,15 @@ class TestProjectToDepth:
             assert d.max() == pytest.approx(z, rel=1e-6)
 
     def test_points_behind_and_outside_are_dropped(self):
-        pts = np.array([
-            [-5.0, 0.0, 0.0],  # behind the camera: would project into the image if kept
-            [0.27, 0.06, -0.08],  # at the camera centre: depth 0
-            [10.27, 10.0, 0.0],  # far left: u < 0
-            [10.27, 0.06, -5.0],  # far down: v >= 80
-            [10.27, 0.06, -0.08],  # the one inside
-        ])
+        pts = np.array(
+            [
+                [-5.0, 0.0, 0.0],  # behind the camera: would project into the image if kept
+                [0.27, 0.06, -0.08],  # at the camera centre: depth 0
+                [10.27, 10.0, 0.0],  # far left: u < 0
+                [10.27, 0.06, -5.0],  # far down: v >= 80
+                [10.27, 0.06, -0.08],  # the one inside
+            ]
+        )
         d = project_to_depth(np.c_[pts, np.ones(5)], self.P, 100, 80)  # with a reflectance column
         assert (d > 0).sum() == 1 and d[40, 50] == pytest.approx(10.0)
 

@@ -46,13 +46,17 @@ def checkpoint(small_records, tmp_path_factory):
 def _old_style(ck: dict) -> dict:
     """The checkpoint as laserline before issue 18 and record schema 2 wrote it: no iterations_planned,
     val_records, reference_input or whole-checkpoint hash; the reference's filter parameters alone."""
-    old = {k: v for k, v in ck.items() if k not in ("iterations_planned", "val_records", "reference_input",
-                                                    "reference_spec", "checkpoint_sha256")}
+    old = {
+        k: v
+        for k, v in ck.items()
+        if k not in ("iterations_planned", "val_records", "reference_input", "reference_spec", "checkpoint_sha256")
+    }
     old["reference_params"] = {k: ck["reference_spec"][k] for k in ("median_window", "min_depth_m", "max_depth_m")}
     return old
 
 
 # -- CheckpointMeta ----------------------------------------------------------------------------------
+
 
 def test_meta_reads_and_writes_the_files_own_dict(checkpoint, small_records):
     ck = torch.load(checkpoint, weights_only=False)
@@ -66,7 +70,8 @@ def test_meta_reads_and_writes_the_files_own_dict(checkpoint, small_records):
     assert meta.records_expect == RecordsExpectation("nyu-labeled", 0.8, "64x48", None)
     assert meta.reference_spec == RecordSet(small_records).reference_spec and meta.reference_input == "laser"
     assert meta.train_config == CONFIGS["tiny"] and meta.net_config == replace(
-        CONFIGS["tiny"].net, bin_min=meta.net_config.bin_min, bin_max=meta.net_config.bin_max)
+        CONFIGS["tiny"].net, bin_min=meta.net_config.bin_min, bin_max=meta.net_config.bin_max
+    )
     assert meta.reference_column == "reference"
     assert CheckpointMeta.from_dict(meta.to_dict() | {"model": {}}) == meta
 
@@ -114,13 +119,18 @@ def test_a_foreign_net_config_is_one_line(checkpoint, small_records, tmp_path):
 
 def test_records_expectation_of_a_combined_network():
     e = RecordsExpectation("nyu_depth_v2_labeled", 0.8, "64x48", (0.8, 0.4))
-    assert e.to_dict() == {"dataset": "nyu_depth_v2_labeled", "laser_height_m": 0.8, "size": "64x48",
-                           "combined_heights_m": [0.8, 0.4]}
+    assert e.to_dict() == {
+        "dataset": "nyu_depth_v2_labeled",
+        "laser_height_m": 0.8,
+        "size": "64x48",
+        "combined_heights_m": [0.8, 0.4],
+    }
     assert RecordsExpectation.from_dict(e.to_dict()) == e
     assert "combined_heights_m" not in RecordsExpectation().to_dict()
 
 
 # -- files (moved from tests/model/test_train.py) -----------------------------------------------------
+
 
 def test_checkpoint_round_trip_gives_the_same_predictions(tiny_records, tmp_path):
     ck = train([str(tiny_records)], tmp_path, CONFIGS["tiny"], iters=3, progress=False)
@@ -140,6 +150,7 @@ def test_weights_sha256_is_the_stored_one(checkpoint):
 
 
 # -- corrupt checkpoints (moved from tests/faults/test_faults.py) ---------------------------------------
+
 
 def test_a_flipped_bit_in_a_checkpoint_is_refused(checkpoint, small_records, tmp_path):
     ck = torch.load(checkpoint, weights_only=False)
@@ -209,6 +220,7 @@ def test_a_killed_checkpoint_write_leaves_no_temporary_behind(checkpoint, small_
     shutil.copytree(checkpoint.parent, run)
     stale = run / "checkpoint.pt.4242.tmp"  # torch.save killed half-way: its temporary
     stale.write_bytes((run / "checkpoint.pt").read_bytes()[:5000])
-    cli("train", "--records", small_records, "--iters", "4", "--out", run, "--resume", run / "checkpoint.pt",
-        check_rc=0)
+    cli(
+        "train", "--records", small_records, "--iters", "4", "--out", run, "--resume", run / "checkpoint.pt", check_rc=0
+    )
     assert not stale.exists() and not list(run.glob("*.tmp"))

@@ -35,7 +35,12 @@ def test_augmentation_keeps_image_reference_and_depth_aligned():
 def test_dataset_reads_resized_copies(synth_set, tmp_path):
     from laserline.sources.nyu.prep import NyuPrepOptions, prep_nyu
 
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "r", NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3)), progress=False)
+    prep_nyu(
+        synth_set / "nyu_depth_v2_labeled.mat",
+        tmp_path / "r",
+        NyuPrepOptions(sizes=((64, 48),), frames=(1, 2, 3)),
+        progress=False,
+    )
     ds = RecordsDataset([tmp_path / "r"], size="64x48", augmentation=Augmentation())
     item = ds[0]
     assert item["rgb"].shape == (3, 48, 64) and item["reference"].shape == (1, 48, 64)

@@ -11,8 +11,9 @@ def test_torch_available_answers_without_importing_torch():
     assert torch_available() is (importlib.util.find_spec("torch") is not None)
 
 
-@pytest.mark.parametrize("device, problem", [("bogus", "is not a device"), ("meta", "runs on cpu or cuda"),
-                                             ("cuda:99", "CUDA")])
+@pytest.mark.parametrize(
+    "device, problem", [("bogus", "is not a device"), ("meta", "runs on cpu or cuda"), ("cuda:99", "CUDA")]
+)
 def test_check_device_says_what_is_wrong(device, problem):
     pytest.importorskip("torch", reason="torch is the [train] extra")
     with pytest.raises(ValueError, match=problem):
@@ -25,8 +26,9 @@ def test_the_cli_shows_it_as_a_device_error(tiny_records, tmp_path):
     from click.testing import CliRunner
     from laserline.cli import main
 
-    r = CliRunner().invoke(main, ["train", "--records", str(tiny_records), "--out", str(tmp_path / "m"),
-                                  "--device", "bogus"])
+    r = CliRunner().invoke(
+        main, ["train", "--records", str(tiny_records), "--out", str(tmp_path / "m"), "--device", "bogus"]
+    )
     assert r.exit_code == 2
     assert "Invalid value for --device: 'bogus' is not a device (cpu, cuda, cuda:1, ...)" in r.output
     assert not (tmp_path / "m").exists()

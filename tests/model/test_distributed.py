@@ -25,11 +25,13 @@ def launcher(tmp_path_factory) -> Path:
     bin_dir = tmp_path_factory.mktemp("bin")
     script = bin_dir / "laserline"
     cli = ROOT / "cli"
-    script.write_text(f"#!{sys.executable}\nimport importlib.util, sys\nsys.path.insert(0, {str(ROOT)!r})\n"
-                      f"spec = importlib.util.spec_from_file_location('laserline.cli', {str(cli / '__init__.py')!r},"
-                      f" submodule_search_locations=[{str(cli)!r}])\n"
-                      "cli = importlib.util.module_from_spec(spec)\nsys.modules['laserline.cli'] = cli\n"
-                      "spec.loader.exec_module(cli)\nsys.exit(cli.main())\n")
+    script.write_text(
+        f"#!{sys.executable}\nimport importlib.util, sys\nsys.path.insert(0, {str(ROOT)!r})\n"
+        f"spec = importlib.util.spec_from_file_location('laserline.cli', {str(cli / '__init__.py')!r},"
+        f" submodule_search_locations=[{str(cli)!r}])\n"
+        "cli = importlib.util.module_from_spec(spec)\nsys.modules['laserline.cli'] = cli\n"
+        "spec.loader.exec_module(cli)\nsys.exit(cli.main())\n"
+    )
     script.chmod(0o755)
     return bin_dir
 
@@ -39,9 +41,27 @@ def torchrun_train(launcher: Path, records: Path, out: Path, *args: str) -> subp
     if not TORCHRUN.exists():
         pytest.skip(f"no torchrun beside {sys.executable}")
     env = {**os.environ, "PATH": f"{launcher}{os.pathsep}{os.environ.get('PATH', '')}", "OMP_NUM_THREADS": "1"}
-    cmd = [str(TORCHRUN), "--standalone", "--nproc_per_node", "2", "--no-python", "laserline", "train",
-           "--records", str(records), "--config", "tiny", "--batch", "2", "--augment", "--log-every", "1",
-           "--out", str(out), *args]
+    cmd = [
+        str(TORCHRUN),
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "--no-python",
+        "laserline",
+        "train",
+        "--records",
+        str(records),
+        "--config",
+        "tiny",
+        "--batch",
+        "2",
+        "--augment",
+        "--log-every",
+        "1",
+        "--out",
+        str(out),
+        *args,
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
     return r
@@ -55,8 +75,9 @@ def test_two_processes_log_once_repeat_and_resume_exactly(launcher, tiny_records
     a = torchrun_train(launcher, tiny_records, tmp_path / "a", "--iters", "4", "--tensorboard", "--image-every", "2")
     torchrun_train(launcher, tiny_records, tmp_path / "b", "--iters", "4")
     torchrun_train(launcher, tiny_records, tmp_path / "c", "--iters", "2")
-    torchrun_train(launcher, tiny_records, tmp_path / "c", "--iters", "4", "--resume",
-                   str(tmp_path / "c" / "checkpoint.pt"))
+    torchrun_train(
+        launcher, tiny_records, tmp_path / "c", "--iters", "4", "--resume", str(tmp_path / "c" / "checkpoint.pt")
+    )
     assert a.stdout.count("checkpoint ") == 1, a.stdout  # rank 0 alone reports
 
     rows = [json.loads(line) for line in (tmp_path / "a" / "log.jsonl").read_text().splitlines()]
@@ -70,7 +91,11 @@ def test_two_processes_log_once_repeat_and_resume_exactly(launcher, tiny_records
     sha = {k: weights_sha256(ck.model) for k, ck in cks.items()}
     assert sha["a"] == sha["b"] == sha["c"], sha
     assert {p.name for p in (tmp_path / "a").iterdir()} - {".laserline.lock", ".laserline.lock.holder"} == {
-        "checkpoint.pt", "log.jsonl", "tensorboard", ".laserline-output.jsonl"}
+        "checkpoint.pt",
+        "log.jsonl",
+        "tensorboard",
+        ".laserline-output.jsonl",
+    }
 
     acc = EventAccumulator(str(tmp_path / "a" / "tensorboard"), size_guidance={"scalars": 0, "images": 0})
     acc.Reload()

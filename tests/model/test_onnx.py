@@ -96,10 +96,12 @@ def test_export_refusals_name_the_problem(tiny_model, tmp_path):
 def test_the_onnx_predictor_needs_no_torch(tiny_model, tiny_records, tmp_path):
     """predict --onnx in a process where importing torch fails."""
     _, result = tiny_model
-    code = ("import sys; sys.modules['torch'] = None\n"
-            "from laserline.cli import main\n"
-            f"main(['predict', '--onnx', {str(result.path)!r}, '--records', {str(tiny_records)!r}, "
-            f"'--out', {str(tmp_path / 'p')!r}, '--limit', '1'])\n")
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from laserline.cli import main\n"
+        f"main(['predict', '--onnx', {str(result.path)!r}, '--records', {str(tiny_records)!r}, "
+        f"'--out', {str(tmp_path / 'p')!r}, '--limit', '1'])\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "wrote 1 depth maps" in r.stdout and len(list((tmp_path / "p").glob("*[0-9].png"))) == 1

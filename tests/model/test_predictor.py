@@ -27,8 +27,10 @@ def _by_predict_depth(predictor, records, refine):
     """Each sample's depth as the tasks made it before the Predictor: RecordsDataset items into predict_depth."""
     rs = RecordSet(records)
     data = RecordsDataset([records], "64x48", None, verify=False, reference_column=predictor.reference_column)
-    return [predict_depth(predictor.net, data[i], rs.row(i, ["depth"])["depth"].shape, refine, "cpu")
-            for i in range(len(rs))]
+    return [
+        predict_depth(predictor.net, data[i], rs.row(i, ["depth"])["depth"].shape, refine, "cpu")
+        for i in range(len(rs))
+    ]
 
 
 def test_median_refinement_removes_a_spike():
@@ -84,8 +86,9 @@ def test_bad_shapes_are_refused_naming_the_argument(predictor):
         predictor.predict(rgb, np.zeros((1, 48, 64), np.float32), (0, 640))
 
 
-def test_predict_writes_the_pngs_and_evaluate_the_numbers_of_predict_depth(checkpoint, predictor, tiny_records,
-                                                                          tmp_path):
+def test_predict_writes_the_pngs_and_evaluate_the_numbers_of_predict_depth(
+    checkpoint, predictor, tiny_records, tmp_path
+):
     """The PNGs of ``predict --records`` and the metrics of ``evaluate`` are those of the depth
     predict_depth makes of each sample (the tasks before the Predictor), byte for byte and number
     for number."""

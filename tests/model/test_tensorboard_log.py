@@ -60,8 +60,9 @@ def test_bf16_on_cpu_trains_and_saves_fp32_weights_and_tensorboard(tiny_records,
     from laserline.model.train import CONFIGS, train
 
     cfg = replace(CONFIGS["tiny"], precision="bf16")
-    ck = train([str(tiny_records)], tmp_path / "m", cfg, iters=2, progress=False, log_every=1, tensorboard=True,
-               image_every=1)
+    ck = train(
+        [str(tiny_records)], tmp_path / "m", cfg, iters=2, progress=False, log_every=1, tensorboard=True, image_every=1
+    )
     net, meta = load_checkpoint(ck)
     assert meta.train_config.precision == "bf16" and meta.world_size == 1
     assert all(p.dtype == torch.float32 for p in net.parameters())

@@ -38,7 +38,9 @@ def test_resume_refuses_other_records(tiny_records, synth_set, tmp_path):
 
     ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
     other = tmp_path / "other"
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", other, NyuPrepOptions(sizes=((64, 48),), frames=(5, 6)), progress=False)
+    prep_nyu(
+        synth_set / "nyu_depth_v2_labeled.mat", other, NyuPrepOptions(sizes=((64, 48),), frames=(5, 6)), progress=False
+    )
     with pytest.raises(LaserlineError, match="trained on other records"):
         train([str(other)], tmp_path / "m2", CONFIGS["tiny"], iters=4, resume=ck, progress=False)
 
@@ -47,8 +49,22 @@ def test_validation_rows_best_checkpoint_and_epochs(tiny_records, tmp_path):
     from click.testing import CliRunner
     from laserline.cli import main
 
-    r = CliRunner().invoke(main, ["train", "--records", str(tiny_records), "--val-records", str(tiny_records), "--epochs", "3",
-                                  "--val-every", "2", "--out", str(tmp_path / "m")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "train",
+            "--records",
+            str(tiny_records),
+            "--val-records",
+            str(tiny_records),
+            "--epochs",
+            "3",
+            "--val-every",
+            "2",
+            "--out",
+            str(tmp_path / "m"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     rows = [json.loads(line) for line in (tmp_path / "m" / "log.jsonl").read_text().splitlines()]
     val = [row for row in rows if "val_rms" in row]

@@ -59,18 +59,36 @@ class WallMaker:
         scan = LaserScan(a0, inc, float(frame.depth_m[0, 0]) / np.cos(bearings), np.array([0.0, 0.0, -0.3]), 1.0, full)
         with timings.stage("render"):
             maps = self.spec.make(scan, frame.camera, R_level_cam_from_gravity([0, 1, 0]), self.sizes)
-        return Sample(frame.frame_id, frame.scene, frame.rgb, frame.depth_m, frame.raw_depth_m, frame.camera,
-                      np.array([0, 1, 0], np.float32), 1.3, {"flags": []},
-                      (LaserPart(1.0, np.array([0, 0, -0.3], np.float32), n, maps),))
+        return Sample(
+            frame.frame_id,
+            frame.scene,
+            frame.rgb,
+            frame.depth_m,
+            frame.raw_depth_m,
+            frame.camera,
+            np.array([0, 1, 0], np.float32),
+            1.3,
+            {"flags": []},
+            (LaserPart(1.0, np.array([0, 0, -0.3], np.float32), n, maps),),
+        )
 
 
 def fields():
-    return {"dataset": "walls", "split": "all", "image_size": [48, 32], "sizes": ["24x16"], "params": {}, "source": {"n": 5}}
+    return {
+        "dataset": "walls",
+        "split": "all",
+        "image_size": [48, 32],
+        "sizes": ["24x16"],
+        "params": {},
+        "source": {"n": 5},
+    }
 
 
 def test_a_new_source_is_a_reader_plus_a_sample_maker(tmp_path):
     source = ListSource(["a", "bb", "bad", "dddd", "eeeee"])
-    manifest, stats = run_prep(tmp_path / "r", source, plan_shards(len(source), 2), WallMaker(), fields(), progress=False)
+    manifest, stats = run_prep(
+        tmp_path / "r", source, plan_shards(len(source), 2), WallMaker(), fields(), progress=False
+    )
     summary = PrepSummary.from_run(tmp_path / "r", len(source), manifest, stats)
     assert summary.samples_written == 4 and [s.frame_id for s in summary.skipped] == ["bad"]
     rs = RecordSet(tmp_path / "r", verify=True)
@@ -78,7 +96,9 @@ def test_a_new_source_is_a_reader_plus_a_sample_maker(tmp_path):
     s = rs.row(2)
     # the stored scan replays to the stored reference: a wall at 5 m straight ahead (the
     # renderer works per pixel in float32: within 1 mm, as tests/geometry/test_reference.py holds it)
-    assert np.array_equal(WallMaker().spec.make(scan_from_columns(s), CAM, R_level_cam_from_gravity([0, 1, 0])).full, s["reference"])
+    assert np.array_equal(
+        WallMaker().spec.make(scan_from_columns(s), CAM, R_level_cam_from_gravity([0, 1, 0])).full, s["reference"]
+    )
     assert np.allclose(s["reference"], 5.0, atol=1e-3) and s["reference_24x16"].shape == (16, 24)
     assert rs.reference_spec == WallMaker().spec and manifest.columns and "render" in summary.timings_s
 
@@ -120,9 +140,16 @@ def test_a_second_job_on_a_locked_output_is_refused_naming_the_holder(tmp_path):
 
     out = tmp_path / "r"
     out.mkdir()
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from laserline.records.lock import output_lock\n"
-                               f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
-                              stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from laserline.records.lock import output_lock\n"
+            f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
         source = ListSource(["a", "bb"])

@@ -14,8 +14,20 @@ import pytest
 from laserline.records.direct_write import DIRECT_MIN_BYTES, MemoryFile, memory_file, write_new_file_synced
 
 
-@pytest.mark.parametrize("n", [0, 1, 4095, 4096, DIRECT_MIN_BYTES - 1, DIRECT_MIN_BYTES, DIRECT_MIN_BYTES + 1,
-                               5 * DIRECT_MIN_BYTES + 12345, 40_000_001])
+@pytest.mark.parametrize(
+    "n",
+    [
+        0,
+        1,
+        4095,
+        4096,
+        DIRECT_MIN_BYTES - 1,
+        DIRECT_MIN_BYTES,
+        DIRECT_MIN_BYTES + 1,
+        5 * DIRECT_MIN_BYTES + 12345,
+        40_000_001,
+    ],
+)
 def test_the_file_holds_exactly_the_bytes(tmp_path, n):
     data = np.random.default_rng(n).bytes(n)
     path = tmp_path / "f.bin"
@@ -60,8 +72,11 @@ needs_o_direct = pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no O_DI
 
 
 @needs_o_direct
-@pytest.mark.parametrize("refusal", [dict(at_open=True), dict(at_first_write=errno.EINVAL),
-                                     dict(at_first_write=errno.EOPNOTSUPP)], ids=["open", "write-EINVAL", "write-EOPNOTSUPP"])
+@pytest.mark.parametrize(
+    "refusal",
+    [dict(at_open=True), dict(at_first_write=errno.EINVAL), dict(at_first_write=errno.EOPNOTSUPP)],
+    ids=["open", "write-EINVAL", "write-EOPNOTSUPP"],
+)
 def test_a_file_system_that_refuses_o_direct_gets_the_same_bytes_through_the_page_cache(tmp_path, monkeypatch, refusal):
     data = np.random.default_rng(1).bytes(3 * DIRECT_MIN_BYTES + 7)
     path = tmp_path / "f.bin"

@@ -38,11 +38,29 @@ def test_base_and_overlay_sets_round_trip(noisy_records):
 
 
 def test_build_a_base_and_an_overlay_manifest():
-    shards = [ShardEntry("shard-00000.h5", 3, "a", (SkippedFrame("7", "no_floor", "no floor"),), (), (), (16, 12),
-                         ("s",), ("depth", "rgb")), None]
+    shards = [
+        ShardEntry(
+            "shard-00000.h5",
+            3,
+            "a",
+            (SkippedFrame("7", "no_floor", "no floor"),),
+            (),
+            (),
+            (16, 12),
+            ("s",),
+            ("depth", "rgb"),
+        ),
+        None,
+    ]
     spec = ReferenceSpec(SENSOR_PRESETS["hokuyo-utm30lx"], seed=3)
-    m = Manifest.build(Layer.BASE, {"dataset": "nyu-labeled", "sizes": ["16x12"], "image_size": [16, 12]}, "fp", shards,
-                       ["rgb", "depth"], spec)
+    m = Manifest.build(
+        Layer.BASE,
+        {"dataset": "nyu-labeled", "sizes": ["16x12"], "image_size": [16, 12]},
+        "fp",
+        shards,
+        ["rgb", "depth"],
+        spec,
+    )
     assert m.schema_version == SCHEMA_VERSION and m.kind == "base" and m.samples == 3 and m.reference == spec
     assert m.sizes == (Size(16, 12),) and m.image_size == (16, 12) and [s.frame_id for s in m.skipped] == ["7"]
     assert Manifest.from_json(json.loads(json.dumps(m.to_json()))) == m
@@ -66,12 +84,15 @@ def test_non_finite_values_are_refused():
         Manifest.build(Layer.BASE, {"params": {"h": float("inf")}}, "fp", [], [])
 
 
-@pytest.mark.parametrize("change, problem", [
-    (lambda d: d.pop("shards"), "has no 'shards'"),
-    (lambda d: d.update(samples=-1), "'samples' is -1, not a count"),
-    (lambda d: d["shards"][0].update(sha256=5), "'sha256' is 5, not a string"),
-    (lambda d: d.update(image_size="big"), "'image_size' is 'big'"),
-])
+@pytest.mark.parametrize(
+    "change, problem",
+    [
+        (lambda d: d.pop("shards"), "has no 'shards'"),
+        (lambda d: d.update(samples=-1), "'samples' is -1, not a count"),
+        (lambda d: d["shards"][0].update(sha256=5), "'sha256' is 5, not a string"),
+        (lambda d: d.update(image_size="big"), "'image_size' is 'big'"),
+    ],
+)
 def test_a_manifest_not_in_the_format_is_refused_naming_the_file(noisy_records, tmp_path, change, problem):
     d = json.loads((noisy_records / MANIFEST_NAME).read_text())
     change(d)

@@ -28,7 +28,9 @@ def make_set(tmp_path, shards=2):
     for k in range(shards):
         sha = write_shard(tmp_path / f"shard-{k:05d}.h5", arrays(3, k), shared=("scan_angles",))
         entries.append(ShardEntry(f"shard-{k:05d}.h5", 3, sha))
-    Manifest.build(Layer.BASE, {"dataset": "test"}, "x", entries, ["rgb", "depth", "frame_id", "scan_angles"]).save(tmp_path)
+    Manifest.build(Layer.BASE, {"dataset": "test"}, "x", entries, ["rgb", "depth", "frame_id", "scan_angles"]).save(
+        tmp_path
+    )
     return tmp_path
 
 
@@ -50,9 +52,13 @@ class TestShards:
         a = arrays()
         write_shard(tmp_path / "a.h5", a, shared=("scan_angles",))
         # a fresh interpreter: plain h5py after `import hdf5plugin`, nothing of laserline imported
-        code = ("import sys, h5py, hdf5plugin; f = h5py.File(sys.argv[1], 'r'); "
-                "print(list(f['rgb']._filters), list(f['depth']._filters), f['rgb'][()].sum(), f['depth'][()].sum())")
-        out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "a.h5")], capture_output=True, text=True, check=True)
+        code = (
+            "import sys, h5py, hdf5plugin; f = h5py.File(sys.argv[1], 'r'); "
+            "print(list(f['rgb']._filters), list(f['depth']._filters), f['rgb'][()].sum(), f['depth'][()].sum())"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path / "a.h5")], capture_output=True, text=True, check=True
+        )
         zstd, blosc = plugin_filter_ids()  # rgb: Zstandard level 1; depth: Blosc (lz4, its own shuffle)
         assert out.stdout.split("] ")[:2] == [f"['{zstd}'", f"['{blosc}'"]
         assert out.stdout.split()[-2:] == [str(a["rgb"].sum()), str(a["depth"].sum())]
@@ -62,17 +68,20 @@ class TestShards:
         import sys
 
         here = write_shard(tmp_path / "a.h5", arrays(5, 3))
-        code = ("import sys; sys.path.insert(0, sys.argv[2]); from tests.records.test_records import arrays; "
-                "from laserline.records import write_shard; print(write_shard(sys.argv[1], arrays(5, 3)))")
+        code = (
+            "import sys; sys.path.insert(0, sys.argv[2]); from tests.records.test_records import arrays; "
+            "from laserline.records import write_shard; print(write_shard(sys.argv[1], arrays(5, 3)))"
+        )
         root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
-        there = subprocess.run([sys.executable, "-c", code, str(tmp_path / "b.h5"), root], capture_output=True, text=True,
-                               check=True).stdout.strip()
+        there = subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path / "b.h5"), root], capture_output=True, text=True, check=True
+        ).stdout.strip()
         assert here == there
 
     def test_failed_write_leaves_no_shard(self, tmp_path):
         bad = arrays()
         bad["depth"] = np.zeros((3, 2), dtype="datetime64[D]")  # h5py cannot store this
-        with pytest.raises(Exception):
+        with pytest.raises((TypeError, ValueError)):
             write_shard(tmp_path / "s.h5", bad)
         assert not (tmp_path / "s.h5").exists()
 
@@ -90,8 +99,12 @@ class TestRecordSet:
 
     def test_manifest_states_each_columns_codec(self, tmp_path):
         rs = RecordSet(make_set(tmp_path))
-        assert rs.manifest.codecs == {"depth": "blosc-lz4+shuffle", "frame_id": "none", "rgb": "zstd1",
-                                         "scan_angles": "none"}
+        assert rs.manifest.codecs == {
+            "depth": "blosc-lz4+shuffle",
+            "frame_id": "none",
+            "rgb": "zstd1",
+            "scan_angles": "none",
+        }
 
     def test_verify_finds_a_changed_shard(self, tmp_path):
         make_set(tmp_path)
@@ -116,7 +129,9 @@ class TestRecordSet:
         m = json.loads((tmp_path / "manifest.json").read_text())
         m["schema_version"], m["laserline_version"] = 1, "0.3.0"
         (tmp_path / "manifest.json").write_text(json.dumps(m))
-        with pytest.raises(InputFileError, match="record schema 1 \\(written by laserline 0.3.0\\); this laserline reads schema 2"):
+        with pytest.raises(
+            InputFileError, match="record schema 1 \\(written by laserline 0.3.0\\); this laserline reads schema 2"
+        ):
             RecordSet(tmp_path)
 
     def test_handles_reopen_after_fork(self, tmp_path):

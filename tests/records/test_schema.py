@@ -10,7 +10,6 @@ from laserline.geometry.reference import ReferenceSpec
 from laserline.geometry.scan import SENSOR_PRESETS, LaserScan
 from laserline.records.schema import (
     COLUMNS,
-    SCHEMA_VERSION,
     LaserPart,
     Layer,
     Sample,
@@ -62,12 +61,15 @@ def sample(maps_second_laser=True):
     scan = LaserScan(-1.0, 0.01, np.full(201, 2.0), np.array([0.0, 0.0, -0.5]), 0.8)
     R = np.eye(3)[[2, 0, 1]] * np.array([[1], [-1], [-1]])  # level x = cam z, y = -cam x, z = -cam y
     maps = spec.make(scan, CAM, R, (Size(32, 24),))
-    lasers = (LaserPart(0.8, np.array([0, 0, -0.5], np.float32), 201, maps),
-              LaserPart(0.4, np.array([0, 0, -0.9], np.float32), 201, maps if maps_second_laser else None))
+    lasers = (
+        LaserPart(0.8, np.array([0, 0, -0.5], np.float32), 201, maps),
+        LaserPart(0.4, np.array([0, 0, -0.9], np.float32), 201, maps if maps_second_laser else None),
+    )
     rgb = np.zeros((48, 64, 3), np.uint8)
     depth = np.full((48, 64), 2.0, np.float32)
-    return Sample("00001", "room", rgb, depth, depth, CAM, np.array([0, 1, 0], np.float32), 1.3,
-                  {"flags": ["weak_floor"]}, lasers), spec
+    return Sample(
+        "00001", "room", rgb, depth, depth, CAM, np.array([0, 1, 0], np.float32), 1.3, {"flags": ["weak_floor"]}, lasers
+    ), spec
 
 
 class TestSampleColumns:
@@ -88,8 +90,23 @@ class TestSampleColumns:
 
     def test_quality_must_be_strict_json(self):
         s, _ = sample()
-        bad = Sample(*[getattr(s, f) for f in ("frame_id", "scene", "rgb", "depth_m", "raw_depth_m", "camera",
-                                              "gravity_cam", "camera_height_m")], {"x": float("nan")}, s.lasers)
+        bad = Sample(
+            *[
+                getattr(s, f)
+                for f in (
+                    "frame_id",
+                    "scene",
+                    "rgb",
+                    "depth_m",
+                    "raw_depth_m",
+                    "camera",
+                    "gravity_cam",
+                    "camera_height_m",
+                )
+            ],
+            {"x": float("nan")},
+            s.lasers,
+        )
         with pytest.raises(ValueError):
             bad.columns(0, ())
 
@@ -139,5 +156,3 @@ def test_scan_from_columns_replays_the_reference_exactly():
     scan = scan_from_columns(row)
     R = np.eye(3)[[2, 0, 1]] * np.array([[1], [-1], [-1]])
     assert np.array_equal(spec.make(scan, CAM, R, (Size(32, 24),)).resized[Size(32, 24)], row["reference_32x24"])
-
-

@@ -10,8 +10,14 @@ CAM = PinholeCamera(50.0, 50.0, 15.5, 11.5, 32, 24)
 
 
 def frame(**over):
-    fields = dict(frame_id="f", scene="s", rgb=np.zeros((24, 32, 3), np.uint8), depth_m=np.ones((24, 32), np.float32),
-                  raw_depth_m=np.ones((24, 32), np.float32), camera=CAM)
+    fields = dict(
+        frame_id="f",
+        scene="s",
+        rgb=np.zeros((24, 32, 3), np.uint8),
+        depth_m=np.ones((24, 32), np.float32),
+        raw_depth_m=np.ones((24, 32), np.float32),
+        camera=CAM,
+    )
     fields.update(over)
     return Frame(**fields)
 

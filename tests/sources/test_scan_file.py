@@ -61,8 +61,14 @@ class TestWriteReadRoundTrip:
         rng = np.random.default_rng(seed)
         r = rng.uniform(0.05, 30.0, n)
         r[rng.random(n) < 0.2] = np.nan  # no return
-        scan = LaserScan(float(rng.uniform(-np.pi, 0)), float(rng.uniform(1e-4, min(0.05, 2 * np.pi / (n - 1)))), r,
-                         rng.uniform(-1, 1, 3), height, full)
+        scan = LaserScan(
+            float(rng.uniform(-np.pi, 0)),
+            float(rng.uniform(1e-4, min(0.05, 2 * np.pi / (n - 1)))),
+            r,
+            rng.uniform(-1, 1, 3),
+            height,
+            full,
+        )
         gravity = rng.normal(size=3)
         p = write_scan_file(tmp_path_factory.mktemp("rt") / "s.json", scan, gravity)
         back, g = read_scan_file(p)
@@ -135,17 +141,26 @@ ERRORS = {
     "no beams": (with_(ranges_m=[]), "need >= 2 beams"),
     "zero increment": (with_(angle_increment_rad=0.0), "positive angle increment"),
     "negative increment": (with_(angle_increment_rad=-0.01), "positive angle increment"),
-    "NaN angle": ('{"angle_min_rad": NaN, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1, 0], '
-                  '"laser_below_camera_m": 0.5}', "positive angle increment"),
-    "infinite increment": ('{"angle_min_rad": 0, "angle_increment_rad": Infinity, "ranges_m": [1, 2], '
-                           '"gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}', "positive angle increment"),
+    "NaN angle": (
+        '{"angle_min_rad": NaN, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, 1, 0], '
+        '"laser_below_camera_m": 0.5}',
+        "positive angle increment",
+    ),
+    "infinite increment": (
+        '{"angle_min_rad": 0, "angle_increment_rad": Infinity, "ranges_m": [1, 2], '
+        '"gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.5}',
+        "positive angle increment",
+    ),
     "zero gravity": (with_(gravity_cam=[0.0, 0.0, 0.0]), "gravity_cam is the zero vector"),
     "gravity a word": (with_(gravity_cam="down"), "'gravity_cam' is not a list of numbers"),
     "gravity of words": (with_(gravity_cam=["x", "y", "z"]), "'gravity_cam' is not a list of numbers"),
     "gravity with null": (with_(gravity_cam=[0.0, None, 0.0]), "'gravity_cam' must be 3 finite numbers"),
     "gravity 4 numbers": (with_(gravity_cam=[0.0, 1.0, 0.0, 0.0]), "'gravity_cam' must be 3 finite numbers"),
-    "gravity NaN": ('{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, NaN, 0], '
-                    '"laser_below_camera_m": 0.5}', "'gravity_cam' must be 3 finite numbers"),
+    "gravity NaN": (
+        '{"angle_min_rad": 0, "angle_increment_rad": 0.1, "ranges_m": [1, 2], "gravity_cam": [0, NaN, 0], '
+        '"laser_below_camera_m": 0.5}',
+        "'gravity_cam' must be 3 finite numbers",
+    ),
     "no origin": (with_(laser_origin_level_m=...), "give laser_origin_level_m or laser_below_camera_m"),
     "origin 2 numbers": (with_(laser_origin_level_m=[0.0, 0.0]), "'laser_origin_level_m' must be 3 finite numbers"),
     "origin a word": (with_(laser_origin_level_m="below"), "'laser_origin_level_m' is not a list of numbers"),
@@ -174,13 +189,17 @@ class TestBadFiles:
         with pytest.raises(InputFileError, match="no such scan file"):
             read_scan_file(tmp_path)  # a directory is not a scan file
 
-    @pytest.mark.parametrize("changes", [
-        {"laser_below_camera_m": "low"},
-        {"laser_below_camera_m": None},
-        {"laser_below_camera_m": float("nan")},
-        {"laser_below_camera_m": 0.45, "height_m": "high"},
-        {"full_circle": "no"},
-    ], ids=["below a word", "below null", "below NaN", "height a word", "full_circle a word"])
+    @pytest.mark.parametrize(
+        "changes",
+        [
+            {"laser_below_camera_m": "low"},
+            {"laser_below_camera_m": None},
+            {"laser_below_camera_m": float("nan")},
+            {"laser_below_camera_m": 0.45, "height_m": "high"},
+            {"full_circle": "no"},
+        ],
+        ids=["below a word", "below null", "below NaN", "height a word", "full_circle a word"],
+    )
     def test_every_field_is_checked(self, tmp_path, changes):
         p = write_json(tmp_path, with_(laser_origin_level_m=..., **changes))
         with pytest.raises(InputFileError):
@@ -190,8 +209,17 @@ class TestBadFiles:
 def test_angles_that_do_not_fit_the_ranges_are_refused(tmp_path):
     """721 beams at 0.1 rad would span 72 rad, 11.46 turns: not one laser's scan."""
     p = tmp_path / "turns.json"
-    p.write_text(json.dumps({"angle_min_rad": -3.0, "angle_increment_rad": 0.1, "ranges_m": [2.0] * 721,
-                             "gravity_cam": [0, 1, 0], "laser_below_camera_m": 0.4}))
+    p.write_text(
+        json.dumps(
+            {
+                "angle_min_rad": -3.0,
+                "angle_increment_rad": 0.1,
+                "ranges_m": [2.0] * 721,
+                "gravity_cam": [0, 1, 0],
+                "laser_below_camera_m": 0.4,
+            }
+        )
+    )
     with pytest.raises(InputFileError, match="721 beams at 0.1 rad span 11.46 turns"):
         read_scan_file(p)
 
@@ -221,9 +249,11 @@ class TestNoReturnRules:
 
     def test_every_way_of_writing_no_return_is_nan(self, tmp_path):
         p = tmp_path / "s.json"
-        p.write_text('{"angle_min_rad": 0, "angle_increment_rad": 0.01, "gravity_cam": [0, 1, 0], '
-                     '"laser_below_camera_m": 0.5, '
-                     '"ranges_m": [2.0, null, NaN, Infinity, -Infinity, 0, -1, 1e30, 1e400, 1000.5, 999.0]}')
+        p.write_text(
+            '{"angle_min_rad": 0, "angle_increment_rad": 0.01, "gravity_cam": [0, 1, 0], '
+            '"laser_below_camera_m": 0.5, '
+            '"ranges_m": [2.0, null, NaN, Infinity, -Infinity, 0, -1, 1e30, 1e400, 1000.5, 999.0]}'
+        )
         scan, _ = read_scan_file(p)
         expected = [2.0] + [np.nan] * 9 + [999.0]
         np.testing.assert_array_equal(scan.ranges_m, expected)
@@ -236,12 +266,16 @@ class TestNoReturnRules:
         from laserline.geometry.scan import SENSOR_PRESETS
 
         p = write_json(tmp_path, with_(ranges_m=[0.01, 0.05, 5.0, 10.0, 12.0]))
-        np.testing.assert_array_equal(read_scan_file(p, SENSOR_PRESETS["paper"])[0].ranges_m,
-                                      [np.nan, 0.05, 5.0, 10.0, np.nan])
+        np.testing.assert_array_equal(
+            read_scan_file(p, SENSOR_PRESETS["paper"])[0].ranges_m, [np.nan, 0.05, 5.0, 10.0, np.nan]
+        )
         np.testing.assert_array_equal(read_scan_file(p)[0].ranges_m, [0.01, 0.05, 5.0, 10.0, 12.0])  # a real laser's
 
-    @pytest.mark.parametrize("limits", [{"range_min_m": 3.0, "range_max_m": 2.0}, {"range_min_m": -1.0},
-                                        {"range_max_m": "far"}], ids=["min over max", "negative min", "max a word"])
+    @pytest.mark.parametrize(
+        "limits",
+        [{"range_min_m": 3.0, "range_max_m": 2.0}, {"range_min_m": -1.0}, {"range_max_m": "far"}],
+        ids=["min over max", "negative min", "max a word"],
+    )
     def test_limits_that_cannot_be_are_refused(self, tmp_path, limits):
         with pytest.raises(InputFileError, match="range_m"):
             read_scan_file(write_json(tmp_path, with_(**limits)))

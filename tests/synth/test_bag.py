@@ -48,8 +48,18 @@ def bag(tmp_path_factory):
 def variant(tmp_path_factory):
     """The same seed (same room, path and stamps), laser upside down, bgr8 + png, 32FC1 depth."""
     out = tmp_path_factory.mktemp("variant")
-    paths = synth_bag(out, formats=("ros2",), seconds=SECONDS, seed=5, size=SIZE, compressed=True,
-                      compressed_format="png", image_encoding="bgr8", depth_encoding="32FC1", laser_upside_down=True)
+    paths = synth_bag(
+        out,
+        formats=("ros2",),
+        seconds=SECONDS,
+        seed=5,
+        size=SIZE,
+        compressed=True,
+        compressed_format="png",
+        image_encoding="bgr8",
+        depth_encoding="32FC1",
+        laser_upside_down=True,
+    )
     return out, paths, _read(paths["ros2"])
 
 
@@ -68,13 +78,20 @@ class _Tf:
     """The bag's TF: static edges and odom -> base_link interpolated (linear + slerp)."""
 
     def __init__(self, msgs: dict) -> None:
-        self.static = {(t.header.frame_id, t.child_frame_id): _T(t.transform.translation, t.transform.rotation)
-                       for _, m in msgs["/tf_static"] for t in m.transforms}
+        self.static = {
+            (t.header.frame_id, t.child_frame_id): _T(t.transform.translation, t.transform.rotation)
+            for _, m in msgs["/tf_static"]
+            for t in m.transforms
+        }
         ts = [t for _, m in msgs["/tf"] for t in m.transforms]
         assert {(t.header.frame_id, t.child_frame_id) for t in ts} == {("odom", "base_link")}
         self.t = np.array([_ns(t.header) for t in ts])
-        self.p = np.array([[t.transform.translation.x, t.transform.translation.y, t.transform.translation.z] for t in ts])
-        q = [[t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w] for t in ts]
+        self.p = np.array(
+            [[t.transform.translation.x, t.transform.translation.y, t.transform.translation.z] for t in ts]
+        )
+        q = [
+            [t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w] for t in ts
+        ]
         self.slerp = Slerp((self.t - self.t[0]) / 1e9, Rotation.from_quat(q))
 
     def odom_base(self, t_ns) -> np.ndarray:
@@ -144,7 +161,9 @@ def test_counts_rates_stamps_and_log_times(bag):
     logs = [log for _, log in order]
     assert logs == sorted(logs)  # written in log-time order
     for topic, rate in RATES_HZ.items():
-        stamps = np.array([_ns(msg.header) if hasattr(msg, "header") else _ns(msg.transforms[0].header) for _, msg in m[topic]])
+        stamps = np.array(
+            [_ns(msg.header) if hasattr(msg, "header") else _ns(msg.transforms[0].header) for _, msg in m[topic]]
+        )
         log = np.array([lg for lg, _ in m[topic]])
         assert abs(len(stamps) - rate * SECONDS) <= 3, topic
         period = np.diff(stamps) / 1e9
@@ -153,14 +172,23 @@ def test_counts_rates_stamps_and_log_times(bag):
         latency = (log - stamps) / 1e9
         assert latency.min() >= 0.005 - 1e-9 and latency.max() <= 0.041, topic
         assert np.all(np.diff(log) > 0), topic
-    for key, topic in (("image_stamp_ns", COLOR), ("depth_stamp_ns", DEPTH), ("scan_stamp_ns", SCAN), ("imu_stamp_ns", IMU)):
+    for key, topic in (
+        ("image_stamp_ns", COLOR),
+        ("depth_stamp_ns", DEPTH),
+        ("scan_stamp_ns", SCAN),
+        ("imu_stamp_ns", IMU),
+    ):
         assert np.array_equal(gt[key], [_ns(msg.header) for _, msg in m[topic]])
     info = [_ns(msg.header) for _, msg in m["/camera/color/camera_info"]]
     assert np.array_equal(info, gt["image_stamp_ns"])
-    offset = (gt["depth_stamp_ns"][: len(gt["image_stamp_ns"])] - gt["image_stamp_ns"][: len(gt["depth_stamp_ns"])]) / 1e9
+    offset = (
+        gt["depth_stamp_ns"][: len(gt["image_stamp_ns"])] - gt["image_stamp_ns"][: len(gt["depth_stamp_ns"])]
+    ) / 1e9
     assert 0.001 <= offset.min() and offset.max() <= 0.010  # depth a few ms after colour, its own stamps
     # nearest by stamp is the truth; nearest by log time is sometimes another scan
-    assert np.array_equal(gt["nearest_scan"], np.abs(gt["scan_stamp_ns"][None] - gt["image_stamp_ns"][:, None]).argmin(1))
+    assert np.array_equal(
+        gt["nearest_scan"], np.abs(gt["scan_stamp_ns"][None] - gt["image_stamp_ns"][:, None]).argmin(1)
+    )
     by_log = np.abs(gt["scan_log_ns"][None] - gt["image_log_ns"][:, None]).argmin(1)
     assert np.any(by_log != gt["nearest_scan"])
 
@@ -168,8 +196,13 @@ def test_counts_rates_stamps_and_log_times(bag):
 def test_tf_tree_follows_rep_103_and_105(bag, variant):
     out, _, msgs = bag
     tf, gt = _Tf(msgs["ros1"]), _gt(out)
-    assert set(tf.static) == {("base_link", "laser"), ("base_link", "imu_link"), ("base_link", "camera_link"),
-                              ("camera_link", "camera_color_optical_frame"), ("camera_link", "camera_depth_optical_frame")}
+    assert set(tf.static) == {
+        ("base_link", "laser"),
+        ("base_link", "imu_link"),
+        ("base_link", "camera_link"),
+        ("camera_link", "camera_color_optical_frame"),
+        ("camera_link", "camera_depth_optical_frame"),
+    }
     T_bc = tf.base("camera_color_optical_frame")
     pitch = np.radians(10)
     assert T_bc[:3, 2] == pytest.approx([np.cos(pitch), 0, -np.sin(pitch)], abs=1e-9)  # optical z forward, looking down
@@ -220,7 +253,9 @@ def test_scan_follows_rep_117_and_lands_on_the_room_only_when_deskewed(bag):
     scans = [msg for _, msg in msgs["ros1"][SCAN]]
     s = scans[0]
     assert s.header.frame_id == "laser" and len(s.ranges) == 1081 and s.ranges.dtype == np.float32
-    assert np.degrees(s.angle_min) == pytest.approx(-135, abs=1e-5) and np.degrees(s.angle_max) == pytest.approx(135, abs=1e-5)
+    assert np.degrees(s.angle_min) == pytest.approx(-135, abs=1e-5) and np.degrees(s.angle_max) == pytest.approx(
+        135, abs=1e-5
+    )
     assert np.degrees(s.angle_increment) == pytest.approx(0.25, abs=1e-6)
     assert s.time_increment == pytest.approx(1 / 40 / 1440) and s.scan_time == pytest.approx(1 / 40)
     assert (s.range_min, s.range_max) == pytest.approx((0.1, 30.0))
@@ -237,14 +272,16 @@ def test_scan_follows_rep_117_and_lands_on_the_room_only_when_deskewed(bag):
     a = s.angle_min + k * np.float64(s.angle_increment)
     d = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1)
     deskewed, skewed = [], []
-    for i, sc in enumerate(scans[::4]):
+    for sc in scans[::4]:
         t = _ns(sc.header) + np.rint(k * np.float64(sc.time_increment) * 1e9).astype(np.int64)
         ok = np.isfinite(sc.ranges)
         for times, acc in ((t, deskewed), (np.full_like(t, t[0]), skewed)):
             T = gt["T_world_odom"] @ tf.odom_base(times) @ T_bl
             p = T[:, :3, 3] + np.einsum("nij,nj->ni", T[:, :3, :3], d) * np.where(ok, sc.ranges, 0.0)[:, None]
             acc.append(p[ok])
-    assert np.allclose(gt["T_world_laser_at_scan"][0], gt["T_world_odom"] @ tf.odom_base(_ns(s.header))[0] @ T_bl, atol=1e-4)
+    assert np.allclose(
+        gt["T_world_laser_at_scan"][0], gt["T_world_odom"] @ tf.odom_base(_ns(s.header))[0] @ T_bl, atol=1e-4
+    )
     dist = _distance_to_room(gt["room"], np.concatenate(deskewed))
     dist_skewed = _distance_to_room(gt["room"], np.concatenate(skewed))
     assert np.percentile(dist, 99) < 1e-3 and dist.max() < 5e-3
@@ -293,7 +330,9 @@ def test_colour_image_is_seen_through_the_plumb_bob_lens(bag):
     info = msgs["ros1"]["/camera/color/camera_info"][0][1]
     assert info.header.frame_id == "camera_color_optical_frame" and info.distortion_model == "plumb_bob"
     K = info.K.reshape(3, 3)
-    assert np.allclose(info.R, np.eye(3).ravel()) and np.allclose(info.P.reshape(3, 4), np.hstack([K, np.zeros((3, 1))]))
+    assert np.allclose(info.R, np.eye(3).ravel()) and np.allclose(
+        info.P.reshape(3, 4), np.hstack([K, np.zeros((3, 1))])
+    )
     assert np.allclose(K, gt["K_color"]) and np.allclose(info.D, gt["D_color"]) and np.abs(info.D).max() > 0.05
     cam = PinholeCamera.from_matrix(K, info.width, info.height)
     room = gt["room"]
@@ -356,8 +395,23 @@ def test_same_seed_same_bytes_and_cli(tmp_path):
     from laserline.cli import main
 
     a = synth_bag(tmp_path / "a", formats=("mcap",), seconds=0.15, seed=2, size=(32, 24))
-    r = CliRunner().invoke(main, ["synth", "bag", "--out", str(tmp_path / "b"), "--seconds", "0.15", "--seed", "2",
-                                  "--size", "32x24", "--format", "mcap"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "synth",
+            "bag",
+            "--out",
+            str(tmp_path / "b"),
+            "--seconds",
+            "0.15",
+            "--seed",
+            "2",
+            "--size",
+            "32x24",
+            "--format",
+            "mcap",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "robot_mcap" in r.output and "ground_truth.h5" in r.output
     b = tmp_path / "b" / "robot_mcap"
@@ -366,8 +420,11 @@ def test_same_seed_same_bytes_and_cli(tmp_path):
     assert all(_plain(x) == _plain(y) for t in ma if t != "__order__" for (_, x), (_, y) in zip(ma[t], mb[t]))
     assert not (tmp_path / "b" / "robot.bag").exists()
     # bounded options and refusals: one line, nothing written
-    for args, words in ((["--seconds", "1e6"], "--seconds"), (["--size", "20000x10"], "--size"),
-                        (["--format", "ros3"], "--format")):
+    for args, words in (
+        (["--seconds", "1e6"], "--seconds"),
+        (["--size", "20000x10"], "--size"),
+        (["--format", "ros3"], "--format"),
+    ):
         r = CliRunner().invoke(main, ["synth", "bag", "--out", str(tmp_path / "c")] + args)
         assert r.exit_code == 2 and words in r.output and not (tmp_path / "c").exists()
     r = CliRunner().invoke(main, ["synth", "bag", "--out", str(tmp_path / "b"), "--seconds", "0.1", "--format", "mcap"])

@@ -29,12 +29,37 @@ def bench_records(tmp_path_factory):
         shutil.copy(drive / sub / "data" / f"0000000005.{ext}", drive / sub / "data" / f"0000000007.{ext}")
     bench = tmp / "bench" / "2011_09_26_drive_0001_sync" / "proj_depth" / "groundtruth" / "image_02"
     bench.mkdir(parents=True)
-    shutil.copy(shared_path("fixtures", "kitti", "depth_benchmark", "2011_09_26_drive_0001_sync", "image_02",
-                            "groundtruth_0000000005.png"), bench / "0000000005.png")
+    shutil.copy(
+        shared_path(
+            "fixtures",
+            "kitti",
+            "depth_benchmark",
+            "2011_09_26_drive_0001_sync",
+            "image_02",
+            "groundtruth_0000000005.png",
+        ),
+        bench / "0000000005.png",
+    )
     split = tmp / "test_files.txt"
     split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0001_sync 7 l\n")
-    r = CliRunner().invoke(main, ["prep-kitti", "--base", str(base), "--split-file", str(split), "--gt", "benchmark",
-                                  "--benchmark-dir", str(tmp / "bench"), "--size", "64x48", "--out", str(tmp / "rec")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-kitti",
+            "--base",
+            str(base),
+            "--split-file",
+            str(split),
+            "--gt",
+            "benchmark",
+            "--benchmark-dir",
+            str(tmp / "bench"),
+            "--size",
+            "64x48",
+            "--out",
+            str(tmp / "rec"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     from laserline.model.train import CONFIGS, train
 
@@ -63,7 +88,9 @@ def test_metrics_with_and_without_input_pixels(bench_records, tmp_path):
     from laserline.evaluation.metrics import KITTI_PROTOCOL, scored_mask
 
     _, rec, ck = bench_records
-    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--records", str(rec), "--json", str(tmp_path / "e.json")])
+    r = CliRunner().invoke(
+        main, ["evaluate", "--checkpoint", str(ck), "--records", str(rec), "--json", str(tmp_path / "e.json")]
+    )
     assert r.exit_code == 0, r.output
     s = RecordSet(rec).row(0)
     scored = scored_mask(s["depth"], KITTI_PROTOCOL)
@@ -82,6 +109,8 @@ def test_metrics_with_and_without_input_pixels(bench_records, tmp_path):
         kitti = res["sets"][k]["kitti"]
         assert kitti["per_image_mean"] == pytest.approx(kitti["pooled"])  # one image: the same
     assert res["rms"] == pytest.approx(res["sets"]["all"]["kitti"]["per_image_mean"]["rmse"] / 1000.0)
-    only = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ck), "--records", str(rec), "--exclude-input-pixels"])
+    only = CliRunner().invoke(
+        main, ["evaluate", "--checkpoint", str(ck), "--records", str(rec), "--exclude-input-pixels"]
+    )
     assert only.exit_code == 0, only.output
     assert "== all ground-truth pixels" not in only.output and "== without the input laser's own pixels" in only.output

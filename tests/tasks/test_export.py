@@ -26,8 +26,24 @@ def test_export_reads_back_in_the_level_frame(tiny_records, checkpoint, tmp_path
     import trimesh
 
     out = tmp_path / "exp"
-    r = CliRunner().invoke(main, ["export", "--records", str(tiny_records), "--samples", "0-1", "--checkpoint",
-                                  str(checkpoint), "--stride", "4", "--out", str(out), "--picture", str(tmp_path / "p.png")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "export",
+            "--records",
+            str(tiny_records),
+            "--samples",
+            "0-1",
+            "--checkpoint",
+            str(checkpoint),
+            "--stride",
+            "4",
+            "--out",
+            str(out),
+            "--picture",
+            str(tmp_path / "p.png"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     rs = RecordSet(tiny_records)
     folders = sorted(p for p in out.iterdir() if p.is_dir())
@@ -50,7 +66,9 @@ def test_export_reads_back_in_the_level_frame(tiny_records, checkpoint, tmp_path
         scan = np.asarray(o3d.io.read_point_cloud(str(folder / "scan.ply")).points)
         assert len(scan) == int(np.isfinite(s["scan_ranges"]).sum())
         assert np.allclose(scan[:, 2], s["laser_origin_level"][2])
-        assert s["laser_origin_level"][2] == pytest.approx(float(s["laser_height_m"]) - h, abs=1e-5)  # 0.8 m above the floor
+        assert s["laser_origin_level"][2] == pytest.approx(
+            float(s["laser_height_m"]) - h, abs=1e-5
+        )  # 0.8 m above the floor
         mesh = trimesh.load(folder / "reference_surface.ply", process=False)
         k = len(mesh.vertices) // 2
         assert len(mesh.vertices) == 2 * k and len(mesh.faces) == 2 * (k - 1) and k > 10
@@ -62,13 +80,17 @@ def test_export_reads_back_in_the_level_frame(tiny_records, checkpoint, tmp_path
 
 
 def test_bad_sample_is_one_line_and_leaves_nothing(tiny_records, tmp_path):
-    r = CliRunner().invoke(main, ["export", "--records", str(tiny_records), "--samples", "2,99", "--out", str(tmp_path / "e")])
+    r = CliRunner().invoke(
+        main, ["export", "--records", str(tiny_records), "--samples", "2,99", "--out", str(tmp_path / "e")]
+    )
     assert r.exit_code == 2 and "--samples: 99 outside 0..3" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "e").exists()
 
 
 def test_export_into_the_record_set_is_refused(tiny_records):
     before = sorted(p.name for p in tiny_records.iterdir())
-    r = CliRunner().invoke(main, ["export", "--records", str(tiny_records), "--samples", "0", "--out", str(tiny_records)])
+    r = CliRunner().invoke(
+        main, ["export", "--records", str(tiny_records), "--samples", "0", "--out", str(tiny_records)]
+    )
     assert r.exit_code == 2 and "is (or is inside) a record set" in r.output
     assert sorted(p.name for p in tiny_records.iterdir()) == before

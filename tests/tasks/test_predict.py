@@ -17,7 +17,20 @@ def test_predict_writes_millimetre_pngs(tiny_records, tmp_path):
     from laserline.cli import main
 
     ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=2, progress=False)
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(tiny_records), "--out", str(tmp_path / "p"), "--limit", "1"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            "--checkpoint",
+            str(ck),
+            "--records",
+            str(tiny_records),
+            "--out",
+            str(tmp_path / "p"),
+            "--limit",
+            "1",
+        ],
+    )
     assert r.exit_code == 0, r.output
     png = sorted((tmp_path / "p").glob("*[0-9].png"))[0]
     d = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
@@ -70,10 +83,37 @@ def test_predict_from_an_image_and_a_scan_file_equals_predict_from_records(noisy
     write_scan_file(tmp_path / "scan.json", _record_scan(s), s["gravity_cam"])
     assert cv2.imwrite(str(tmp_path / "frame.png"), s["rgb"][..., ::-1])
     fx, fy, cx, cy = (float(v) for v in s["intrinsics"][[0, 1, 0, 1], [0, 1, 2, 2]])
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--image", str(tmp_path / "frame.png"), "--scan", str(tmp_path / "scan.json"),
-                                  "--intrinsics", f"{fx!r},{fy!r},{cx!r},{cy!r}", "--out", str(tmp_path / "img")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            "--checkpoint",
+            str(ck),
+            "--image",
+            str(tmp_path / "frame.png"),
+            "--scan",
+            str(tmp_path / "scan.json"),
+            "--intrinsics",
+            f"{fx!r},{fy!r},{cx!r},{cy!r}",
+            "--out",
+            str(tmp_path / "img"),
+        ],
+    )
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(ck), "--records", str(noisy_records), "--out", str(tmp_path / "rec"), "--limit", "1"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            "--checkpoint",
+            str(ck),
+            "--records",
+            str(noisy_records),
+            "--out",
+            str(tmp_path / "rec"),
+            "--limit",
+            "1",
+        ],
+    )
     assert r.exit_code == 0, r.output
     from_image = cv2.imread(str(tmp_path / "img" / "frame_depth.png"), cv2.IMREAD_UNCHANGED)
     from_records = cv2.imread(str(sorted((tmp_path / "rec").glob("*[0-9].png"))[0]), cv2.IMREAD_UNCHANGED)
@@ -111,13 +151,17 @@ def test_predict_bag_never_clears_a_folder_that_merely_holds_frames_csv(tiny_che
     mine = {"frames.csv": "my frames\n", "keep.png": "not a PNG of laserline's", "notes.txt": "notes"}
     for name, text in mine.items():
         (out / name).write_text(text)
-    _refused(_cli("predict", "--checkpoint", tiny_checkpoint, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--out", out),
-             "not an earlier predict --bag output", "nothing in it was changed")
+    _refused(
+        _cli("predict", "--checkpoint", tiny_checkpoint, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--out", out),
+        "not an earlier predict --bag output",
+        "nothing in it was changed",
+    )
     assert {p.name: p.read_text() for p in out.iterdir()} == mine
 
 
 def test_predict_bag_replaces_only_its_own_earlier_output(tiny_checkpoint, tiny_bag, tmp_path):
     from laserline.outputs import MARKER_NAME, folder_command
+
     out = tmp_path / "d"
     bag = ["predict", "--checkpoint", tiny_checkpoint, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--out", out]
     r = _cli(*bag, "--obstacles")
@@ -144,14 +188,22 @@ def test_predict_bag_uses_the_laser_extrinsics(tiny_checkpoint, tiny_bag, tmp_pa
     from laserline.sources.bag.index import index_bag
     from laserline.sources.bag.options import BagOptions, BagTopics
 
-    T = index_bag(tiny_bag, BagOptions(BagTopics("/camera/color/image_raw", "/scan"), floor_frame="base_link")).tree \
-        .lookup("base_link", "laser", 0)
+    T = index_bag(
+        tiny_bag, BagOptions(BagTopics("/camera/color/image_raw", "/scan"), floor_frame="base_link")
+    ).tree.lookup("base_link", "laser", 0)
     from scipy.spatial.transform import Rotation
 
     ext = tmp_path / "extrinsics.json"
-    ext.write_text(json.dumps({"parent_frame": "base_link", "child_frame": "laser",
-                               "translation_m": [float(T[0, 3]) + 0.4, float(T[1, 3]), float(T[2, 3])],
-                               "rotation_xyzw": list(Rotation.from_matrix(T[:3, :3]).as_quat())}))
+    ext.write_text(
+        json.dumps(
+            {
+                "parent_frame": "base_link",
+                "child_frame": "laser",
+                "translation_m": [float(T[0, 3]) + 0.4, float(T[1, 3]), float(T[2, 3])],
+                "rotation_xyzw": list(Rotation.from_matrix(T[:3, :3]).as_quat()),
+            }
+        )
+    )
     base = ["predict", "--checkpoint", tiny_checkpoint, "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--limit", "1"]
     assert _cli(*base, "--out", tmp_path / "tf").exit_code == 0
     r = _cli(*base, "--laser-extrinsics", ext, "--out", tmp_path / "est")
@@ -163,8 +215,9 @@ def test_predict_bag_uses_the_laser_extrinsics(tiny_checkpoint, tiny_bag, tmp_pa
     _refused(_cli(*base, "--laser-extrinsics", ext, "--out", tmp_path / "bad"), "extrinsics.json", "'imu_link'")
 
 
-def test_predict_image_into_a_folder_gathers_predictions_and_refuses_a_foreign_folder(tiny_checkpoint, tiny_records,
-                                                                                     tmp_path):
+def test_predict_image_into_a_folder_gathers_predictions_and_refuses_a_foreign_folder(
+    tiny_checkpoint, tiny_records, tmp_path
+):
     import cv2
 
     from laserline.records import RecordSet
@@ -174,16 +227,47 @@ def test_predict_image_into_a_folder_gathers_predictions_and_refuses_a_foreign_f
     scan = write_scan_file(tmp_path / "s.json", _record_scan(s), s["gravity_cam"])
     for name in ("a.png", "b.png"):
         assert cv2.imwrite(str(tmp_path / name), s["rgb"][..., ::-1])
-        r = _cli("predict", "--checkpoint", tiny_checkpoint, "--image", tmp_path / name, "--scan", scan,
-                 "--intrinsics", "nyu", "--out", tmp_path / "p")
+        r = _cli(
+            "predict",
+            "--checkpoint",
+            tiny_checkpoint,
+            "--image",
+            tmp_path / name,
+            "--scan",
+            scan,
+            "--intrinsics",
+            "nyu",
+            "--out",
+            tmp_path / "p",
+        )
         assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in (tmp_path / "p").glob("*.png")) == ["a_depth.png", "a_depth_colour.png",
-                                                                       "b_depth.png", "b_depth_colour.png"]
+    assert sorted(p.name for p in (tmp_path / "p").glob("*.png")) == [
+        "a_depth.png",
+        "a_depth_colour.png",
+        "b_depth.png",
+        "b_depth_colour.png",
+    ]
     photos = tmp_path / "photos"
     photos.mkdir()
     (photos / "holiday.jpg").write_bytes(b"\xff\xd8")
-    _refused(_cli("predict", "--checkpoint", tiny_checkpoint, "--image", tmp_path / "a.png", "--scan", scan,
-                  "--intrinsics", "nyu", "--out", photos), "not an earlier predict --image output")
+    _refused(
+        _cli(
+            "predict",
+            "--checkpoint",
+            tiny_checkpoint,
+            "--image",
+            tmp_path / "a.png",
+            "--scan",
+            scan,
+            "--intrinsics",
+            "nyu",
+            "--out",
+            photos,
+        ),
+        "not an earlier predict --image output",
+    )
     assert sorted(os.listdir(photos)) == ["holiday.jpg"]
-    _refused(_cli("predict", "--checkpoint", tiny_checkpoint, "--records", tiny_records, "--out", tmp_path / "p"),
-             "holds the output of `laserline predict --image`")
+    _refused(
+        _cli("predict", "--checkpoint", tiny_checkpoint, "--records", tiny_records, "--out", tmp_path / "p"),
+        "holds the output of `laserline predict --image`",
+    )

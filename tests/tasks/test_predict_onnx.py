@@ -32,8 +32,11 @@ def models(tiny_records, tmp_path_factory):
 def _pngs(folder):
     import cv2
 
-    found = {p.name: cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted(folder.glob("*.png"))
-             if not p.stem.endswith("_colour")}
+    found = {
+        p.name: cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        for p in sorted(folder.glob("*.png"))
+        if not p.stem.endswith("_colour")
+    }
     assert found and all(d.dtype == np.uint16 for d in found.values())
     return found
 
@@ -64,8 +67,19 @@ def test_records_and_image_give_the_checkpoints_pngs_within_2mm(models, tiny_rec
     scan = write_scan_file(tmp_path / "scan.json", scan_from_columns(s), s["gravity_cam"])
     assert cv2.imwrite(str(tmp_path / "frame.png"), s["rgb"][..., ::-1])
     for flag, model in (("--checkpoint", ck), ("--onnx", onnx)):
-        r = _cli("predict", flag, model, "--image", tmp_path / "frame.png", "--scan", scan, "--intrinsics", "nyu",
-                 "--out", tmp_path / f"img{flag[2:]}")
+        r = _cli(
+            "predict",
+            flag,
+            model,
+            "--image",
+            tmp_path / "frame.png",
+            "--scan",
+            scan,
+            "--intrinsics",
+            "nyu",
+            "--out",
+            tmp_path / f"img{flag[2:]}",
+        )
         assert r.exit_code == 0, r.output
         got[flag] = _pngs(tmp_path / f"img{flag[2:]}")
     _same_within_2mm(got["--checkpoint"], got["--onnx"])
@@ -93,6 +107,15 @@ def test_predict_onnx_refuses_what_the_checkpoint_refuses(models, tiny_records, 
     (tmp_path / "plain.onnx").write_bytes(b"\x08\x07")  # an empty ModelProto: no laserline metadata
     r = _cli("predict", "--onnx", tmp_path / "plain.onnx", "--records", tiny_records, "--out", tmp_path / "q")
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
-    r = _cli("predict", "--onnx", tmp_path / "big.onnx", "--checkpoint", ck, "--records", tiny_records,
-             "--out", tmp_path / "q")
+    r = _cli(
+        "predict",
+        "--onnx",
+        tmp_path / "big.onnx",
+        "--checkpoint",
+        ck,
+        "--records",
+        tiny_records,
+        "--out",
+        tmp_path / "q",
+    )
     assert r.exit_code == 2 and "give --checkpoint or --onnx" in r.output

@@ -36,8 +36,14 @@ def test_view_records_has_an_image_and_the_laser_per_sample(tiny_records, tmp_pa
     assert "3 frame(s) on the timeline 'sample'" in r.output
     assert not list(tmp_path.glob("*.tmp"))
     times = _times(tmp_path / "v.rrd", "sample")
-    for entity in ("/level/camera/image", "/level/laser/returns", "/level/laser/surface", "/level/camera/reference",
-                   "/level/camera/ground_truth", "/obstacles/laser"):
+    for entity in (
+        "/level/camera/image",
+        "/level/laser/returns",
+        "/level/laser/surface",
+        "/level/camera/reference",
+        "/level/camera/ground_truth",
+        "/obstacles/laser",
+    ):
         assert times[entity] == [0, 1, 2], entity
     assert "/level/camera/prediction" not in times  # no model given
     # the laser's returns are the record's own, in the level frame
@@ -57,8 +63,9 @@ def test_view_bag_with_a_model_has_stamps_tf_and_the_prediction(tiny_records, ti
     from laserline.model.train import CONFIGS, train
 
     ck = train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=1, progress=False)
-    r = _cli("view", "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--checkpoint", ck, "--out", tmp_path / "b.rrd",
-             "--limit", "3")
+    r = _cli(
+        "view", "--bag", tiny_bag, *BAG_TOPIC_ARGS, "--checkpoint", ck, "--out", tmp_path / "b.rrd", "--limit", "3"
+    )
     assert r.exit_code == 0, r.output
     times = _times(tmp_path / "b.rrd", "stamp")
     stamps = times["/level/camera/image"]

@@ -12,9 +12,9 @@ by sources.bag.extrinsics.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -63,11 +63,13 @@ def calibration_options(options: BagOptions) -> BagOptions:
     """The reading options calibrate indexes with: a depth topic needed; gravity from the depth
     (never computed: calibrate needs no gravity or floor, so a bag without either can be read)."""
     if not options.topics.depth:
-        raise LaserlineError("calibrate needs --depth-topic: the laser's returns are fitted to the depth camera's "
-                             "surfaces")
+        raise LaserlineError(
+            "calibrate needs --depth-topic: the laser's returns are fitted to the depth camera's surfaces"
+        )
     if options.laser_extrinsics is not None:
-        raise LaserlineError("calibrate estimates the bag's own laser edge: --laser-extrinsics goes with prep-bag and "
-                             "predict --bag")
+        raise LaserlineError(
+            "calibrate estimates the bag's own laser edge: --laser-extrinsics goes with prep-bag and predict --bag"
+        )
     return replace(options, gravity="depth")
 
 
@@ -79,8 +81,10 @@ def laser_edge(ix: BagIndex) -> tuple[str, np.ndarray]:
         raise LaserlineError(f"{ix.path}: the laser's frame {ix.laser_frame!r} has no parent in its TF tree")
     parent, static = found
     if not static:
-        raise LaserlineError(f"{ix.path}: the edge {parent} -> {ix.laser_frame} varies in time (a moving mount): "
-                             f"calibrate estimates a fixed mount")
+        raise LaserlineError(
+            f"{ix.path}: the edge {parent} -> {ix.laser_frame} varies in time (a moving mount): "
+            f"calibrate estimates a fixed mount"
+        )
     return parent, ix.tree.lookup(parent, ix.laser_frame, 0)
 
 
@@ -99,8 +103,11 @@ def _observation(ix: BagIndex, ref: FrameRef, parent: str, planes_of: dict) -> S
     scan = ref.scan
     pts = scan.points_laser()
     ok = np.isfinite(pts[:, 0])
-    ray_ns = scan.stamp_ns + np.round(scan.ray_offsets_s * 1e9).astype(np.int64) if ix.options.deskew else \
-        np.full(len(pts), scan.stamp_ns, np.int64)
+    ray_ns = (
+        scan.stamp_ns + np.round(scan.ray_offsets_s * 1e9).astype(np.int64)
+        if ix.options.deskew
+        else np.full(len(pts), scan.stamp_ns, np.int64)
+    )
     key = (ref.depth.topic, ref.depth.stamp_ns)
     if key not in planes_of:
         depth, dframe = _depth_image(ix, ref)
@@ -160,8 +167,9 @@ def _floor_height(ix: BagIndex, floor_frame: str | None, parent: str, T: np.ndar
         raise LaserlineError(f"{ix.path}: --floor-frame {floor_frame}: {exc}") from None
 
 
-def calibrate_bags(bags: Sequence[str | os.PathLike], options: BagOptions,
-                   settings: CalibrationSettings | None = None) -> CalibrationRun:
+def calibrate_bags(
+    bags: Sequence[str | os.PathLike], options: BagOptions, settings: CalibrationSettings | None = None
+) -> CalibrationRun:
     """The laser's mount from the bags (module doc); every bag must hold the same edge (parent,
     child, TF value). LaserlineError in one line where the bags cannot give one."""
     import time
@@ -176,17 +184,31 @@ def calibrate_bags(bags: Sequence[str | os.PathLike], options: BagOptions,
     for ix in indexes[1:]:
         p, T = laser_edge(ix)
         if ix.laser_frame != indexes[0].laser_frame or p != parent or not np.allclose(T, T_tf, atol=1e-9):
-            raise LaserlineError(f"{ix.path}: its laser edge {p} -> {ix.laser_frame} differs from {indexes[0].path}'s; "
-                                 f"calibrate recordings of one mount together")
+            raise LaserlineError(
+                f"{ix.path}: its laser edge {p} -> {ix.laser_frame} differs from {indexes[0].path}'s; "
+                f"calibrate recordings of one mount together"
+            )
     obs, skipped = _observations(indexes, parent)
     if not obs:
-        raise LaserlineError(f"no frame of {', '.join(map(str, bags))} has a scan and a depth image to fit "
-                             f"(check --depth-topic, --every, --max-dt-s)")
+        raise LaserlineError(
+            f"no frame of {', '.join(map(str, bags))} has a scan and a depth image to fit "
+            f"(check --depth-topic, --every, --max-dt-s)"
+        )
     depth_of = {id(o.planes): o.planes.points[..., 2] for o in obs}
     try:
         est = calibrate_mount(obs, T_tf, settings or CalibrationSettings())
     except ValueError as exc:
         raise LaserlineError(f"{', '.join(str(b) for b in bags)}: {exc}") from None
     height = _floor_height(indexes[0], indexes[0].floor_frame, parent, est.T_parent_laser)
-    return CalibrationRun(est, parent, indexes[0].laser_frame, T_tf, tuple(Path(b).name for b in bags), len(obs),
-                          tuple(skipped), height, _picture(obs, est, T_tf, depth_of), time.perf_counter() - t0)
+    return CalibrationRun(
+        est,
+        parent,
+        indexes[0].laser_frame,
+        T_tf,
+        tuple(Path(b).name for b in bags),
+        len(obs),
+        tuple(skipped),
+        height,
+        _picture(obs, est, T_tf, depth_of),
+        time.perf_counter() - t0,
+    )

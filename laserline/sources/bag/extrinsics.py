@@ -29,14 +29,36 @@ from ...outputs import output_folder, write_bytes_replacing, write_image
 from .calibrate import CalibrationRun
 from .options import LaserExtrinsics, StaticTransform
 
-__all__ = ["COMMAND", "EXTRINSICS_NAME", "EXTRINSICS_FIELDS", "extrinsics_record", "write_calibration",
-           "read_laser_extrinsics", "yaml_text", "ros_lines", "urdf_joint", "laser_picture"]
+__all__ = [
+    "COMMAND",
+    "EXTRINSICS_NAME",
+    "EXTRINSICS_FIELDS",
+    "extrinsics_record",
+    "write_calibration",
+    "read_laser_extrinsics",
+    "yaml_text",
+    "ros_lines",
+    "urdf_joint",
+    "laser_picture",
+]
 
 COMMAND = "calibrate"
 EXTRINSICS_NAME = "extrinsics.json"
-EXTRINSICS_FIELDS = ("parent_frame", "child_frame", "translation_m", "rotation_xyzw", "tf_translation_m",
-                     "tf_rotation_xyzw", "delta_deg", "delta_mm", "sigma_deg", "sigma_mm", "unobservable",
-                     "residual_m", "frames_used")
+EXTRINSICS_FIELDS = (
+    "parent_frame",
+    "child_frame",
+    "translation_m",
+    "rotation_xyzw",
+    "tf_translation_m",
+    "tf_rotation_xyzw",
+    "delta_deg",
+    "delta_mm",
+    "sigma_deg",
+    "sigma_mm",
+    "unobservable",
+    "residual_m",
+    "frames_used",
+)
 
 
 def _quat(R: np.ndarray) -> list[float]:
@@ -53,22 +75,28 @@ def extrinsics_record(run: CalibrationRun) -> dict:
     est, T, T_tf = run.estimate, run.estimate.T_parent_laser, run.T_tf
     c = est.correction
     return {
-        "parent_frame": run.parent_frame, "child_frame": run.child_frame,
-        "translation_m": [float(v) for v in T[:3, 3]], "rotation_xyzw": _quat(T[:3, :3]),
-        "tf_translation_m": [float(v) for v in T_tf[:3, 3]], "tf_rotation_xyzw": _quat(T_tf[:3, :3]),
+        "parent_frame": run.parent_frame,
+        "child_frame": run.child_frame,
+        "translation_m": [float(v) for v in T[:3, 3]],
+        "rotation_xyzw": _quat(T[:3, :3]),
+        "tf_translation_m": [float(v) for v in T_tf[:3, 3]],
+        "tf_rotation_xyzw": _quat(T_tf[:3, :3]),
         "delta_deg": [round(math.degrees(float(v)), 5) for v in c[:3]],
         "delta_mm": [round(float(v) * 1000, 3) for v in c[3:]],
         "sigma_deg": _finite_or_none(est.sigma[:3], 180 / math.pi, 5),
         "sigma_mm": _finite_or_none(est.sigma[3:], 1000, 3),
         "unobservable": list(est.unobservable),
-        "residual_m": {"before": [round(float(v), 6) for v in est.residual_before_m],
-                       "after": [round(float(v), 6) for v in est.residual_after_m]},
+        "residual_m": {
+            "before": [round(float(v), 6) for v in est.residual_before_m],
+            "after": [round(float(v), 6) for v in est.residual_after_m],
+        },
         "frames_used": int(run.frames_used),
     }
 
 
 def yaml_text(record: dict) -> str:
     """extrinsics.json's fields as YAML (flow lists; null for no value)."""
+
     def value(v) -> str:
         if isinstance(v, dict):
             return "".join(f"\n  {k}: {value(x)}" for k, x in v.items())
@@ -79,6 +107,7 @@ def yaml_text(record: dict) -> str:
         if isinstance(v, str):
             return json.dumps(v)
         return repr(float(v)) if isinstance(v, float) else str(v)
+
     return "".join(f"{k}:{'' if isinstance(v, dict) else ' '}{value(v)}\n" for k, v in record.items())
 
 
@@ -87,10 +116,14 @@ def ros_lines(record: dict) -> str:
     t, q = record["translation_m"], record["rotation_xyzw"]
     p, c = record["parent_frame"], record["child_frame"]
     xyz, quat = " ".join(f"{v:.6f}" for v in t), " ".join(f"{v:.9f}" for v in q)
-    ros2 = " ".join(f"--{k} {v:.9f}" if k.startswith("q") else f"--{k} {v:.6f}" for k, v in
-                    zip(("x", "y", "z", "qx", "qy", "qz", "qw"), list(t) + list(q)))
-    return (f"# ROS 1\nrosrun tf2_ros static_transform_publisher {xyz} {quat} {p} {c}\n"
-            f"# ROS 2\nros2 run tf2_ros static_transform_publisher {ros2} --frame-id {p} --child-frame-id {c}\n")
+    ros2 = " ".join(
+        f"--{k} {v:.9f}" if k.startswith("q") else f"--{k} {v:.6f}"
+        for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), list(t) + list(q))
+    )
+    return (
+        f"# ROS 1\nrosrun tf2_ros static_transform_publisher {xyz} {quat} {p} {c}\n"
+        f"# ROS 2\nros2 run tf2_ros static_transform_publisher {ros2} --frame-id {p} --child-frame-id {c}\n"
+    )
 
 
 def urdf_joint(record: dict) -> str:
@@ -98,12 +131,15 @@ def urdf_joint(record: dict) -> str:
     rpy = Rotation.from_quat(record["rotation_xyzw"]).as_euler("xyz")
     xyz = " ".join(f"{v:.6f}" for v in record["translation_m"])
     p, c = record["parent_frame"], record["child_frame"]
-    return (f'<joint name="{c}_joint" type="fixed">\n  <parent link="{p}"/>\n  <child link="{c}"/>\n'
-            f'  <origin xyz="{xyz}" rpy="{" ".join(f"{v:.9f}" for v in rpy)}"/>\n</joint>\n')
+    return (
+        f'<joint name="{c}_joint" type="fixed">\n  <parent link="{p}"/>\n  <child link="{c}"/>\n'
+        f'  <origin xyz="{xyz}" rpy="{" ".join(f"{v:.9f}" for v in rpy)}"/>\n</joint>\n'
+    )
 
 
-def laser_picture(depth_m: np.ndarray, camera, before_cam: np.ndarray, after_cam: np.ndarray,
-                  max_depth_m: float = 8.0) -> np.ndarray:
+def laser_picture(
+    depth_m: np.ndarray, camera, before_cam: np.ndarray, after_cam: np.ndarray, max_depth_m: float = 8.0
+) -> np.ndarray:
     """(H, 2W + 4, 3) BGR: the depth image (turbo) with the returns (N, 3, depth camera frame)
     drawn at the TF's edge (left, magenta) and at the estimate (right, white)."""
     import cv2
@@ -129,8 +165,12 @@ def write_calibration(run: CalibrationRun, out: str | os.PathLike) -> list[Path]
     record = extrinsics_record(run)
     written = []
     with output_folder(out, COMMAND) as folder:
-        texts = {EXTRINSICS_NAME: json.dumps(record, indent=2) + "\n", "extrinsics.yaml": yaml_text(record),
-                 "static_transform_publisher.txt": ros_lines(record), "laser_joint.urdf": urdf_joint(record)}
+        texts = {
+            EXTRINSICS_NAME: json.dumps(record, indent=2) + "\n",
+            "extrinsics.yaml": yaml_text(record),
+            "static_transform_publisher.txt": ros_lines(record),
+            "laser_joint.urdf": urdf_joint(record),
+        }
         for name, text in texts.items():
             written.append(write_bytes_replacing(folder.add(name), text.encode()))
         if run.picture is not None:
@@ -157,10 +197,14 @@ def read_laser_extrinsics(path: str | os.PathLike) -> LaserExtrinsics:
     if missing:
         raise InputFileError(p, f"not calibrate's extrinsics.json: no {', '.join(missing)}")
     try:
-        st = StaticTransform(str(record["parent_frame"]), str(record["child_frame"]),
-                             tuple(record["translation_m"]), tuple(record["rotation_xyzw"]))
+        st = StaticTransform(
+            str(record["parent_frame"]),
+            str(record["child_frame"]),
+            tuple(record["translation_m"]),
+            tuple(record["rotation_xyzw"]),
+        )
     except (TypeError, ValueError) as exc:
-        raise InputFileError(p, f"its transform is not valid: {str(exc).replace('--static-transform', 'the mount')}") \
-            from None
+        raise InputFileError(
+            p, f"its transform is not valid: {str(exc).replace('--static-transform', 'the mount')}"
+        ) from None
     return LaserExtrinsics(st, p.name, hashlib.sha256(data).hexdigest())
-

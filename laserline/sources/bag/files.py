@@ -21,8 +21,18 @@ from pathlib import Path
 
 from ...errors import InputFileError
 
-__all__ = ["STORAGE_SUFFIXES", "looks_like_bag", "bag_path", "bag_files", "recording_files", "storage_name",
-           "part_number", "read_errors", "refusal", "open_bag"]
+__all__ = [
+    "STORAGE_SUFFIXES",
+    "looks_like_bag",
+    "bag_path",
+    "bag_files",
+    "recording_files",
+    "storage_name",
+    "part_number",
+    "read_errors",
+    "refusal",
+    "open_bag",
+]
 
 STORAGE_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -36,20 +46,28 @@ def _parts(folder: Path) -> list[Path]:
     NAME_0, NAME_1, ... (numerically); InputFileError where they are not one recording's."""
     files = sorted(f for f in folder.iterdir() if f.suffix in STORAGE_SUFFIXES and not f.name.startswith("."))
     if not files:
-        raise InputFileError(folder, "holds no bag: a ROS2 bag folder has a metadata.yaml (`ros2 bag reindex` "
-                                     "recreates it), a recording in parts holds NAME_0.bag, NAME_1.bag, ...")
+        raise InputFileError(
+            folder,
+            "holds no bag: a ROS2 bag folder has a metadata.yaml (`ros2 bag reindex` "
+            "recreates it), a recording in parts holds NAME_0.bag, NAME_1.bag, ...",
+        )
     kinds = sorted({f.suffix for f in files})
     if len(kinds) > 1:
-        raise InputFileError(folder, f"holds bags of more than one kind ({', '.join(kinds)}): a recording in parts "
-                                     f"holds parts of one kind")
+        raise InputFileError(
+            folder,
+            f"holds bags of more than one kind ({', '.join(kinds)}): a recording in parts holds parts of one kind",
+        )
     if len(files) == 1:
         return files
     numbered = [(_PART.match(f.stem), f) for f in files]
     stems = {m.group(1) if m else f.stem for m, f in numbered}
     if any(m is None for m, _ in numbered) or len(stems) > 1:
-        raise InputFileError(folder, f"holds bags of more than one recording ({', '.join(f.name for f in files[:6])}"
-                                     f"{', ...' if len(files) > 6 else ''}): a recording in parts holds NAME_0"
-                                     f"{kinds[0]}, NAME_1{kinds[0]}, ...; give the bags one by one")
+        raise InputFileError(
+            folder,
+            f"holds bags of more than one recording ({', '.join(f.name for f in files[:6])}"
+            f"{', ...' if len(files) > 6 else ''}): a recording in parts holds NAME_0"
+            f"{kinds[0]}, NAME_1{kinds[0]}, ...; give the bags one by one",
+        )
     return [f for _, f in sorted(numbered, key=lambda mf: int(mf[0].group(2)))]
 
 
@@ -86,10 +104,16 @@ def bag_path(path: str | os.PathLike) -> Path:
         with open(p, "rb") as fh:
             head = fh.read(16)
         if head.startswith(b"#ROSBAG") or head.startswith(b"#ROSRECORD"):
-            raise InputFileError(p, "a ROS1 bag without the .bag suffix, which rosbags reads bags by: rename it "
-                                    "(or link it) to a name ending in .bag")
-        raise InputFileError(p, "not a bag: give a ROS1 .bag file, a ROS2 bag folder or .mcap / .db3 file, or a "
-                                "folder of a recording's parts")
+            raise InputFileError(
+                p,
+                "a ROS1 bag without the .bag suffix, which rosbags reads bags by: rename it "
+                "(or link it) to a name ending in .bag",
+            )
+        raise InputFileError(
+            p,
+            "not a bag: give a ROS1 .bag file, a ROS2 bag folder or .mcap / .db3 file, or a "
+            "folder of a recording's parts",
+        )
     if not (p / "metadata.yaml").exists():
         _parts(p)
     return p
@@ -109,8 +133,13 @@ def recording_files(path: str | os.PathLike) -> list[Path]:
     files = []
     for f in bag_files(path):
         if f.is_dir():
-            files.extend(sorted(g for g in f.iterdir() if g.is_file() and (g.suffix in STORAGE_SUFFIXES or
-                                                                          g.name == "metadata.yaml")))
+            files.extend(
+                sorted(
+                    g
+                    for g in f.iterdir()
+                    if g.is_file() and (g.suffix in STORAGE_SUFFIXES or g.name == "metadata.yaml")
+                )
+            )
         else:
             files.append(f)
     return [f.resolve() for f in files]
@@ -135,6 +164,7 @@ def storage_name(files: list[Path]) -> str:
 
 # --- what is wrong with a file rosbags cannot read -------------------------------------------------------
 
+
 def _ros1_header(fh) -> dict[str, bytes]:
     """The fields of a ROS1 2.0 bag's header record (the file positioned after its magic line);
     EOFError where the file ends inside it."""
@@ -148,7 +178,7 @@ def _ros1_header(fh) -> dict[str, bytes]:
     i = 0
     while i + 4 <= len(data):
         (m,) = struct.unpack_from("<I", data, i)
-        name, _, value = data[i + 4:i + 4 + m].partition(b"=")
+        name, _, value = data[i + 4 : i + 4 + m].partition(b"=")
         fields[name.decode("latin-1")] = value
         i += 4 + m
     return fields
@@ -163,8 +193,10 @@ def _ros1_problem(f: Path, message: str) -> str | None:
         magic = fh.readline(64)
         if magic.startswith(b"#ROSRECORD") or magic.startswith(b"#ROSLOG"):
             version = magic.decode("latin-1").strip()
-            return (f"a pre-2.0 ROS1 bag ({version}), a format rosbags does not read: rewrite it as a 2.0 bag with "
-                    f"ROS1's rosbag, e.g. `rosbag filter IN.bag OUT.bag True`")
+            return (
+                f"a pre-2.0 ROS1 bag ({version}), a format rosbags does not read: rewrite it as a 2.0 bag with "
+                f"ROS1's rosbag, e.g. `rosbag filter IN.bag OUT.bag True`"
+            )
         if len(magic) < 13 and b"#ROSBAG V2.0\n".startswith(magic):
             return f"truncated: the file ends at byte {size:,}, inside a ROS1 bag's first line"
         if not magic.startswith(b"#ROSBAG V"):
@@ -173,8 +205,10 @@ def _ros1_problem(f: Path, message: str) -> str | None:
         if version != "#ROSBAG V2.0":
             return f"a ROS1 bag of format {version[8:]}, which rosbags does not read (it reads V2.0)"
         if "not indexed" in message:
-            return ("an unindexed ROS1 bag (its recorder stopped before writing the index): rebuild the index "
-                    "with `rosbag reindex`")
+            return (
+                "an unindexed ROS1 bag (its recorder stopped before writing the index): rebuild the index "
+                "with `rosbag reindex`"
+            )
         try:
             header = _ros1_header(fh)
             index_pos = struct.unpack("<Q", header["index_pos"])[0]
@@ -184,19 +218,25 @@ def _ros1_problem(f: Path, message: str) -> str | None:
         except (struct.error, KeyError):
             return f"corrupt: its header record does not hold index_pos, conn_count and chunk_count ({message})"
         if index_pos >= size:
-            return (f"truncated: its index should start at byte {index_pos:,} but the file ends at byte {size:,} "
-                    f"(cut short in a copy or a recording?); `rosbag reindex` recovers the messages there are")
+            return (
+                f"truncated: its index should start at byte {index_pos:,} but the file ends at byte {size:,} "
+                f"(cut short in a copy or a recording?); `rosbag reindex` recovers the messages there are"
+            )
         fh.seek(index_pos)
         for _ in range(records):  # walk the index records: header length, header, data length, data
             for _part in range(2):
                 raw = fh.read(4)
                 if len(raw) < 4:
-                    return (f"truncated: the file ends at byte {size:,}, inside its index (cut short in a copy or "
-                            f"a recording?); `rosbag reindex` recovers the messages there are")
+                    return (
+                        f"truncated: the file ends at byte {size:,}, inside its index (cut short in a copy or "
+                        f"a recording?); `rosbag reindex` recovers the messages there are"
+                    )
                 fh.seek(struct.unpack("<I", raw)[0], os.SEEK_CUR)
             if fh.tell() > size:
-                return (f"truncated: the file ends at byte {size:,}, inside its index (cut short in a copy or "
-                        f"a recording?); `rosbag reindex` recovers the messages there are")
+                return (
+                    f"truncated: the file ends at byte {size:,}, inside its index (cut short in a copy or "
+                    f"a recording?); `rosbag reindex` recovers the messages there are"
+                )
     return f"corrupt: its index is whole but does not read ({message}); `rosbag reindex` may rebuild it"
 
 
@@ -214,8 +254,10 @@ def _mcap_problem(f: Path, message: str) -> str | None:
     if head != MCAP_MAGIC:
         return f"not an MCAP file: it does not start with MCAP's magic (its first bytes: {head!r})"
     if tail != MCAP_MAGIC:
-        return (f"truncated: an MCAP file ends with MCAP's magic and this one ({size:,} bytes) does not (cut short in "
-                f"a copy, or still being recorded?); `mcap recover` rewrites the messages there are")
+        return (
+            f"truncated: an MCAP file ends with MCAP's magic and this one ({size:,} bytes) does not (cut short in "
+            f"a copy, or still being recorded?); `mcap recover` rewrites the messages there are"
+        )
     return None
 
 
@@ -231,8 +273,10 @@ def _sqlite_problem(f: Path, message: str) -> str | None:
     page = 65536 if page == 1 else page
     pages = struct.unpack(">I", head[28:32])[0] if len(head) >= 32 else 0
     if page and pages and size < page * pages:
-        return (f"truncated: its header says {pages:,} pages of {page:,} bytes ({page * pages:,} bytes), the file "
-                f"has {size:,} (cut short in a copy, or still being recorded?)")
+        return (
+            f"truncated: its header says {pages:,} pages of {page:,} bytes ({page * pages:,} bytes), the file "
+            f"has {size:,} (cut short in a copy, or still being recorded?)"
+        )
     if "malformed" in message or "not a database" in message:
         return f"a damaged SQLite database ({message}): corrupt"
     return None
@@ -261,8 +305,17 @@ def read_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
     from rosbags.typesys import TypesysError
 
-    return (AnyReaderError, ReaderError1, ReaderError2, SerdeError, TypesysError, struct.error, sqlite3.Error,
-            EOFError, zlib.error)
+    return (
+        AnyReaderError,
+        ReaderError1,
+        ReaderError2,
+        SerdeError,
+        TypesysError,
+        struct.error,
+        sqlite3.Error,
+        EOFError,
+        zlib.error,
+    )
 
 
 def refusal(path: Path, files: list[Path], exc: BaseException, what: str) -> InputFileError:

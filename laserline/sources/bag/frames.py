@@ -9,9 +9,9 @@ A worker process opens each recording once and reads only its frames' images, by
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -56,8 +56,9 @@ class BagFrameSource:
 
     def __init__(self, indexes: Sequence[BagIndex], refs: Sequence[tuple[int, int]] | None = None) -> None:
         self.indexes = list(indexes)
-        self.refs = [(b, k) for b, ix in enumerate(self.indexes) for k in range(len(ix.frames))] if refs is None \
-            else list(refs)
+        self.refs = (
+            [(b, k) for b, ix in enumerate(self.indexes) for k in range(len(ix.frames))] if refs is None else list(refs)
+        )
 
     def __len__(self) -> int:
         return len(self.refs)
@@ -66,7 +67,7 @@ class BagFrameSource:
         b, k = self.refs[i]
         return self.indexes[b].frames[k].frame_id
 
-    def subset(self, indices: Sequence[int]) -> "BagFrameSource":
+    def subset(self, indices: Sequence[int]) -> BagFrameSource:
         refs = [self.refs[int(i)] for i in indices]
         bags = sorted({b for b, _ in refs})
         slim = []
@@ -97,7 +98,9 @@ def _make_frame(ix: BagIndex, ref: FrameRef) -> Frame:
     cam_frame = frame_name(msg.header.frame_id) or ix.camera_frame
     rgb = decode_colour(msg)
     if rgb.shape[:2] != (cam.height, cam.width):
-        raise MessageError(f"{ref.image.topic}: image {rgb.shape[1]}x{rgb.shape[0]}, camera_info {cam.width}x{cam.height}")
+        raise MessageError(
+            f"{ref.image.topic}: image {rgb.shape[1]}x{rgb.shape[0]}, camera_info {cam.width}x{cam.height}"
+        )
     if ix.colour.distorted:
         rgb = undistort_image(rgb, cam, np.asarray(ix.colour.distortion))
     t = ref.image.stamp_ns
@@ -115,13 +118,25 @@ def _make_frame(ix: BagIndex, ref: FrameRef) -> Frame:
     nan = np.full(3, np.nan)
     found = BagGravityColumns(
         gravity_tf_cam=priors.get("frame", nan).astype(np.float32) if ix.gravity_frame else None,
-        gravity_imu_cam=priors.get("imu", nan).astype(np.float32) if opts.topics.imu else None)
+        gravity_imu_cam=priors.get("imu", nan).astype(np.float32) if opts.topics.imu else None,
+    )
     rule = {"frame": GravityRule.TF_FRAME, "imu": GravityRule.IMU, "depth": GravityRule.GUPTA}[opts.gravity]
-    return Frame(ref.frame_id, ix.name, rgb, depth, depth, cam, time_s=t / 1e9,
-                 gravity_prior_cam=None if chosen is None else chosen.astype(np.float64), gravity_prior_rule=str(rule),
-                 laser_points=laser_points, T_cam_laser=T_cam_laser, column_sets=(sync, found),
-                 flags=((Flag.DEPTH_NOT_FINITE,) if bad else ()) + ((Flag.SCAN_NAN_RANGES,) if ref.scan.nan_count else ()),
-                 camera_height_m=height)
+    return Frame(
+        ref.frame_id,
+        ix.name,
+        rgb,
+        depth,
+        depth,
+        cam,
+        time_s=t / 1e9,
+        gravity_prior_cam=None if chosen is None else chosen.astype(np.float64),
+        gravity_prior_rule=str(rule),
+        laser_points=laser_points,
+        T_cam_laser=T_cam_laser,
+        column_sets=(sync, found),
+        flags=((Flag.DEPTH_NOT_FINITE,) if bad else ()) + ((Flag.SCAN_NAN_RANGES,) if ref.scan.nan_count else ()),
+        camera_height_m=height,
+    )
 
 
 def _registered_depth(ix: BagIndex, ref: FrameRef, cam_frame: str, cam: PinholeCamera) -> tuple[np.ndarray, int]:
@@ -135,8 +150,12 @@ def _registered_depth(ix: BagIndex, ref: FrameRef, cam_frame: str, cam: PinholeC
     d = decode_depth(dmsg)
     T_cam_depth = ix.tree.lookup_between(cam_frame, ref.image.stamp_ns, dframe, [ref.depth.stamp_ns], ix.fixed_frame)[0]
     dcam = ix.depth_camera
-    if dframe == cam_frame and dcam.camera == cam and not dcam.distorted and np.allclose(T_cam_depth, np.eye(4),
-                                                                                          atol=1e-9):
+    if (
+        dframe == cam_frame
+        and dcam.camera == cam
+        and not dcam.distorted
+        and np.allclose(T_cam_depth, np.eye(4), atol=1e-9)
+    ):
         depth = d  # already the colour camera's, taken at the same instant
     else:  # another camera, or the colour camera's at another instant: only the motion between the stamps
         depth = register_depth_supersampled(d, dcam.camera, np.asarray(dcam.distortion), T_cam_depth, cam)
@@ -149,8 +168,11 @@ def _deskewed_scan(ix: BagIndex, scan: ScanMessage, cam_frame: str, t: int) -> t
     through the fixed frame. A full circle repeats its first beam at the end, closing the ring."""
     pts = scan.points_laser()
     ok = np.isfinite(pts[:, 0])
-    ray_ns = scan.stamp_ns + np.round(scan.ray_offsets_s * 1e9).astype(np.int64) if ix.options.deskew else \
-        np.full(len(pts), scan.stamp_ns, np.int64)
+    ray_ns = (
+        scan.stamp_ns + np.round(scan.ray_offsets_s * 1e9).astype(np.int64)
+        if ix.options.deskew
+        else np.full(len(pts), scan.stamp_ns, np.int64)
+    )
     T_cam_laser = ix.tree.lookup_between(cam_frame, t, scan.frame_id, [t], ix.fixed_frame)[0]
     laser_points = np.full(pts.shape, np.nan)
     if ok.any():

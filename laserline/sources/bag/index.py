@@ -105,8 +105,11 @@ def _camera(reader, path: Path, topic: str, rectified: bool) -> CameraModel:
         if first is None:
             first = model
         elif model.camera != first.camera or model.distortion != first.distortion:
-            raise InputFileError(path, f"{topic}: the camera changes during the bag ({first.camera} then {model.camera}); "
-                                       f"cut the bag where it changes")
+            raise InputFileError(
+                path,
+                f"{topic}: the camera changes during the bag ({first.camera} then {model.camera}); "
+                f"cut the bag where it changes",
+            )
     return first
 
 
@@ -169,12 +172,16 @@ def _image_stamps(reader, topic: str) -> tuple[np.ndarray, np.ndarray, str]:
     return np.asarray(stamps, np.int64)[order], np.asarray(logs, np.int64)[order], frame
 
 
-def _same_frame_or_refuse(path: Path, info: CameraModel, info_topic: str, image_frame: str, image_topic: str,
-                          option: str) -> None:
+def _same_frame_or_refuse(
+    path: Path, info: CameraModel, info_topic: str, image_frame: str, image_topic: str, option: str
+) -> None:
     if info.frame_id and image_frame and info.frame_id != image_frame:
-        raise InputFileError(path, f"{option} {info_topic} describes frame {info.frame_id!r}, but the images on "
-                                   f"{image_topic} are in frame {image_frame!r}: give the camera_info of the camera "
-                                   f"that took them")
+        raise InputFileError(
+            path,
+            f"{option} {info_topic} describes frame {info.frame_id!r}, but the images on "
+            f"{image_topic} are in frame {image_frame!r}: give the camera_info of the camera "
+            f"that took them",
+        )
 
 
 @dataclass(frozen=True)
@@ -211,22 +218,43 @@ def _index(reader, path: Path, options: BagOptions) -> BagIndex:
     st = _read_streams(reader, path, options, colour, depth_camera)
     notes: list[str] = []
     if options.deskew and not any(s.ray_offsets_s.any() for s in st.scans):
-        notes.append(f"{tp.scan}: time_increment is 0, so each scan is placed at its header.stamp (not deskewed "
-                     f"beam by beam against the robot's motion)")
+        notes.append(
+            f"{tp.scan}: time_increment is 0, so each scan is placed at its header.stamp (not deskewed "
+            f"beam by beam against the robot's motion)"
+        )
     if options.laser_extrinsics is not None and options.laser_extrinsics.transform.child != st.scans[0].frame_id:
-        raise InputFileError(path, f"--laser-extrinsics {options.laser_extrinsics.source} is the mount of frame "
-                                   f"{options.laser_extrinsics.transform.child!r}, but {tp.scan} is in frame "
-                                   f"{st.scans[0].frame_id!r}")
+        raise InputFileError(
+            path,
+            f"--laser-extrinsics {options.laser_extrinsics.source} is the mount of frame "
+            f"{options.laser_extrinsics.transform.child!r}, but {tp.scan} is in frame "
+            f"{st.scans[0].frame_id!r}",
+        )
     fr = _frames_needed(path, options, tree, st)
     _check_clocks(path, options, tree, st, fr)
     frames = _match_frames(path, options, st)
-    return BagIndex(path, reader.is2, options, tree, colour, depth_camera, st.cam_frame, st.depth_frame,
-                    st.scans[0].frame_id, st.imu_frame, fr.gravity_frame, fr.floor_frame, fr.fixed_frame, frames,
-                    tuple(notes), storage_name(bag_files(path)))
+    return BagIndex(
+        path,
+        reader.is2,
+        options,
+        tree,
+        colour,
+        depth_camera,
+        st.cam_frame,
+        st.depth_frame,
+        st.scans[0].frame_id,
+        st.imu_frame,
+        fr.gravity_frame,
+        fr.floor_frame,
+        fr.fixed_frame,
+        frames,
+        tuple(notes),
+        storage_name(bag_files(path)),
+    )
 
 
-def _read_streams(reader, path: Path, options: BagOptions, colour: CameraModel,
-                  depth_camera: CameraModel | None) -> _Streams:
+def _read_streams(
+    reader, path: Path, options: BagOptions, colour: CameraModel, depth_camera: CameraModel | None
+) -> _Streams:
     """The images' and depth images' stamps (their first message decoded and checked against its
     camera_info), every scan, every IMU sample."""
     tp = options.topics
@@ -236,8 +264,11 @@ def _read_streams(reader, path: Path, options: BagOptions, colour: CameraModel,
     except MessageError as exc:
         raise InputFileError(path, f"{tp.image}: {exc}") from None
     if rgb.shape[:2] != (colour.camera.height, colour.camera.width):
-        raise InputFileError(path, f"{tp.image} is {rgb.shape[1]}x{rgb.shape[0]}, its camera_info {tp.camera_info} says "
-                                   f"{colour.camera.width}x{colour.camera.height}")
+        raise InputFileError(
+            path,
+            f"{tp.image} is {rgb.shape[1]}x{rgb.shape[0]}, its camera_info {tp.camera_info} says "
+            f"{colour.camera.width}x{colour.camera.height}",
+        )
     _same_frame_or_refuse(path, colour, tp.camera_info, img_frame, tp.image, "--camera-info-topic")
     d_stamps = d_logs = np.zeros(0, np.int64)
     depth_frame = None
@@ -248,8 +279,11 @@ def _read_streams(reader, path: Path, options: BagOptions, colour: CameraModel,
         except MessageError as exc:
             raise InputFileError(path, f"{tp.depth}: {exc}") from None
         if d.shape != (depth_camera.camera.height, depth_camera.camera.width):
-            raise InputFileError(path, f"{tp.depth} is {d.shape[1]}x{d.shape[0]}, its camera_info says "
-                                       f"{depth_camera.camera.width}x{depth_camera.camera.height}")
+            raise InputFileError(
+                path,
+                f"{tp.depth} is {d.shape[1]}x{d.shape[0]}, its camera_info says "
+                f"{depth_camera.camera.width}x{depth_camera.camera.height}",
+            )
         _same_frame_or_refuse(path, depth_camera, tp.depth_camera_info, d_frame, tp.depth, "--depth-camera-info-topic")
         depth_frame = d_frame or depth_camera.frame_id
     scans: list[ScanMessage] = []
@@ -261,8 +295,18 @@ def _read_streams(reader, path: Path, options: BagOptions, colour: CameraModel,
             raise InputFileError(path, f"{tp.scan} message {k}: {exc}") from None
     scans.sort(key=lambda s: s.stamp_ns)
     imu_frame, imu = _read_imu(reader, tp.imu) if tp.imu else (None, None)
-    return _Streams(img_stamps, img_logs, img_frame or colour.frame_id, d_stamps, d_logs, depth_frame, scans,
-                    np.array([s.stamp_ns for s in scans], np.int64), imu_frame, imu)
+    return _Streams(
+        img_stamps,
+        img_logs,
+        img_frame or colour.frame_id,
+        d_stamps,
+        d_logs,
+        depth_frame,
+        scans,
+        np.array([s.stamp_ns for s in scans], np.int64),
+        imu_frame,
+        imu,
+    )
 
 
 def _read_imu(reader, topic: str) -> tuple[str | None, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
@@ -278,10 +322,16 @@ def _read_imu(reader, topic: str) -> tuple[str | None, tuple[np.ndarray, np.ndar
         a, o = m.linear_acceleration, m.orientation
         acc.append([a.x, a.y, a.z])
         q.append([o.x, o.y, o.z, o.w])
-        ok.append(float(np.asarray(m.orientation_covariance).ravel()[0]) != -1.0 and (o.x, o.y, o.z, o.w) != (0, 0, 0, 0))
+        ok.append(
+            float(np.asarray(m.orientation_covariance).ravel()[0]) != -1.0 and (o.x, o.y, o.z, o.w) != (0, 0, 0, 0)
+        )
     order = np.argsort(np.asarray(st, np.int64), kind="stable")
-    return imu_frame, (np.asarray(st, np.int64)[order], np.asarray(acc)[order], np.asarray(q)[order],
-                       np.asarray(ok, bool)[order])
+    return imu_frame, (
+        np.asarray(st, np.int64)[order],
+        np.asarray(acc)[order],
+        np.asarray(q)[order],
+        np.asarray(ok, bool)[order],
+    )
 
 
 def _frames_needed(path: Path, options: BagOptions, tree: TransformTree, st: _Streams) -> _Frames:
@@ -295,27 +345,41 @@ def _frames_needed(path: Path, options: BagOptions, tree: TransformTree, st: _St
         except TransformError as exc:
             raise InputFileError(path, f"no transform {what}: {exc}; {tf_hint(tree, path)}") from None
 
-    need_chain(cam_frame, laser_frame, f"from the laser's frame {laser_frame!r} ({tp.scan}) to the camera's frame "
-                                       f"{cam_frame!r} ({tp.image})")
+    need_chain(
+        cam_frame,
+        laser_frame,
+        f"from the laser's frame {laser_frame!r} ({tp.scan}) to the camera's frame {cam_frame!r} ({tp.image})",
+    )
     if st.depth_frame:
-        need_chain(cam_frame, st.depth_frame, f"from the depth camera's frame {st.depth_frame!r} ({tp.depth}) to the "
-                                              f"colour camera's frame {cam_frame!r}")
+        need_chain(
+            cam_frame,
+            st.depth_frame,
+            f"from the depth camera's frame {st.depth_frame!r} ({tp.depth}) to the colour camera's frame {cam_frame!r}",
+        )
     if st.imu_frame:
-        need_chain(cam_frame, st.imu_frame, f"from the IMU's frame {st.imu_frame!r} ({tp.imu}) to the camera's frame "
-                                            f"{cam_frame!r}")
+        need_chain(
+            cam_frame,
+            st.imu_frame,
+            f"from the IMU's frame {st.imu_frame!r} ({tp.imu}) to the camera's frame {cam_frame!r}",
+        )
     gravity_frame = options.gravity_frame
     if gravity_frame is None:
         gravity_frame = next((f for f in DEFAULT_GRAVITY_FRAMES if f in tree.frames), None)
         if gravity_frame is None and options.gravity == "frame":
             frames = ", ".join(tree.frames) or "none"
-            raise InputFileError(path, f"--gravity frame: no base_footprint or base_link in its TF tree; name a frame "
-                                       f"whose +z is up with --gravity-frame (frames: {frames}), or give one with "
-                                       f"{STATIC_TRANSFORM_HELP}")
+            raise InputFileError(
+                path,
+                f"--gravity frame: no base_footprint or base_link in its TF tree; name a frame "
+                f"whose +z is up with --gravity-frame (frames: {frames}), or give one with "
+                f"{STATIC_TRANSFORM_HELP}",
+            )
     if gravity_frame is not None:
         if gravity_frame not in tree.frames:
             if options.gravity_frame is not None:
-                raise InputFileError(path, f"--gravity-frame {gravity_frame}: not in its TF tree (frames: "
-                                           f"{', '.join(tree.frames) or 'none'})")
+                raise InputFileError(
+                    path,
+                    f"--gravity-frame {gravity_frame}: not in its TF tree (frames: {', '.join(tree.frames) or 'none'})",
+                )
             gravity_frame = None
         else:
             need_chain(cam_frame, gravity_frame, f"from --gravity-frame {gravity_frame!r} to the camera")
@@ -326,9 +390,12 @@ def _frames_needed(path: Path, options: BagOptions, tree: TransformTree, st: _St
     elif floor_frame is not None:
         need_chain(cam_frame, floor_frame, "from base_footprint (the floor, REP 105) to the camera")
     if options.camera_height_m is None and floor_frame is None and options.gravity != "depth":
-        raise InputFileError(path, "no floor frame to take the camera's height from (REP 105's base_footprint is not in "
-                                   "its TF tree): give --floor-frame (a frame whose z = 0 plane is the floor, e.g. "
-                                   "base_link where it sits on the floor) or --camera-height-m, or --gravity depth")
+        raise InputFileError(
+            path,
+            "no floor frame to take the camera's height from (REP 105's base_footprint is not in "
+            "its TF tree): give --floor-frame (a frame whose z = 0 plane is the floor, e.g. "
+            "base_link where it sits on the floor) or --camera-height-m, or --gravity depth",
+        )
     fixed = options.fixed_frame or ("odom" if "odom" in tree.ancestors(cam_frame) else tree.root_of(cam_frame))
     need_chain(cam_frame, fixed, f"from the fixed frame {fixed!r} to the camera")
     need_chain(laser_frame, fixed, f"from the fixed frame {fixed!r} to the laser")
@@ -340,18 +407,22 @@ def _check_clocks(path: Path, options: BagOptions, tree: TransformTree, st: _Str
     tp = options.topics
     for stamps, topic in ((st.img_stamps, tp.image), (st.scan_stamps, tp.scan)):
         if not stamps.any():
-            raise InputFileError(path, f"{topic}: every header.stamp is 0 (no sensor clock); laserline pairs messages "
-                                       f"by their stamps")
+            raise InputFileError(
+                path, f"{topic}: every header.stamp is 0 (no sensor clock); laserline pairs messages by their stamps"
+            )
     if fr.gravity_frame is not None:  # an image frame must be an optical frame (REP 103: z forward, y down)
         try:
             g0 = tree.lookup(st.cam_frame, fr.gravity_frame, int(st.img_stamps[0]))[:3, :3] @ np.array([0.0, 0.0, -1.0])
         except TransformError:
             g0 = None
         if g0 is not None and abs(g0[2]) > 0.9:
-            raise InputFileError(path, f"the images' frame {st.cam_frame!r} has gravity along its "
-                                       f"{'+' if g0[2] > 0 else '-'}z axis: it is not a camera's optical frame (REP 103: "
-                                       f"z forward, x right, y down) but a body frame (z up), or the camera looks "
-                                       f"straight {'down' if g0[2] > 0 else 'up'}; record the images in the optical frame")
+            raise InputFileError(
+                path,
+                f"the images' frame {st.cam_frame!r} has gravity along its "
+                f"{'+' if g0[2] > 0 else '-'}z axis: it is not a camera's optical frame (REP 103: "
+                f"z forward, x right, y down) but a body frame (z up), or the camera looks "
+                f"straight {'down' if g0[2] > 0 else 'up'}; record the images in the optical frame",
+            )
     dt = options.max_dt_s * 1e9
     img = st.img_stamps
     others = [(st.scan_stamps, "the scans of", tp.scan)]
@@ -361,8 +432,10 @@ def _check_clocks(path: Path, options: BagOptions, tree: TransformTree, st: _Str
         others.append((st.imu[0], "the IMU samples of", tp.imu))
     for other, what, topic in others:  # images against scans (and depth, IMU) by their header stamps
         if len(other) and (img[-1] < other[0] - dt or img[0] > other[-1] + dt):
-            raise InputFileError(path, f"clocks never overlap: {tp.image}'s header stamps span {_span(img)}, "
-                                       f"{what} {topic}'s {_span(other)}")
+            raise InputFileError(
+                path,
+                f"clocks never overlap: {tp.image}'s header stamps span {_span(img)}, {what} {topic}'s {_span(other)}",
+            )
 
 
 def _match_frames(path: Path, options: BagOptions, st: _Streams) -> list[FrameRef]:
@@ -399,6 +472,17 @@ def _match_frames(path: Path, options: BagOptions, st: _Streams) -> list[FrameRe
                 g_imu = _imu_gravity(imu_acc[near], imu_q[near], imu_ok[near])
             elif options.gravity == "imu":
                 problems.append(f"no IMU sample on {tp.imu} within {options.max_dt_s} s (nearest {idt:+.3f} s)")
-        frames.append(FrameRef(f"{path.name}/{t}", ImageRef(tp.image, int(st.img_logs[k]), t), st.scans[si], dref,
-                               g_imu, sdt, ddt, idt, "; ".join(problems)))
+        frames.append(
+            FrameRef(
+                f"{path.name}/{t}",
+                ImageRef(tp.image, int(st.img_logs[k]), t),
+                st.scans[si],
+                dref,
+                g_imu,
+                sdt,
+                ddt,
+                idt,
+                "; ".join(problems),
+            )
+        )
     return frames

@@ -51,8 +51,9 @@ class BagSampleMaker:
     Priors not chosen are stored beside with their angle to the chosen gravity
     (records.schema.BagGravityColumns); ``gravity_priors_disagree`` is raised over
     ``disagree_deg``. With depth: the laser's returns' median distance to the depth's local planes
-    (BagLaserDepthColumns), ``laser_depth_disagree`` raised over ``laser_depth_limit_m``. ``full_reference`` False leaves the reference at the camera's own size out
-    (``maps.full`` None; predict --bag, whose network takes only ``sizes``)."""
+    (BagLaserDepthColumns), ``laser_depth_disagree`` raised over ``laser_depth_limit_m``.
+    ``full_reference`` False leaves the reference at the camera's own size out (``maps.full``
+    None; predict --bag, whose network takes only ``sizes``)."""
 
     spec: ReferenceSpec
     gravity: str = "frame"
@@ -84,12 +85,28 @@ class BagSampleMaker:
         with timings.stage("render"):
             maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes, self.full_reference)
         cap = np.float32(self.spec.max_depth_m)
-        quality = {**g.quality, "gravity_rule": g.rule, "floor_rule": str(g.floor_rule),
-                   "flags": [str(f) for f in g.flags], "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum())}
+        quality = {
+            **g.quality,
+            "gravity_rule": g.rule,
+            "floor_rule": str(g.floor_rule),
+            "flags": [str(f) for f in g.flags],
+            "beams_with_return": int(np.isfinite(frame.laser_points[:, 0]).sum()),
+        }
         laser = LaserPart(float(scan.height_m), maps.scan.origin_level.astype(np.float32), count, maps)
         column_sets = tuple(c for c in (frame.column_set(BagSyncColumns), priors, laser_depth) if c is not None)
-        return Sample(fid, frame.scene, frame.rgb, np.minimum(frame.depth_m, cap), np.minimum(frame.raw_depth_m, cap),
-                      frame.camera.as_float32(), g32, float(g.camera_height_m), quality, (laser,), column_sets)
+        return Sample(
+            fid,
+            frame.scene,
+            frame.rgb,
+            np.minimum(frame.depth_m, cap),
+            np.minimum(frame.raw_depth_m, cap),
+            frame.camera.as_float32(),
+            g32,
+            float(g.camera_height_m),
+            quality,
+            (laser,),
+            column_sets,
+        )
 
     def _laser_depth(self, frame: Frame, g: _Gravity, timings: Timings) -> BagLaserDepthColumns | None:
         """The returns' median distance to the depth's planes (None without a depth topic); raises
@@ -114,12 +131,21 @@ class BagSampleMaker:
             if bool((frame.depth_m > 0).any()):
                 with timings.stage("gravity"):
                     height = g.camera_height_m
-                    geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera,
-                                          height if math.isfinite(height) else None, self.normal_radius)
+                    geom = frame_geometry(
+                        frame.depth_m,
+                        frame.raw_depth_m,
+                        frame.camera,
+                        height if math.isfinite(height) else None,
+                        self.normal_radius,
+                    )
                 g.depth_gravity_cam = geom.gravity.gravity_cam
                 if self.gravity == "depth":
-                    g.quality.update({"gravity_support": round(float(geom.gravity.support), 4),
-                                      "floor_confidence": round(float(geom.floor.confidence), 4)})
+                    g.quality.update(
+                        {
+                            "gravity_support": round(float(geom.gravity.support), 4),
+                            "floor_confidence": round(float(geom.floor.confidence), 4),
+                        }
+                    )
                     g.flags.extend(geom.flags)
                     if not math.isfinite(g.camera_height_m):
                         g.camera_height_m = float(geom.floor.camera_height_m)
@@ -133,8 +159,11 @@ class BagSampleMaker:
                 raise FrameError(fid, SkipReason.NO_PARTNER, f"no {self.gravity} gravity for the frame")
             gravity, g.rule = np.asarray(frame.gravity_prior_cam, np.float64), frame.gravity_prior_rule
         if not (np.isfinite(gravity).all() and np.linalg.norm(gravity) > 0):
-            raise FrameError(fid, SkipReason.NO_GRAVITY, f"the {self.gravity} gives no gravity (an IMU without "
-                                                         f"orientation whose acceleration is zero?)")
+            raise FrameError(
+                fid,
+                SkipReason.NO_GRAVITY,
+                f"the {self.gravity} gives no gravity (an IMU without orientation whose acceleration is zero?)",
+            )
         g.gravity_cam = gravity / np.linalg.norm(gravity)
         if not math.isfinite(g.camera_height_m):
             raise FrameError(fid, SkipReason.NO_TRANSFORM, "the camera's height above the floor is unknown")
@@ -155,5 +184,6 @@ class BagSampleMaker:
             angles[name] = np.float32(angle)
             if angle > self.disagree_deg and Flag.GRAVITY_PRIORS_DISAGREE not in g.flags:
                 g.flags.append(Flag.GRAVITY_PRIORS_DISAGREE)
-        return BagGravityColumns(priors["tf"], priors["imu"], depth, angles.get("tf"), angles.get("imu"),
-                                 angles.get("depth"))
+        return BagGravityColumns(
+            priors["tf"], priors["imu"], depth, angles.get("tf"), angles.get("imu"), angles.get("depth")
+        )

@@ -33,9 +33,25 @@ import numpy as np
 
 from ...geometry.camera import PinholeCamera
 
-__all__ = ["MessageError", "frame_name", "topic_key", "same_topic", "LaserInfo", "laser_info", "is_full_circle",
-           "stamp_ns", "decode_colour", "decode_depth", "CameraModel", "camera_model", "ScanMessage", "scan_message",
-           "header_of_raw", "COLOUR_ENCODINGS", "DEPTH_ENCODINGS"]
+__all__ = [
+    "MessageError",
+    "frame_name",
+    "topic_key",
+    "same_topic",
+    "LaserInfo",
+    "laser_info",
+    "is_full_circle",
+    "stamp_ns",
+    "decode_colour",
+    "decode_depth",
+    "CameraModel",
+    "camera_model",
+    "ScanMessage",
+    "scan_message",
+    "header_of_raw",
+    "COLOUR_ENCODINGS",
+    "DEPTH_ENCODINGS",
+]
 
 COLOUR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16")
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
@@ -85,10 +101,10 @@ def header_of_raw(raw: bytes, ros2: bool) -> tuple[int, str]:
             little = raw[1] in (1, 3)  # CDR_LE / PL_CDR_LE
             end = "<" if little else ">"
             sec, nsec, n = struct.unpack_from(end + "iII", raw, 4)
-            frame = raw[16:16 + max(n - 1, 0)].decode("utf-8", "replace")
+            frame = raw[16 : 16 + max(n - 1, 0)].decode("utf-8", "replace")
         else:
             _, sec, nsec, n = struct.unpack_from("<IIII", raw, 0)
-            frame = raw[16:16 + n].decode("utf-8", "replace")
+            frame = raw[16 : 16 + n].decode("utf-8", "replace")
     except struct.error as exc:
         raise MessageError(f"message too short for a header ({len(raw)} bytes)") from exc
     return sec * 1_000_000_000 + nsec, frame_name(frame)
@@ -101,14 +117,18 @@ def _pixels(msg, channels: int, dtype: np.dtype) -> np.ndarray:
     if h <= 0 or w <= 0:
         raise MessageError(f"image of {w}x{h} pixels")
     if step < w * bpp or data.size < h * step - (step - w * bpp):
-        raise MessageError(f"{msg.encoding} image {w}x{h}: step {step} and {data.size} data bytes do not hold "
-                           f"{w * bpp} bytes a row")
+        raise MessageError(
+            f"{msg.encoding} image {w}x{h}: step {step} and {data.size} data bytes do not hold {w * bpp} bytes a row"
+        )
     padded = np.zeros(h * step, np.uint8)
-    padded[:min(data.size, h * step)] = data[:h * step]
-    rows = padded.reshape(h, step)[:, :w * bpp]
+    padded[: min(data.size, h * step)] = data[: h * step]
+    rows = padded.reshape(h, step)[:, : w * bpp]
     dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    out = np.ascontiguousarray(rows).view(dt).reshape(h, w, channels) if channels > 1 else \
-        np.ascontiguousarray(rows).view(dt).reshape(h, w)
+    out = (
+        np.ascontiguousarray(rows).view(dt).reshape(h, w, channels)
+        if channels > 1
+        else np.ascontiguousarray(rows).view(dt).reshape(h, w)
+    )
     return out.astype(np.dtype(dtype).newbyteorder("="))
 
 
@@ -210,8 +230,10 @@ def camera_model(msg, rectified: bool = False) -> CameraModel:
     elif model == "rational_polynomial" and len(D) >= 5 and not any(D[5:]):
         dist = tuple(D[:5])
     else:
-        raise MessageError(f"distortion model {msg.distortion_model!r} with {len(D)} coefficients is not supported "
-                           f"(plumb_bob, or rational_polynomial with k4..k6 = 0)")
+        raise MessageError(
+            f"distortion model {msg.distortion_model!r} with {len(D)} coefficients is not supported "
+            f"(plumb_bob, or rational_polynomial with k4..k6 = 0)"
+        )
     cam = PinholeCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), w, h)
     return CameraModel(cam, dist, frame_name(msg.header.frame_id))
 
@@ -245,8 +267,10 @@ def scan_message(msg) -> ScanMessage:
         raise MessageError(f"LaserScan angle_min {a0}, angle_max {a1}, angle_increment {inc}: not a beam grid")
     expected = int(round((a1 - a0) / inc)) + 1
     if expected < 1 or abs(expected - len(r)) > 1:
-        raise MessageError(f"LaserScan angles do not fit its ranges: angle_min {a0:.6g} .. angle_max {a1:.6g} rad "
-                           f"in steps of {inc:.6g} make {max(expected, 0)} beams, the message has {len(r)} ranges")
+        raise MessageError(
+            f"LaserScan angles do not fit its ranges: angle_min {a0:.6g} .. angle_max {a1:.6g} rad "
+            f"in steps of {inc:.6g} make {max(expected, 0)} beams, the message has {len(r)} ranges"
+        )
     lo, hi = float(msg.range_min), float(msg.range_max)
     nan = int(np.isnan(r).sum())
     with np.errstate(invalid="ignore"):
@@ -256,8 +280,9 @@ def scan_message(msg) -> ScanMessage:
     ti = float(msg.time_increment)
     if not np.isfinite(ti):
         raise MessageError(f"LaserScan time_increment {ti} is not a number of seconds")
-    return ScanMessage(stamp_ns(msg), frame_name(msg.header.frame_id), a0 + inc * k, ranges, ti * k, nan,
-                       is_full_circle(inc, len(r)))
+    return ScanMessage(
+        stamp_ns(msg), frame_name(msg.header.frame_id), a0 + inc * k, ranges, ti * k, nan, is_full_circle(inc, len(r))
+    )
 
 
 def is_full_circle(angle_increment_rad: float, beams: int) -> bool:
@@ -291,20 +316,37 @@ class LaserInfo:
 
     def line(self) -> str:
         deg = np.degrees
-        span = (f"full circle (seam {deg(self.seam_rad):.2f} deg)" if self.full_circle else
-                f"{deg(abs(self.angle_increment_rad) * (self.beams - 1)):.1f} deg fan")
-        ti = (f"time_increment {self.time_increment_s * 1e6:.1f} us (beams deskewed)" if self.time_increment_s else
-              "time_increment 0 (every beam at the stamp: no deskew)")
-        return (f"{self.beams} beams, angles {deg(self.angle_min_rad):.2f} .. {deg(self.angle_max_rad):.2f} deg "
-                f"in steps of {deg(self.angle_increment_rad):.4f} deg, {span}; ranges {self.range_min_m:g} .. "
-                f"{self.range_max_m:g} m; {ti}, scan_time {self.scan_time_s * 1e3:.1f} ms; "
-                f"{self.intensities or 'no'} intensities")
+        span = (
+            f"full circle (seam {deg(self.seam_rad):.2f} deg)"
+            if self.full_circle
+            else f"{deg(abs(self.angle_increment_rad) * (self.beams - 1)):.1f} deg fan"
+        )
+        ti = (
+            f"time_increment {self.time_increment_s * 1e6:.1f} us (beams deskewed)"
+            if self.time_increment_s
+            else "time_increment 0 (every beam at the stamp: no deskew)"
+        )
+        return (
+            f"{self.beams} beams, angles {deg(self.angle_min_rad):.2f} .. {deg(self.angle_max_rad):.2f} deg "
+            f"in steps of {deg(self.angle_increment_rad):.4f} deg, {span}; ranges {self.range_min_m:g} .. "
+            f"{self.range_max_m:g} m; {ti}, scan_time {self.scan_time_s * 1e3:.1f} ms; "
+            f"{self.intensities or 'no'} intensities"
+        )
 
 
 def laser_info(msg) -> LaserInfo:
     """LaserScan -> LaserInfo (no checks: inspect shows what the message says)."""
     n = len(np.asarray(msg.ranges).ravel())
-    return LaserInfo(frame_name(msg.header.frame_id), n, float(msg.angle_min), float(msg.angle_max),
-                     float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
-                     float(msg.time_increment), float(msg.scan_time), len(np.asarray(msg.intensities).ravel()),
-                     is_full_circle(float(msg.angle_increment), n) if n else False)
+    return LaserInfo(
+        frame_name(msg.header.frame_id),
+        n,
+        float(msg.angle_min),
+        float(msg.angle_max),
+        float(msg.angle_increment),
+        float(msg.range_min),
+        float(msg.range_max),
+        float(msg.time_increment),
+        float(msg.scan_time),
+        len(np.asarray(msg.intensities).ravel()),
+        is_full_circle(float(msg.angle_increment), n) if n else False,
+    )

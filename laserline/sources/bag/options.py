@@ -10,10 +10,23 @@ import numpy as np
 
 from .messages import frame_name
 
-__all__ = ["BagTopics", "StaticTransform", "LaserExtrinsics", "BagOptions",
-           "sibling_camera_info", "GRAVITY_SOURCES", "IMAGE_TYPES",
-           "SCAN_TYPE", "INFO_TYPE", "IMU_TYPE", "TF_TYPES", "TF_TOPICS", "DEFAULT_GRAVITY_FRAMES",
-           "COLOUR_IMAGE_ENCODINGS", "STATIC_TRANSFORM_HELP"]
+__all__ = [
+    "BagTopics",
+    "StaticTransform",
+    "LaserExtrinsics",
+    "BagOptions",
+    "sibling_camera_info",
+    "GRAVITY_SOURCES",
+    "IMAGE_TYPES",
+    "SCAN_TYPE",
+    "INFO_TYPE",
+    "IMU_TYPE",
+    "TF_TYPES",
+    "TF_TOPICS",
+    "DEFAULT_GRAVITY_FRAMES",
+    "COLOUR_IMAGE_ENCODINGS",
+    "STATIC_TRANSFORM_HELP",
+]
 
 GRAVITY_SOURCES = ("frame", "imu", "depth")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -24,9 +37,10 @@ TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")  # tf2's, and old ROS1
 TF_TOPICS = ("/tf", "/tf_static")
 DEFAULT_GRAVITY_FRAMES = ("base_footprint", "base_link")
 COLOUR_IMAGE_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")  # an image topic taken unasked holds one
-STATIC_TRANSFORM_HELP = ("--static-transform 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres and degrees: the child "
-                         "frame's pose in the parent, as /tf_static carries it; repeatable)")
-
+STATIC_TRANSFORM_HELP = (
+    "--static-transform 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres and degrees: the child "
+    "frame's pose in the parent, as /tf_static carries it; repeatable)"
+)
 
 
 def sibling_camera_info(image_topic: str) -> str:
@@ -53,9 +67,12 @@ class BagTopics:
     depth_camera_info: str | None = None
     imu: str | None = None
 
-    def resolved(self) -> "BagTopics":
-        return replace(self, camera_info=self.camera_info or (sibling_camera_info(self.image) if self.image else None),
-                       depth_camera_info=self.depth_camera_info or (sibling_camera_info(self.depth) if self.depth else None))
+    def resolved(self) -> BagTopics:
+        return replace(
+            self,
+            camera_info=self.camera_info or (sibling_camera_info(self.image) if self.image else None),
+            depth_camera_info=self.depth_camera_info or (sibling_camera_info(self.depth) if self.depth else None),
+        )
 
 
 @dataclass(frozen=True)
@@ -75,11 +92,15 @@ class StaticTransform:
         object.__setattr__(self, "quaternion_xyzw", tuple(float(v) for v in self.quaternion_xyzw))
         if not self.parent or not self.child or self.parent == self.child:
             raise ValueError(f"--static-transform: two different frames, got {self.parent!r} and {self.child!r}")
-        if len(self.translation_m) != 3 or len(self.quaternion_xyzw) != 4 or \
-                not np.isfinite(self.translation_m + self.quaternion_xyzw).all() or \
-                not 0.5 < np.linalg.norm(self.quaternion_xyzw) < 2:
-            raise ValueError(f"--static-transform {self.parent} {self.child}: the translation and rotation must be "
-                             f"finite numbers")
+        if (
+            len(self.translation_m) != 3
+            or len(self.quaternion_xyzw) != 4
+            or not np.isfinite(self.translation_m + self.quaternion_xyzw).all()
+            or not 0.5 < np.linalg.norm(self.quaternion_xyzw) < 2
+        ):
+            raise ValueError(
+                f"--static-transform {self.parent} {self.child}: the translation and rotation must be finite numbers"
+            )
 
 
 @dataclass(frozen=True)
@@ -144,5 +165,6 @@ class BagOptions:
             raise ValueError(f"--end ({self.end_s} s) must come after --start ({self.start_s} s)")
         children = [t.child for t in self.static_transforms]
         if len(set(children)) != len(children):
-            raise ValueError(f"--static-transform gives frame {next(c for c in children if children.count(c) > 1)!r} "
-                             f"two parents")
+            raise ValueError(
+                f"--static-transform gives frame {next(c for c in children if children.count(c) > 1)!r} two parents"
+            )

@@ -7,9 +7,9 @@ samples (sources.bag.maker) by the one prep job (prep.job), resumable, with the 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 from ...errors import LaserlineError
 from ...geometry.scan import full_circle_bearings
@@ -23,8 +23,7 @@ from .index import BagIndex, index_bag
 from .maker import BagSampleMaker
 from .options import BagOptions
 
-__all__ = ["BagPrepOptions", "BagPrepSummary", "bag_source", "check_bag_names",
-           "prep_bag", "BAG_MAX_DEPTH_M"]
+__all__ = ["BagPrepOptions", "BagPrepSummary", "bag_source", "check_bag_names", "prep_bag", "BAG_MAX_DEPTH_M"]
 
 BAG_MAX_DEPTH_M = 10.0
 
@@ -46,8 +45,9 @@ class BagPrepOptions(PrepOptions):
         super().__post_init__()
 
     def sample_maker(self) -> BagSampleMaker:
-        return BagSampleMaker(self.spec, self.bag.gravity, self.resolution_deg, self.sizes,
-                              with_depth=self.bag.topics.depth is not None)
+        return BagSampleMaker(
+            self.spec, self.bag.gravity, self.resolution_deg, self.sizes, with_depth=self.bag.topics.depth is not None
+        )
 
 
 def check_bag_names(bags: Sequence[str | os.PathLike]) -> list[Path]:
@@ -61,13 +61,16 @@ def check_bag_names(bags: Sequence[str | os.PathLike]) -> list[Path]:
         for f in recording_files(p):
             if f in owner and owner[f] != p:
                 same = "is" if owner[f].resolve() == p.resolve() else "shares files with"
-                raise LaserlineError(f"{p} {same} {owner[f]} (both read {f}): one recording given twice would "
-                                     f"give its frames twice; give it once")
+                raise LaserlineError(
+                    f"{p} {same} {owner[f]} (both read {f}): one recording given twice would "
+                    f"give its frames twice; give it once"
+                )
             owner[f] = p
     names = [p.name for p in paths]
     if len(set(names)) != len(names):
-        raise LaserlineError(f"two bags share a name ({', '.join(names)}): frame ids would clash; rename one or give "
-                             f"each bag once")
+        raise LaserlineError(
+            f"two bags share a name ({', '.join(names)}): frame ids would clash; rename one or give each bag once"
+        )
     return paths
 
 
@@ -97,13 +100,21 @@ class BagPrepSummary(PrepSummary):
 def _notes(ix: BagIndex, asked: BagOptions) -> list[str]:
     tp, given = ix.options.topics, asked.topics
     taken = (("--scan-topic", tp.scan, given.scan), ("--image-topic", tp.image, given.image))
-    notes = [f"{ix.name}: took {option} {chosen} (the bag's only one)" for option, chosen, wanted in taken
-             if wanted is None]
+    notes = [
+        f"{ix.name}: took {option} {chosen} (the bag's only one)" for option, chosen, wanted in taken if wanted is None
+    ]
     return notes + [f"{ix.name}: {n}" for n in ix.notes]
 
 
-def prep_bag(bags: Sequence[str | os.PathLike], out: str | os.PathLike, options: BagPrepOptions, workers: int = 1,
-             progress: bool = True, executor: str = "process", scheduler: str | None = None) -> BagPrepSummary:
+def prep_bag(
+    bags: Sequence[str | os.PathLike],
+    out: str | os.PathLike,
+    options: BagPrepOptions,
+    workers: int = 1,
+    progress: bool = True,
+    executor: str = "process",
+    scheduler: str | None = None,
+) -> BagPrepSummary:
     """Records from robot bags; resumable; returns a BagPrepSummary. Frames without a partner
     within --max-dt-s, or outside TF's span, are listed as skipped with the reason."""
     if not bags:
@@ -123,23 +134,47 @@ def prep_bag(bags: Sequence[str | os.PathLike], out: str | os.PathLike, options:
         "sizes": [str(s) for s in options.sizes],
         "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
         "params": params,
-        "source": {"bags": [Path(b).name for b in bags],  # the files' content: the manifest's "inputs"
-                   "frames": {ix.name: {"images": len(ix.frames), "unmatched": len(ix.unmatched),
-                                        "storage": ix.storage, "topics": asdict(ix.options.topics),
-                                        "camera_frame": ix.camera_frame, "laser_frame": ix.laser_frame,
-                                        "gravity_frame": ix.gravity_frame, "floor_frame": ix.floor_frame,
-                                        "fixed_frame": ix.fixed_frame, "imu_frame": ix.imu_frame,
-                                        "notes": list(ix.notes)} for ix in indexes}},
+        "source": {
+            "bags": [Path(b).name for b in bags],  # the files' content: the manifest's "inputs"
+            "frames": {
+                ix.name: {
+                    "images": len(ix.frames),
+                    "unmatched": len(ix.unmatched),
+                    "storage": ix.storage,
+                    "topics": asdict(ix.options.topics),
+                    "camera_frame": ix.camera_frame,
+                    "laser_frame": ix.laser_frame,
+                    "gravity_frame": ix.gravity_frame,
+                    "floor_frame": ix.floor_frame,
+                    "fixed_frame": ix.fixed_frame,
+                    "imu_frame": ix.imu_frame,
+                    "notes": list(ix.notes),
+                }
+                for ix in indexes
+            },
+        },
         "frames_requested": len(source),
     }
     for ix in indexes[1:]:
         if ix.colour.camera != cam:
-            raise LaserlineError(f"{ix.path}: its camera {ix.colour.camera} differs from {ix0.path}'s {cam}; "
-                                 f"prepare bags with different cameras into separate record sets")
+            raise LaserlineError(
+                f"{ix.path}: its camera {ix.colour.camera} differs from {ix0.path}'s {cam}; "
+                f"prepare bags with different cameras into separate record sets"
+            )
     shards = plan_shards(len(source), options.shard_size)
-    manifest, stats = run_prep(out, source, shards, options.sample_maker(), fields, None, workers, progress, executor,
-                               scheduler, inputs={k: f for b in bags for k, f in _bag_identity(Path(b)).items()})
+    manifest, stats = run_prep(
+        out,
+        source,
+        shards,
+        options.sample_maker(),
+        fields,
+        None,
+        workers,
+        progress,
+        executor,
+        scheduler,
+        inputs={k: f for b in bags for k, f in _bag_identity(Path(b)).items()},
+    )
     summary = BagPrepSummary.from_run(out, len(source), manifest, stats)
     summary.notes = [n for ix in indexes for n in _notes(ix, options.bag)]
     return summary
-

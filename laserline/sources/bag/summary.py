@@ -44,9 +44,12 @@ class LaserSummary:
 
     def lines(self) -> list[str]:
         rate = f"{self.rate_hz:.2f} Hz by its header stamps" if self.count > 1 else "one message"
-        return [f"laser {self.topic} (frame {self.info.frame_id!r}): {self.count} scans, {rate}, stamped "
-                f"{self.first_stamp_s:.3f} .. {self.last_stamp_s:.3f} s",
-                f"  {self.info.line()}", *(f"  {c}" for c in self.chains)]
+        return [
+            f"laser {self.topic} (frame {self.info.frame_id!r}): {self.count} scans, {rate}, stamped "
+            f"{self.first_stamp_s:.3f} .. {self.last_stamp_s:.3f} s",
+            f"  {self.info.line()}",
+            *(f"  {c}" for c in self.chains),
+        ]
 
 
 @dataclass(frozen=True)
@@ -78,8 +81,10 @@ class BagSummary:
         elif self.tf_frames:
             out.append(f"TF frames ({len(self.tf_frames)}): " + ", ".join(self.tf_frames))
         else:
-            out.append(f"TF: none (no /tf or /tf_static); prep-bag needs the laser's and the camera's frames joined: "
-                       f"give them with {STATIC_TRANSFORM_HELP}")
+            out.append(
+                f"TF: none (no /tf or /tf_static); prep-bag needs the laser's and the camera's frames joined: "
+                f"give them with {STATIC_TRANSFORM_HELP}"
+            )
         for p, c, s in self.tf_edges:
             out.append(f"  {p} -> {c} ({'static' if s else 'time-varying'})")
         for laser in self.lasers:
@@ -106,8 +111,10 @@ def summarize_bag(path: str | os.PathLike) -> BagSummary:
     reader = open_bag(path)
     try:
         dur = max(reader.duration / 1e9, 1e-9)
-        topics = [TopicSummary(t, i.msgtype or "?", i.msgcount, (i.msgcount - 1) / dur if i.msgcount > 1 else 0.0)
-                  for t, i in sorted(reader.topics.items())]
+        topics = [
+            TopicSummary(t, i.msgtype or "?", i.msgcount, (i.msgcount - 1) / dur if i.msgcount > 1 else 0.0)
+            for t, i in sorted(reader.topics.items())
+        ]
         try:
             tree = read_tree(reader, path)
             tf_problem = ""
@@ -151,10 +158,19 @@ def summarize_bag(path: str | os.PathLike) -> BagSummary:
                     chains.append(f"laser {lt.topic} ({a}) to camera {ct} ({b}): {chain}")
                 except TransformError as exc:
                     chains.append(f"laser {lt.topic} ({a}) to camera {ct} ({b}): {exc}")
-        return BagSummary(path, storage_name(bag_files(path)), reader.duration / 1e9, topics, tree.frames,
-                          tree.edges(), chains, tuple(laser_summaries),
-                          tuple(f"{t} ({frames_of.get(t, '?')})" for t in cams), tuple(topic_choices(reader, path)),
-                          tf_problem)
+        return BagSummary(
+            path,
+            storage_name(bag_files(path)),
+            reader.duration / 1e9,
+            topics,
+            tree.frames,
+            tree.edges(),
+            chains,
+            tuple(laser_summaries),
+            tuple(f"{t} ({frames_of.get(t, '?')})" for t in cams),
+            tuple(topic_choices(reader, path)),
+            tf_problem,
+        )
     except LaserlineError:
         raise
     except read_errors() as exc:

@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ...errors import InputFileError
 from ...geometry.transforms import TransformError, TransformTree
@@ -15,8 +15,9 @@ from .options import STATIC_TRANSFORM_HELP, TF_TOPICS, TF_TYPES, LaserExtrinsics
 __all__ = ["read_tree", "tf_hint"]
 
 
-def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = (),
-              laser_extrinsics: LaserExtrinsics | None = None) -> TransformTree:
+def read_tree(
+    reader, path: Path, statics: Sequence[StaticTransform] = (), laser_extrinsics: LaserExtrinsics | None = None
+) -> TransformTree:
     """The bag's TF tree (/tf and /tf_static, tf2's or old tf's messages) and the transforms the
     user gave, with a calibrated laser mount in place of the bag's edge; an empty tree where the
     bag has no TF topic."""
@@ -29,16 +30,22 @@ def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = (),
                 static = topic_key(c.topic) == "/tf_static"
                 for ts in msg.transforms:
                     tr, q = ts.transform.translation, ts.transform.rotation
-                    tree.add(frame_name(ts.header.frame_id), frame_name(ts.child_frame_id), [tr.x, tr.y, tr.z],
-                             [q.x, q.y, q.z, q.w], None if static else stamp_ns(ts))
+                    tree.add(
+                        frame_name(ts.header.frame_id),
+                        frame_name(ts.child_frame_id),
+                        [tr.x, tr.y, tr.z],
+                        [q.x, q.y, q.z, q.w],
+                        None if static else stamp_ns(ts),
+                    )
     except TransformError as exc:
         raise InputFileError(path, f"TF: {exc}") from None
     for st in statics:
         try:
             tree.add(st.parent, st.child, st.translation_m, st.quaternion_xyzw, None)
         except TransformError as exc:
-            raise InputFileError(path, f"--static-transform {st.parent} {st.child}: {exc} (the bag's TF has it "
-                                       f"already)") from None
+            raise InputFileError(
+                path, f"--static-transform {st.parent} {st.child}: {exc} (the bag's TF has it already)"
+            ) from None
     if laser_extrinsics is not None:
         e = laser_extrinsics.transform
         try:
@@ -50,10 +57,15 @@ def read_tree(reader, path: Path, statics: Sequence[StaticTransform] = (),
 
 def tf_hint(tree: TransformTree, path: Path) -> str:
     """How to give a missing transform."""
-    hint = (f"the bag has no /tf or /tf_static: give the transforms with {STATIC_TRANSFORM_HELP}" if not tree.frames
-            else f"give the missing transform with {STATIC_TRANSFORM_HELP}")
+    hint = (
+        f"the bag has no /tf or /tf_static: give the transforms with {STATIC_TRANSFORM_HELP}"
+        if not tree.frames
+        else f"give the missing transform with {STATIC_TRANSFORM_HELP}"
+    )
     part = part_number(path) if path.is_file() else None
     if part:
-        hint += (f"; {path.name} looks like part {part} of a recording split in parts: give the folder that holds "
-                 f"all its parts (the first holds /tf_static)")
+        hint += (
+            f"; {path.name} looks like part {part} of a recording split in parts: give the folder that holds "
+            f"all its parts (the first holds /tf_static)"
+        )
     return hint

@@ -4,15 +4,26 @@ image topic with a CameraInfo beside it; several or none are listed with the opt
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ...errors import InputFileError
 from .messages import same_topic
 from .options import COLOUR_IMAGE_ENCODINGS, IMAGE_TYPES, IMU_TYPE, INFO_TYPE, SCAN_TYPE, BagTopics, sibling_camera_info
 
-__all__ = ["topics_table", "resolve_topic", "only_topic", "first_message", "is_colour", "colour_topics", "scan_topics",
-           "choose_topics", "topic_choices", "SCAN_WHAT", "IMAGE_WHAT"]
+__all__ = [
+    "topics_table",
+    "resolve_topic",
+    "only_topic",
+    "first_message",
+    "is_colour",
+    "colour_topics",
+    "scan_topics",
+    "choose_topics",
+    "topic_choices",
+    "SCAN_WHAT",
+    "IMAGE_WHAT",
+]
 
 
 def topics_table(reader) -> str:
@@ -24,8 +35,9 @@ def resolve_topic(reader, path: Path, topic: str | None, types: Sequence[str], o
     InputFileError where it has none, of another type, or without messages."""
     if topic is None:
         return None
-    name = next((t for t in reader.topics if t == topic), None) or \
-        next((t for t in sorted(reader.topics) if same_topic(t, topic)), None)
+    name = next((t for t in reader.topics if t == topic), None) or next(
+        (t for t in sorted(reader.topics) if same_topic(t, topic)), None
+    )
     if name is None:
         raise InputFileError(path, f"has no topic {topic} ({option}); it has: {topics_table(reader)}")
     info = reader.topics[name]
@@ -82,16 +94,22 @@ IMAGE_WHAT = ("colour image topic with a camera_info beside it", "colour image t
 def choose_topics(reader, path: Path, tp: BagTopics) -> BagTopics:
     """The topics a bag's frames are made from: those given (matched with or without a leading
     slash), and where the image or scan topic is not given, the bag's only one."""
-    scan = resolve_topic(reader, path, tp.scan, (SCAN_TYPE,), "--scan-topic") if tp.scan else \
-        only_topic(path, scan_topics(reader), SCAN_WHAT, "--scan-topic", reader)
-    image = resolve_topic(reader, path, tp.image, IMAGE_TYPES, "--image-topic") if tp.image else \
-        only_topic(path, colour_topics(reader), IMAGE_WHAT, "--image-topic", reader)
-    chosen = BagTopics(image, scan, tp.camera_info, tp.depth, tp.depth_camera_info,
-                       tp.imu).resolved()
+    scan = (
+        resolve_topic(reader, path, tp.scan, (SCAN_TYPE,), "--scan-topic")
+        if tp.scan
+        else only_topic(path, scan_topics(reader), SCAN_WHAT, "--scan-topic", reader)
+    )
+    image = (
+        resolve_topic(reader, path, tp.image, IMAGE_TYPES, "--image-topic")
+        if tp.image
+        else only_topic(path, colour_topics(reader), IMAGE_WHAT, "--image-topic", reader)
+    )
+    chosen = BagTopics(image, scan, tp.camera_info, tp.depth, tp.depth_camera_info, tp.imu).resolved()
     info = resolve_topic(reader, path, chosen.camera_info, (INFO_TYPE,), "--camera-info-topic")
     depth = resolve_topic(reader, path, chosen.depth, IMAGE_TYPES, "--depth-topic")
-    depth_info = resolve_topic(reader, path, chosen.depth_camera_info if depth else None, (INFO_TYPE,),
-                                "--depth-camera-info-topic")
+    depth_info = resolve_topic(
+        reader, path, chosen.depth_camera_info if depth else None, (INFO_TYPE,), "--depth-camera-info-topic"
+    )
     imu = resolve_topic(reader, path, chosen.imu, (IMU_TYPE,), "--imu-topic")
     return BagTopics(image, scan, info, depth, depth_info, imu)
 
@@ -99,8 +117,10 @@ def choose_topics(reader, path: Path, tp: BagTopics) -> BagTopics:
 def topic_choices(reader, path: Path) -> list[str]:
     """What prep-bag would take without --scan-topic / --image-topic, or why it needs them."""
     out = []
-    for option, found, what in (("--scan-topic", scan_topics(reader), SCAN_WHAT),
-                                ("--image-topic", colour_topics(reader), IMAGE_WHAT)):
+    for option, found, what in (
+        ("--scan-topic", scan_topics(reader), SCAN_WHAT),
+        ("--image-topic", colour_topics(reader), IMAGE_WHAT),
+    ):
         if len(found) == 1:
             out.append(f"prep-bag takes {option} {found[0]} unless told otherwise (the bag's only {what[0]})")
         elif found:

@@ -53,8 +53,11 @@ class KittiSampleMaker:
             pts = frame.laser_points
             band = band_mask(pts, self.polar_deg, self.polar_halfwidth_deg) if len(pts) else np.zeros(0, bool)
             if not band.any():
-                raise FrameError(fid, SkipReason.NO_SCAN_RETURNS,
-                                 f"no Velodyne point at polar angle {self.polar_deg} +- {self.polar_halfwidth_deg} deg")
+                raise FrameError(
+                    fid,
+                    SkipReason.NO_SCAN_RETURNS,
+                    f"no Velodyne point at polar angle {self.polar_deg} +- {self.polar_halfwidth_deg} deg",
+                )
             a0, inc, count = full_circle_bearings(self.resolution_deg)
             origin = T_level_velo[:3, 3]
             ring = -1
@@ -62,23 +65,55 @@ class KittiSampleMaker:
                 rings = recover_rings(pts)
                 ring = ring_nearest_polar(pts, rings, self.polar_deg, band)
                 chosen = band & (rings == ring)  # the window keeps the ring's stray points out
-                scan = scan_from_ring(pts[chosen] @ T_level_velo[:3, :3].T + origin, origin, a0, inc, count,
-                                      height_m=self.velodyne_height_m)
+                scan = scan_from_ring(
+                    pts[chosen] @ T_level_velo[:3, :3].T + origin,
+                    origin,
+                    a0,
+                    inc,
+                    count,
+                    height_m=self.velodyne_height_m,
+                )
             else:
                 chosen = band
-                scan = scan_from_points(pts[band] @ T_level_velo[:3, :3].T + origin, origin, a0, inc, count,
-                                        self.collapse, self.velodyne_height_m)
+                scan = scan_from_points(
+                    pts[band] @ T_level_velo[:3, :3].T + origin,
+                    origin,
+                    a0,
+                    inc,
+                    count,
+                    self.collapse,
+                    self.velodyne_height_m,
+                )
             # the input laser's own pixels, projected as the ground truth is (evaluate --exclude-input-pixels)
             cam = frame.camera
-            laser_pixels = project_to_depth(pts[chosen], cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3],
-                                            cam.width, cam.height) > 0
+            laser_pixels = (
+                project_to_depth(
+                    pts[chosen], cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3], cam.width, cam.height
+                )
+                > 0
+            )
         with timings.stage("render"):
             maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes)
         cap = np.float32(self.spec.max_depth_m)
-        quality = {"collapse": self.collapse, "ring": int(ring), "band_points": int(band.sum()),
-                   "gravity_rule": frame.gravity_prior_rule, "floor_rule": str(FloorRule.VELODYNE_MOUNT),
-                   "flags": [str(f) for f in frame.flags]}
+        quality = {
+            "collapse": self.collapse,
+            "ring": int(ring),
+            "band_points": int(band.sum()),
+            "gravity_rule": frame.gravity_prior_rule,
+            "floor_rule": str(FloorRule.VELODYNE_MOUNT),
+            "flags": [str(f) for f in frame.flags],
+        }
         laser = LaserPart(self.velodyne_height_m, maps.scan.origin_level.astype(np.float32), count, maps)
-        return Sample(fid, frame.scene, frame.rgb, np.minimum(frame.depth_m, cap), np.minimum(frame.raw_depth_m, cap),
-                      frame.camera.as_float32(), gravity, self.velodyne_height_m - float(T_level_velo[2, 3]), quality,
-                      (laser,), (LaserPixelColumns(laser_pixels.astype(np.uint8)),))
+        return Sample(
+            fid,
+            frame.scene,
+            frame.rgb,
+            np.minimum(frame.depth_m, cap),
+            np.minimum(frame.raw_depth_m, cap),
+            frame.camera.as_float32(),
+            gravity,
+            self.velodyne_height_m - float(T_level_velo[2, 3]),
+            quality,
+            (laser,),
+            (LaserPixelColumns(laser_pixels.astype(np.uint8)),),
+        )

@@ -28,8 +28,7 @@ from ..options import PrepOptions
 from .maker import KittiSampleMaker
 from .reader import KittiDrive, KittiFrameSource, check_kitti_sources, read_split_file
 
-__all__ = ["KittiPrepOptions", "prep_kitti", "kitti_frames", "kitti_sample", "right_camera_lines",
-           "KITTI_MAX_DEPTH_M"]
+__all__ = ["KittiPrepOptions", "prep_kitti", "kitti_frames", "kitti_sample", "right_camera_lines", "KITTI_MAX_DEPTH_M"]
 
 KITTI_MAX_DEPTH_M = 80.0  # the usual cap (Garg et al. / Eigen et al.)
 
@@ -67,8 +66,15 @@ class KittiPrepOptions(PrepOptions):
         check_shard_memory((1242, 375), self.sizes, 1, self.shard_size)
 
     def sample_maker(self) -> KittiSampleMaker:
-        return KittiSampleMaker(self.spec, self.polar_deg, self.polar_halfwidth_deg, self.collapse, self.resolution_deg,
-                                self.velodyne_height_m, self.sizes)
+        return KittiSampleMaker(
+            self.spec,
+            self.polar_deg,
+            self.polar_halfwidth_deg,
+            self.collapse,
+            self.resolution_deg,
+            self.velodyne_height_m,
+            self.sizes,
+        )
 
 
 def kitti_frames(
@@ -96,8 +102,11 @@ def kitti_frames(
             out.append((e.date, e.drive, e.frame))
         if missing:
             names = sorted(set(missing))
-            raise InputFileError(split_file, f"names {len(names)} drive(s) not under {base}: {', '.join(names[:20])}"
-                                             + (f" and {len(names) - 20} more" if len(names) > 20 else ""))
+            raise InputFileError(
+                split_file,
+                f"names {len(names)} drive(s) not under {base}: {', '.join(names[:20])}"
+                + (f" and {len(names) - 20} more" if len(names) > 20 else ""),
+            )
         return sorted(set(out))
     if date is None or drive is None:
         raise LaserlineError("give a split file, or a date and a drive")
@@ -112,19 +121,30 @@ def right_camera_lines(split_file: str | os.PathLike) -> int:
     return sum(e.side == "r" for e in read_split_file(split_file))
 
 
-def kitti_source(base: str | os.PathLike, frames: list[tuple[str, str, int]], options: KittiPrepOptions) -> KittiFrameSource:
+def kitti_source(
+    base: str | os.PathLike, frames: list[tuple[str, str, int]], options: KittiPrepOptions
+) -> KittiFrameSource:
     return KittiFrameSource(base, sorted(frames), options.gt, options.benchmark_dir, options.gravity)
 
 
-def kitti_sample(base: str | os.PathLike, date: str, drive: str, frame: int,
-                 options: KittiPrepOptions = KittiPrepOptions()) -> Sample:
+def kitti_sample(
+    base: str | os.PathLike, date: str, drive: str, frame: int, options: KittiPrepOptions = KittiPrepOptions()
+) -> Sample:
     """One KITTI frame's sample, as prep-kitti makes it (FrameError where it cannot be used)."""
     return options.sample_maker()(kitti_source(base, [(date, drive, frame)], options).frame(0), Timings())
 
 
-def prep_kitti(base: str | os.PathLike, out: str | os.PathLike, frames: list[tuple[str, str, int]],
-               options: KittiPrepOptions = KittiPrepOptions(), workers: int = 1, progress: bool = True,
-               split_name: str = "custom", executor: str = "process", scheduler: str | None = None) -> PrepSummary:
+def prep_kitti(
+    base: str | os.PathLike,
+    out: str | os.PathLike,
+    frames: list[tuple[str, str, int]],
+    options: KittiPrepOptions = KittiPrepOptions(),
+    workers: int = 1,
+    progress: bool = True,
+    split_name: str = "custom",
+    executor: str = "process",
+    scheduler: str | None = None,
+) -> PrepSummary:
     """Prepare records for (date, drive, frame) triples; resumable; returns a PrepSummary."""
     if not frames:
         raise LaserlineError(f"no KITTI frames selected under {base}")
@@ -143,6 +163,17 @@ def prep_kitti(base: str | os.PathLike, out: str | os.PathLike, frames: list[tup
         "frames_requested": len(frames),
     }
     shards = plan_shards(len(source), options.shard_size, group=source.drive_of)
-    manifest, stats = run_prep(out, source, shards, options.sample_maker(), fields, None, workers, progress,
-                               executor, scheduler, inputs=source.input_files())
+    manifest, stats = run_prep(
+        out,
+        source,
+        shards,
+        options.sample_maker(),
+        fields,
+        None,
+        workers,
+        progress,
+        executor,
+        scheduler,
+        inputs=source.input_files(),
+    )
     return PrepSummary.from_run(out, len(frames), manifest, stats)

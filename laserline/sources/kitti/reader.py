@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -245,8 +245,14 @@ def read_split_file(path: str | os.PathLike) -> list[SplitEntry]:
 def benchmark_depth_path(benchmark_dir: str | os.PathLike, date: str, drive: str, frame: int) -> Path:
     """The official depth benchmark's map of a frame: ``<dir>/<date>_drive_<NNNN>_sync/proj_depth/
     groundtruth/image_02/<frame>.png`` (uint16, metres = value / 256, 0 = invalid)."""
-    return (Path(benchmark_dir) / f"{date}_drive_{drive}_sync" / "proj_depth" / "groundtruth" / "image_02"
-            / f"{frame:010d}.png")
+    return (
+        Path(benchmark_dir)
+        / f"{date}_drive_{drive}_sync"
+        / "proj_depth"
+        / "groundtruth"
+        / "image_02"
+        / f"{frame:010d}.png"
+    )
 
 
 GROUND_TRUTHS = ("velodyne", "benchmark")  # the projected sweep, or the official depth benchmark's maps
@@ -274,8 +280,14 @@ class KittiFrameSource:
     and pitch with ``gravity="oxts"``. A frame with a bad or missing file raises FrameError.
     """
 
-    def __init__(self, base: str | os.PathLike, frames: Sequence[tuple[str, str, int]], gt: str = "velodyne",
-                 benchmark_dir: str | os.PathLike | None = None, gravity: str = "velodyne") -> None:
+    def __init__(
+        self,
+        base: str | os.PathLike,
+        frames: Sequence[tuple[str, str, int]],
+        gt: str = "velodyne",
+        benchmark_dir: str | os.PathLike | None = None,
+        gravity: str = "velodyne",
+    ) -> None:
         check_kitti_sources(gt, benchmark_dir, gravity)
         self.base = str(base)
         self.frames = [(str(d), drive_number(v), int(f)) for d, v, f in frames]
@@ -296,8 +308,10 @@ class KittiFrameSource:
         date, drive, _ = self.frames[i]
         return f"{date}_drive_{drive}"
 
-    def subset(self, indices: Sequence[int]) -> "KittiFrameSource":
-        sub = KittiFrameSource(self.base, [self.frames[int(i)] for i in indices], self.gt, self.benchmark_dir, self.gravity)
+    def subset(self, indices: Sequence[int]) -> KittiFrameSource:
+        sub = KittiFrameSource(
+            self.base, [self.frames[int(i)] for i in indices], self.gt, self.benchmark_dir, self.gravity
+        )
         sub._drives = self._drives
         return sub
 
@@ -344,9 +358,18 @@ class KittiFrameSource:
             depth = self._benchmark_depth(fid, date, drive_name, frame, W, H)
         else:
             depth = raw
-        return Frame(fid, self.drive_of(i), rgb, depth, raw, d.calib.camera,
-                     gravity_prior_cam=self._gravity_cam(d, fid, frame), gravity_prior_rule=self.gravity,
-                     laser_points=points, T_cam_laser=d.calib.T_cam2_velo)
+        return Frame(
+            fid,
+            self.drive_of(i),
+            rgb,
+            depth,
+            raw,
+            d.calib.camera,
+            gravity_prior_cam=self._gravity_cam(d, fid, frame),
+            gravity_prior_rule=self.gravity,
+            laser_points=points,
+            T_cam_laser=d.calib.T_cam2_velo,
+        )
 
     def _benchmark_depth(self, fid: str, date: str, drive: str, frame: int, W: int, H: int) -> np.ndarray:
         p = benchmark_depth_path(self.benchmark_dir, date, drive, frame)

@@ -53,26 +53,46 @@ class NyuSampleMaker:
 
     def __call__(self, frame: Frame, timings: Timings) -> Sample:
         if np.mean(frame.depth_m > 0) < MIN_DEPTH_COVERAGE:
-            raise FrameError(frame.frame_id, SkipReason.NO_VALID_DEPTH, f"less than {MIN_DEPTH_COVERAGE:.0%} of the pixels have depth")
+            raise FrameError(
+                frame.frame_id,
+                SkipReason.NO_VALID_DEPTH,
+                f"less than {MIN_DEPTH_COVERAGE:.0%} of the pixels have depth",
+            )
         geom = frame_geometry(frame.depth_m, frame.raw_depth_m, frame.camera, self.camera_height_m, self.normal_radius)
         timings.add(geom.timings_s)
         gravity = geom.gravity.gravity_cam.astype(np.float32)
         height = np.float32(geom.floor.camera_height_m)
-        maps = self.spec.simulate_lasers(frame.depth_m, frame.camera, gravity, height, frame.frame_id, self.heights_m,
-                                         self.sizes, timings)
+        maps = self.spec.simulate_lasers(
+            frame.depth_m, frame.camera, gravity, height, frame.frame_id, self.heights_m, self.sizes, timings
+        )
         if maps[0] is None:
-            raise FrameError(frame.frame_id, SkipReason.NO_SCAN_RETURNS,
-                             f"laser at {self.heights_m[0]:.2f} m: its plane meets no surface in range")
+            raise FrameError(
+                frame.frame_id,
+                SkipReason.NO_SCAN_RETURNS,
+                f"laser at {self.heights_m[0]:.2f} m: its plane meets no surface in range",
+            )
         beams = self.beam_grid()[2]
-        lasers = tuple(LaserPart(h, np.array([0.0, 0.0, h - height], np.float32) if m is None else m.scan.origin_level.astype(np.float32),
-                                 beams, m) for h, m in zip(self.heights_m, maps))
+        lasers = tuple(
+            LaserPart(
+                h,
+                np.array([0.0, 0.0, h - height], np.float32) if m is None else m.scan.origin_level.astype(np.float32),
+                beams,
+                m,
+            )
+            for h, m in zip(self.heights_m, maps)
+        )
         flags = list(geom.flags) + list(frame.flags)
         column_sets = list(frame.column_sets)
         if self.combine_lasers:
             with timings.stage("combine"):
                 R = R_level_cam_from_gravity(gravity.astype(np.float64))  # as simulate_lasers: from the stored gravity
-                combined = combined_reference(self.spec, [m.scan_filtered for m in maps if m is not None],
-                                              frame.camera.as_float32(), R, self.sizes)
+                combined = combined_reference(
+                    self.spec,
+                    [m.scan_filtered for m in maps if m is not None],
+                    frame.camera.as_float32(),
+                    R,
+                    self.sizes,
+                )
             column_sets.append(CombinedReferenceColumns(combined.full, combined.resized))
         if frame.gravity_prior_cam is not None:
             prior = np.asarray(frame.gravity_prior_cam, np.float64)
@@ -80,8 +100,19 @@ class NyuSampleMaker:
             if not angle <= self.accel_disagree_deg:
                 flags.append(Flag.ACCEL_DISAGREES)
             column_sets.append(AccelGravityColumns(prior, angle))
-        return Sample(frame.frame_id, frame.scene, frame.rgb, frame.depth_m, frame.raw_depth_m, frame.camera.as_float32(),
-                      gravity, float(height), _quality(geom, flags), lasers, tuple(column_sets))
+        return Sample(
+            frame.frame_id,
+            frame.scene,
+            frame.rgb,
+            frame.depth_m,
+            frame.raw_depth_m,
+            frame.camera.as_float32(),
+            gravity,
+            float(height),
+            _quality(geom, flags),
+            lasers,
+            tuple(column_sets),
+        )
 
 
 def _quality(geom: FrameGeometry, flags: list) -> dict:

@@ -33,8 +33,15 @@ from ..options import PrepOptions
 from .maker import NyuSampleMaker
 from .reader import NYU_MAX_DEPTH_M, NyuLabeled, read_nyu_splits
 
-__all__ = ["NyuPrepOptions", "PrepSummary", "prep_nyu", "select_frames", "overlay_dir_name", "nyu_manifest_fields",
-           "nyu_input_files"]
+__all__ = [
+    "NyuPrepOptions",
+    "PrepSummary",
+    "prep_nyu",
+    "select_frames",
+    "overlay_dir_name",
+    "nyu_manifest_fields",
+    "nyu_input_files",
+]
 
 
 @dataclass(frozen=True)
@@ -56,7 +63,9 @@ class NyuPrepOptions(PrepOptions):
         if self.split not in ("train", "test", "all"):
             raise ValueError(f"split must be train, test or all, got {self.split!r}")
         if not self.heights_m or not all(0 < h <= self.max_depth_m for h in self.heights_m):
-            raise ValueError(f"--height-m must be in (0, {self.max_depth_m:g}] m, got {', '.join(map(str, self.heights_m))}")
+            raise ValueError(
+                f"--height-m must be in (0, {self.max_depth_m:g}] m, got {', '.join(map(str, self.heights_m))}"
+            )
         if self.camera_height_m is not None and not 0 < self.camera_height_m <= self.max_depth_m:
             raise ValueError(f"--camera-height-m must be in (0, {self.max_depth_m:g}] m, got {self.camera_height_m}")
         if len(set(self.heights_m)) != len(self.heights_m):
@@ -68,12 +77,20 @@ class NyuPrepOptions(PrepOptions):
 
     @property
     def spec(self) -> ReferenceSpec:
-        """The reference recipe these options make (written into the manifest): the simulated sensor and its noise seed."""
+        """The reference recipe these options make (written into the manifest): the simulated
+        sensor and its noise seed."""
         return ReferenceSpec(self.sensor, self.median_window, self.min_depth_m, self.max_depth_m, self.seed)
 
     def sample_maker(self, accel_disagree_deg: float = 5.0) -> NyuSampleMaker:
-        return NyuSampleMaker(self.spec, self.heights_m, self.sizes, self.camera_height_m, self.normal_radius,
-                              accel_disagree_deg, self.combine_lasers)
+        return NyuSampleMaker(
+            self.spec,
+            self.heights_m,
+            self.sizes,
+            self.camera_height_m,
+            self.normal_radius,
+            accel_disagree_deg,
+            self.combine_lasers,
+        )
 
     def params(self) -> dict:
         p = super().params()
@@ -83,7 +100,9 @@ class NyuPrepOptions(PrepOptions):
         return p
 
 
-def select_frames(n_frames: int, splits_path: str | os.PathLike | None, split: str, frames: tuple[int, ...] | None) -> np.ndarray:
+def select_frames(
+    n_frames: int, splits_path: str | os.PathLike | None, split: str, frames: tuple[int, ...] | None
+) -> np.ndarray:
     """0-based indices of the frames to prepare, sorted: the split, narrowed to ``frames``."""
     if split == "all":
         chosen = np.arange(n_frames)
@@ -101,8 +120,7 @@ def select_frames(n_frames: int, splits_path: str | os.PathLike | None, split: s
     return chosen
 
 
-def nyu_input_files(mat_path: str | os.PathLike, splits_path: str | os.PathLike | None, split: str
-                    ) -> dict[str, Path]:
+def nyu_input_files(mat_path: str | os.PathLike, splits_path: str | os.PathLike | None, split: str) -> dict[str, Path]:
     """The files a NYU prep reads (label -> path): the labeled .mat and, for a split, splits.mat."""
     files = {"mat": Path(mat_path)}
     if splits_path is not None and split != "all":
@@ -110,12 +128,21 @@ def nyu_input_files(mat_path: str | os.PathLike, splits_path: str | os.PathLike 
     return files
 
 
-def nyu_manifest_fields(dataset: str, options: NyuPrepOptions, image_size: list[int], params: dict, source: dict,
-                        frames_requested: int) -> dict:
+def nyu_manifest_fields(
+    dataset: str, options: NyuPrepOptions, image_size: list[int], params: dict, source: dict, frames_requested: int
+) -> dict:
     """The manifest fields of a NYU prep (labeled or raw)."""
-    fields = {"dataset": dataset, "split": options.split, "image_size": image_size, "sizes": [str(s) for s in options.sizes],
-              "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards", "params": params, "source": source,
-              "laser_height_m": options.heights_m[0], "frames_requested": int(frames_requested)}
+    fields = {
+        "dataset": dataset,
+        "split": options.split,
+        "image_size": image_size,
+        "sizes": [str(s) for s in options.sizes],
+        "sizes_layout": "beside: <name>_<W>x<H> datasets in the same shards",
+        "params": params,
+        "source": source,
+        "laser_height_m": options.heights_m[0],
+        "frames_requested": int(frames_requested),
+    }
     if options.combine_lasers:
         fields["reference_combined"] = combined_manifest_field(options.heights_m)
     return fields
@@ -123,17 +150,28 @@ def nyu_manifest_fields(dataset: str, options: NyuPrepOptions, image_size: list[
 
 def combined_manifest_field(heights_m: tuple[float, ...]) -> dict:
     """What the manifest says of ``reference_combined``: the heights combined and the rule."""
-    return {"column": "reference_combined", "laser_heights_m": [float(h) for h in heights_m], "rule": COMBINE_RULE,
-            "lasers_without_return": "left out of the combination (their frames are listed in the overlay's empty_scans)"}
+    return {
+        "column": "reference_combined",
+        "laser_heights_m": [float(h) for h in heights_m],
+        "rule": COMBINE_RULE,
+        "lasers_without_return": "left out of the combination (their frames are listed in the overlay's empty_scans)",
+    }
 
 
 def nyu_overlays(options: NyuPrepOptions) -> dict[str, dict]:
     return {overlay_dir_name(h): {"laser_height_m": h} for h in options.heights_m[1:]}
 
 
-def prep_nyu(mat_path: str | os.PathLike, out: str | os.PathLike, options: NyuPrepOptions = NyuPrepOptions(),
-             splits_path: str | os.PathLike | None = None, workers: int = 1, progress: bool = True,
-             executor: str = "process", scheduler: str | None = None) -> PrepSummary:
+def prep_nyu(
+    mat_path: str | os.PathLike,
+    out: str | os.PathLike,
+    options: NyuPrepOptions = NyuPrepOptions(),
+    splits_path: str | os.PathLike | None = None,
+    workers: int = 1,
+    progress: bool = True,
+    executor: str = "process",
+    scheduler: str | None = None,
+) -> PrepSummary:
     """Prepare records from the labeled .mat (see the module doc); resumable; returns a summary."""
     reader = NyuLabeled(mat_path)
     indices = select_frames(len(reader), splits_path, options.split, options.frames)
@@ -143,8 +181,20 @@ def prep_nyu(mat_path: str | os.PathLike, out: str | os.PathLike, options: NyuPr
     params["indices_sha256"] = hashlib.sha256(np.asarray(indices, np.int64).tobytes()).hexdigest()
     inputs = nyu_input_files(mat_path, splits_path, options.split)
     source = {"mat": Path(mat_path).name}  # the content of every input: the manifest's "inputs" (records.inputs)
-    fields = nyu_manifest_fields(registry.source("nyu").dataset, options, [reader.width, reader.height], params, source, len(indices))
-    manifest, stats = run_prep(out, reader.subset(indices), plan_shards(len(indices), options.shard_size),
-                               options.sample_maker(), fields, nyu_overlays(options), workers, progress, executor,
-                               scheduler, inputs=inputs)
+    fields = nyu_manifest_fields(
+        registry.source("nyu").dataset, options, [reader.width, reader.height], params, source, len(indices)
+    )
+    manifest, stats = run_prep(
+        out,
+        reader.subset(indices),
+        plan_shards(len(indices), options.shard_size),
+        options.sample_maker(),
+        fields,
+        nyu_overlays(options),
+        workers,
+        progress,
+        executor,
+        scheduler,
+        inputs=inputs,
+    )
     return PrepSummary.from_run(out, len(indices), manifest, stats)

@@ -11,8 +11,8 @@ The writer here produces the same layout, for the synthetic sets the tests run o
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import h5py
 import numpy as np
@@ -33,9 +33,7 @@ __all__ = [
 ]
 
 NYU_MAX_DEPTH_M = 10.0
-_MATLAB_HEADER = (
-    b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Thu Jan  1 00:00:00 2026 HDF5 schema 1.00 ."
-)
+_MATLAB_HEADER = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Thu Jan  1 00:00:00 2026 HDF5 schema 1.00 ."
 
 
 class NyuLabeled:
@@ -72,13 +70,17 @@ class NyuLabeled:
             with h5py.File(p, "r") as f:
                 missing = [k for k in self.REQUIRED if k not in f]
                 if missing:
-                    raise InputFileError(p, f"variable(s) {', '.join(missing)} missing (has: {', '.join(sorted(f.keys()))})")
+                    raise InputFileError(
+                        p, f"variable(s) {', '.join(missing)} missing (has: {', '.join(sorted(f.keys()))})"
+                    )
                 images, depths = f["images"], f["depths"]
                 if images.ndim != 4 or images.shape[1] != 3:
                     raise InputFileError(p, f"'images' has shape {images.shape}, expected (N, 3, W, H)")
                 n, _, w, h = images.shape
                 if depths.shape != (n, w, h):
-                    raise InputFileError(p, f"'depths' has shape {depths.shape}, expected {(n, w, h)} to match 'images'")
+                    raise InputFileError(
+                        p, f"'depths' has shape {depths.shape}, expected {(n, w, h)} to match 'images'"
+                    )
                 self.has_raw = "rawDepths" in f
                 if self.has_raw and f["rawDepths"].shape != (n, w, h):
                     raise InputFileError(p, f"'rawDepths' has shape {f['rawDepths'].shape}, expected {(n, w, h)}")
@@ -112,7 +114,7 @@ class NyuLabeled:
     def __len__(self) -> int:
         return len(self.indices)
 
-    def subset(self, indices: Sequence[int]) -> "NyuLabeled":
+    def subset(self, indices: Sequence[int]) -> NyuLabeled:
         """A source of frames ``indices`` of this one (no file is opened)."""
         sub = object.__new__(NyuLabeled)
         sub.__dict__.update(self.__getstate__())
@@ -162,7 +164,7 @@ class NyuLabeled:
         if not 0 <= i < len(self):
             raise IndexError(f"{self.path}: frame index {i} outside 0..{len(self) - 1}")
         k = int(self.indices[i])
-        f = self._h5()
+        self._h5()  # the file opened (and checked) before its datasets are read
         try:
             rgb = np.ascontiguousarray(self._dataset("images")[k].T)  # (H, W, 3)
             depth = np.ascontiguousarray(self._dataset("depths")[k].T)
@@ -174,8 +176,9 @@ class NyuLabeled:
         depth, bad = clean_depth(depth)
         raw, bad_raw = clean_depth(raw)
         flags = (Flag.DEPTH_NOT_FINITE,) if bad or bad_raw else ()
-        return Frame(self.frame_id(i), self.scene(i), rgb, depth, raw if self.has_raw else depth.copy(), self.camera,
-                     flags=flags)
+        return Frame(
+            self.frame_id(i), self.scene(i), rgb, depth, raw if self.has_raw else depth.copy(), self.camera, flags=flags
+        )
 
     def close(self) -> None:
         if self._file is not None:
@@ -210,9 +213,12 @@ def read_nyu_splits(path: str | os.PathLike, n_frames: int | None = None) -> dic
         repeated = values[counts > 1]
         if repeated.size:
             listed = ", ".join(f"{v} ({c} times)" for v, c in zip(repeated[:10], counts[counts > 1][:10]))
-            raise InputFileError(p, f"{key} repeats index(es) {listed}" + (f" and {repeated.size - 10} more"
-                                                                           if repeated.size > 10 else "")
-                                 + ": each frame may be listed once")
+            raise InputFileError(
+                p,
+                f"{key} repeats index(es) {listed}"
+                + (f" and {repeated.size - 10} more" if repeated.size > 10 else "")
+                + ": each frame may be listed once",
+            )
         out[name] = np.sort(idx - 1)
     if np.intersect1d(out["train"], out["test"]).size:
         raise InputFileError(p, "trainNdxs and testNdxs overlap")
@@ -237,7 +243,9 @@ def _cellstr(f: h5py.File, name: str, strings: list[str]) -> None:
     refs_group = f.require_group("#refs#")
     refs = np.empty((1, len(strings)), dtype=h5py.ref_dtype)
     for k, s in enumerate(strings):
-        d = refs_group.create_dataset(f"{name}_{k}", data=np.array([[ord(c)] for c in s] or [[0]], np.uint16))  # MATLAB 1xL char -> h5py (L, 1)
+        d = refs_group.create_dataset(
+            f"{name}_{k}", data=np.array([[ord(c)] for c in s] or [[0]], np.uint16)
+        )  # MATLAB 1xL char -> h5py (L, 1)
         d.attrs["MATLAB_class"] = np.bytes_("char")
         d.attrs["MATLAB_int_decode"] = np.int32(2)
         refs[0, k] = d.ref
@@ -258,13 +266,26 @@ class LabeledMatWriter:
         self._depths = f.create_dataset("depths", (n_frames, width, height), np.float32, chunks=(1, width, height))
         self._raw = f.create_dataset("rawDepths", (n_frames, width, height), np.float32, chunks=(1, width, height))
         self._accel = f.create_dataset("accelData", (4, n_frames), np.float32)
-        for ds, cls in ((self._images, "uint8"), (self._depths, "single"), (self._raw, "single"), (self._accel, "single")):
+        for ds, cls in (
+            (self._images, "uint8"),
+            (self._depths, "single"),
+            (self._raw, "single"),
+            (self._accel, "single"),
+        ):
             ds.attrs["MATLAB_class"] = np.bytes_(cls)
         self.scenes: list[str] = [""] * n_frames
         self.scene_types: list[str] = [""] * n_frames
 
-    def write(self, i: int, rgb: np.ndarray, depth_m: np.ndarray, raw_depth_m: np.ndarray, accel: np.ndarray,
-              scene: str, scene_type: str) -> None:
+    def write(
+        self,
+        i: int,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        raw_depth_m: np.ndarray,
+        accel: np.ndarray,
+        scene: str,
+        scene_type: str,
+    ) -> None:
         self._images[i] = np.asarray(rgb, np.uint8).T
         self._depths[i] = np.asarray(depth_m, np.float32).T
         self._raw[i] = np.asarray(raw_depth_m, np.float32).T

@@ -88,13 +88,18 @@ def sample_evenly_in_time(scene_frames: list[list[SyncedFrame]], n: int, seed: i
     picked: dict[tuple[int, int], None] = {}
     for p in positions:
         s = int(np.clip(np.searchsorted(starts, p, side="right") - 1, 0, len(scene_frames) - 1))
-        k = int(np.clip(np.searchsorted(cells[s], cells[s][0] + p - starts[s], side="right") - 1, 0, len(scene_frames[s]) - 1))
+        k = int(
+            np.clip(
+                np.searchsorted(cells[s], cells[s][0] + p - starts[s], side="right") - 1, 0, len(scene_frames[s]) - 1
+            )
+        )
         picked[(s, k)] = None  # more samples than frames somewhere: a frame is kept once
     return [scene_frames[s][k] for s, k in sorted(picked)]
 
 
-def plan_raw_frames(raw_root: str | os.PathLike, scene_names: set[str], options: NyuRawOptions, seed: int
-                    ) -> tuple[list[SyncedFrame], list[dict], list[str]]:
+def plan_raw_frames(
+    raw_root: str | os.PathLike, scene_names: set[str], options: NyuRawOptions, seed: int
+) -> tuple[list[SyncedFrame], list[dict], list[str]]:
     """(frames to prepare, skipped scenes [{scene, problem}], folders not in the split)."""
     root = Path(raw_root)
     if not root.is_dir():
@@ -114,17 +119,28 @@ def plan_raw_frames(raw_root: str | os.PathLike, scene_names: set[str], options:
         except RawSceneError as exc:
             skipped.append({"scene": p.name, "problem": exc.problem})
     if not synced:
-        raise LaserlineError(f"{root}: no usable raw scene in the split ({len(chosen)} chosen, {len(skipped)} skipped"
-                             + (": " + "; ".join(f"{s['scene']}: {s['problem']}" for s in skipped[:10]) if skipped else "")
-                             + (f"; and {len(skipped) - 10} more" if len(skipped) > 10 else "") + ")")
+        raise LaserlineError(
+            f"{root}: no usable raw scene in the split ({len(chosen)} chosen, {len(skipped)} skipped"
+            + (": " + "; ".join(f"{s['scene']}: {s['problem']}" for s in skipped[:10]) if skipped else "")
+            + (f"; and {len(skipped) - 10} more" if len(skipped) > 10 else "")
+            + ")"
+        )
     frames = sample_evenly_in_time(synced, options.sample, seed) if options.sample else [f for s in synced for f in s]
     return frames, skipped, not_in_split
 
 
-def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, out: str | os.PathLike,
-                 options: NyuPrepOptions = NyuPrepOptions(), raw: NyuRawOptions = NyuRawOptions(),
-                 splits_path: str | os.PathLike | None = None, workers: int = 1, progress: bool = True,
-                 executor: str = "process", scheduler: str | None = None) -> PrepSummary:
+def prep_nyu_raw(
+    raw_root: str | os.PathLike,
+    labeled_mat: str | os.PathLike,
+    out: str | os.PathLike,
+    options: NyuPrepOptions = NyuPrepOptions(),
+    raw: NyuRawOptions = NyuRawOptions(),
+    splits_path: str | os.PathLike | None = None,
+    workers: int = 1,
+    progress: bool = True,
+    executor: str = "process",
+    scheduler: str | None = None,
+) -> PrepSummary:
     """Records from raw scenes (see the module doc); resumable per shard, like prep_nyu."""
     if options.frames is not None:
         raise LaserlineError("--frames picks labeled frames; for raw scenes use --sample or --scene")
@@ -133,16 +149,32 @@ def prep_nyu_raw(raw_root: str | os.PathLike, labeled_mat: str | os.PathLike, ou
     n = len(frames)
     params = {**options.params(), "raw": asdict(raw)}
     listing = "\n".join(f"{f.frame_id} {f.rgb.path.name} {f.accel.path.name}" for f in frames)
-    source = {"frames_sha256": hashlib.sha256(listing.encode()).hexdigest(), "frames": n,
-              "raw_root": str(Path(raw_root).resolve())}
-    fields = {**nyu_manifest_fields(registry.source("nyu_raw").dataset, options, [640, 480], params, source, n),
-              "scenes": sorted({f.scene for f in frames}), "skipped_scenes": skipped_scenes,
-              "folders_not_in_split": len(not_in_split)}
+    source = {
+        "frames_sha256": hashlib.sha256(listing.encode()).hexdigest(),
+        "frames": n,
+        "raw_root": str(Path(raw_root).resolve()),
+    }
+    fields = {
+        **nyu_manifest_fields(registry.source("nyu_raw").dataset, options, [640, 480], params, source, n),
+        "scenes": sorted({f.scene for f in frames}),
+        "skipped_scenes": skipped_scenes,
+        "folders_not_in_split": len(not_in_split),
+    }
     inputs = nyu_input_files(labeled_mat, splits_path, options.split)  # the labeled set names the split's scenes
     for f in frames:
         for part in (f.depth, f.rgb, f.accel):
             inputs[f"raw/{f.scene}/{part.path.name}"] = part.path
-    manifest, stats = run_prep(out, RawFrameSource(frames), plan_shards(n, options.shard_size),
-                               options.sample_maker(raw.accel_disagree_deg), fields, nyu_overlays(options), workers,
-                               progress, executor, scheduler, inputs=inputs)
+    manifest, stats = run_prep(
+        out,
+        RawFrameSource(frames),
+        plan_shards(n, options.shard_size),
+        options.sample_maker(raw.accel_disagree_deg),
+        fields,
+        nyu_overlays(options),
+        workers,
+        progress,
+        executor,
+        scheduler,
+        inputs=inputs,
+    )
     return PrepSummary.from_run(out, n, manifest, stats, skipped_scenes)

@@ -19,9 +19,9 @@ from __future__ import annotations
 import os
 import re
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -33,9 +33,23 @@ from ..frame import Frame, clean_depth
 from . import params as P
 
 __all__ = [
-    "RawFile", "SyncedFrame", "RawFrameSource", "RawSceneError", "list_scene", "synchronise",
-    "read_pgm", "write_pgm", "read_ppm", "write_ppm", "read_accel_dump", "write_accel_dump",
-    "accel_gravity_cam", "raw_depth_to_metres", "read_raw_files", "register_raw_frame", "load_raw_frame",
+    "RawFile",
+    "SyncedFrame",
+    "RawFrameSource",
+    "RawSceneError",
+    "list_scene",
+    "synchronise",
+    "read_pgm",
+    "write_pgm",
+    "read_ppm",
+    "write_ppm",
+    "read_accel_dump",
+    "write_accel_dump",
+    "accel_gravity_cam",
+    "raw_depth_to_metres",
+    "read_raw_files",
+    "register_raw_frame",
+    "load_raw_frame",
 ]
 
 _NAME = re.compile(r"^([rda])-(\d+(?:\.\d+)?)-(\d+)\.(ppm|pgm|dump)$")
@@ -156,7 +170,9 @@ def _read_pnm(path: Path, magic: bytes, channels: int) -> tuple[np.ndarray, int]
         tokens.append(data[start:pos])
     pos += 1  # the single whitespace byte after maxval
     if tokens[0] != magic:
-        raise InputFileError(path, f"not a binary {'PGM' if magic == b'P5' else 'PPM'} ({magic.decode()}) file: starts {tokens[0][:8]!r}")
+        raise InputFileError(
+            path, f"not a binary {'PGM' if magic == b'P5' else 'PPM'} ({magic.decode()}) file: starts {tokens[0][:8]!r}"
+        )
     try:
         w, h, maxval = (int(t) for t in tokens[1:])
     except ValueError:
@@ -215,7 +231,9 @@ def read_accel_dump(path: str | os.PathLike) -> np.ndarray:
     except OSError as exc:
         raise InputFileError(path, f"cannot read: {exc}") from exc
     if len(data) != _DUMP.size:
-        raise InputFileError(path, f"{len(data)} bytes; an accelerometer dump (freenect_raw_tilt_state) has {_DUMP.size}")
+        raise InputFileError(
+            path, f"{len(data)} bytes; an accelerometer dump (freenect_raw_tilt_state) has {_DUMP.size}"
+        )
     ax, ay, az, tilt_half_deg, _status = _DUMP.unpack(data)
     return np.array([ax, ay, az, tilt_half_deg / 2.0], dtype=np.float64)
 
@@ -235,8 +253,9 @@ def accel_gravity_cam(counts_xyz: np.ndarray) -> np.ndarray:
 
 def raw_depth_to_metres(disparity: np.ndarray) -> np.ndarray:
     """Kinect disparity -> metres with the toolbox's constants (0 = no depth)."""
-    return disparity_to_depth(disparity, P.DEPTH_PARAM_1, P.DEPTH_PARAM_2, P.RAW_MIN_VALID,
-                              P.RAW_INVALID_AT_OR_ABOVE, P.MAX_DEPTH_M)
+    return disparity_to_depth(
+        disparity, P.DEPTH_PARAM_1, P.DEPTH_PARAM_2, P.RAW_MIN_VALID, P.RAW_INVALID_AT_OR_ABOVE, P.MAX_DEPTH_M
+    )
 
 
 def read_raw_files(sf: SyncedFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -244,24 +263,50 @@ def read_raw_files(sf: SyncedFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     synchronised frame. InputFileError names a bad file."""
     disparity = read_pgm(sf.depth.path)
     if disparity.shape != (P.DEPTH_CAMERA.height, P.DEPTH_CAMERA.width):
-        raise InputFileError(sf.depth.path, f"{disparity.shape[1]}x{disparity.shape[0]} depth, expected "
-                                            f"{P.DEPTH_CAMERA.width}x{P.DEPTH_CAMERA.height}")
+        raise InputFileError(
+            sf.depth.path,
+            f"{disparity.shape[1]}x{disparity.shape[0]} depth, expected {P.DEPTH_CAMERA.width}x{P.DEPTH_CAMERA.height}",
+        )
     rgb = read_ppm(sf.rgb.path, (P.RGB_CAMERA.width, P.RGB_CAMERA.height))
     return disparity, rgb, read_accel_dump(sf.accel.path)
 
 
-def register_raw_frame(sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np.ndarray, accel_counts: np.ndarray) -> Frame:
+def register_raw_frame(
+    sf: SyncedFrame, disparity: np.ndarray, rgb_distorted: np.ndarray, accel_counts: np.ndarray
+) -> Frame:
     """Disparity -> metres -> the colour camera; the colour image undistorted; the accelerometer's
     gravity as the frame's prior. Raw frames fill nothing: depth_m and raw_depth_m are one array."""
     cam = P.RGB_CAMERA
-    depth, bad = clean_depth(register_depth(raw_depth_to_metres(disparity), P.DEPTH_CAMERA, P.DEPTH_DISTORTION,
-                                            P.R_DEPTH_TO_RGB, P.T_DEPTH_TO_RGB_M, cam))
-    sync = RawSyncColumns(np.float64(sf.time_s), np.float32(sf.rgb_offset_s), np.float32(sf.accel_offset_s),
-                          np.asarray(accel_counts, np.float32))
+    depth, bad = clean_depth(
+        register_depth(
+            raw_depth_to_metres(disparity),
+            P.DEPTH_CAMERA,
+            P.DEPTH_DISTORTION,
+            P.R_DEPTH_TO_RGB,
+            P.T_DEPTH_TO_RGB_M,
+            cam,
+        )
+    )
+    sync = RawSyncColumns(
+        np.float64(sf.time_s),
+        np.float32(sf.rgb_offset_s),
+        np.float32(sf.accel_offset_s),
+        np.asarray(accel_counts, np.float32),
+    )
     flags = sf.flags + ((Flag.DEPTH_NOT_FINITE,) if bad else ())
-    return Frame(sf.frame_id, sf.scene, undistort_image(rgb_distorted, cam, P.RGB_DISTORTION), depth, depth, cam,
-                 time_s=sf.time_s, gravity_prior_cam=accel_gravity_cam(accel_counts), gravity_prior_rule=GravityRule.ACCELEROMETER,
-                 column_sets=(sync,), flags=flags)
+    return Frame(
+        sf.frame_id,
+        sf.scene,
+        undistort_image(rgb_distorted, cam, P.RGB_DISTORTION),
+        depth,
+        depth,
+        cam,
+        time_s=sf.time_s,
+        gravity_prior_cam=accel_gravity_cam(accel_counts),
+        gravity_prior_rule=GravityRule.ACCELEROMETER,
+        column_sets=(sync,),
+        flags=flags,
+    )
 
 
 def load_raw_frame(sf: SyncedFrame) -> Frame:
@@ -288,5 +333,5 @@ class RawFrameSource:
         except InputFileError as exc:
             raise FrameError(self.frames[i].frame_id, SkipReason.BAD_FILE, str(exc)) from exc
 
-    def subset(self, indices: Sequence[int]) -> "RawFrameSource":
+    def subset(self, indices: Sequence[int]) -> RawFrameSource:
         return RawFrameSource([self.frames[int(i)] for i in indices])

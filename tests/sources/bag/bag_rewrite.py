@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer
@@ -30,33 +30,53 @@ def rewrite_bag(src: Path, dst: Path, edit: Callable[[str, object, int], tuple[o
 CAMERA = ("/camera/image_raw", "/camera/camera_info")
 
 
-def _camera_messages(ts, ros1: bool, stamp_ns: int, frame: str, size: tuple[int, int],
-                     fx: float) -> tuple[object, object]:
+def _camera_messages(
+    ts, ros1: bool, stamp_ns: int, frame: str, size: tuple[int, int], fx: float
+) -> tuple[object, object]:
     """An rgb8 image (a fixed gradient) and its CameraInfo (pinhole, no distortion) at stamp_ns."""
     import numpy as np
 
     T = ts.types
     w, h = size
     stamp = T["builtin_interfaces/msg/Time"](sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
-    header = T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame) if ros1 else \
-        T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    header = (
+        T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+        if ros1
+        else T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    )
     rgb = np.zeros((h, w, 3), np.uint8)
     rgb[..., 0] = np.linspace(0, 255, w, dtype=np.uint8)[None]
     rgb[..., 1] = np.linspace(0, 255, h, dtype=np.uint8)[:, None]
-    image = T["sensor_msgs/msg/Image"](header=header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w,
-                                        data=rgb.ravel())
+    image = T["sensor_msgs/msg/Image"](
+        header=header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w, data=rgb.ravel()
+    )
     K = np.array([fx, 0, (w - 1) / 2, 0, fx, (h - 1) / 2, 0, 0, 1], np.float64)
     P = np.array([fx, 0, (w - 1) / 2, 0, 0, fx, (h - 1) / 2, 0, 0, 0, 1, 0], np.float64)
     roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
     mats = {"D": np.zeros(5), "K": K, "R": np.eye(3).ravel(), "P": P}
-    info = T["sensor_msgs/msg/CameraInfo"](header=header, height=h, width=w, distortion_model="plumb_bob", binning_x=0,
-                                           binning_y=0, roi=roi,
-                                           **{(k if ros1 else k.lower()): v for k, v in mats.items()})
+    info = T["sensor_msgs/msg/CameraInfo"](
+        header=header,
+        height=h,
+        width=w,
+        distortion_model="plumb_bob",
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+        **{(k if ros1 else k.lower()): v for k, v in mats.items()},
+    )
     return image, info
 
 
-def add_camera(src: Path, dst: Path, frame: str, stamps_of: str, size: tuple[int, int] = (64, 48),
-               fx: float = 40.0, info_frame: str | None = None, every: int = 1) -> Path:
+def add_camera(
+    src: Path,
+    dst: Path,
+    frame: str,
+    stamps_of: str,
+    size: tuple[int, int] = (64, 48),
+    fx: float = 40.0,
+    info_frame: str | None = None,
+    every: int = 1,
+) -> Path:
     """Copy a real bag (ROS1 file -> .bag; ROS2 folder -> sqlite3 folder), every message kept
     byte for byte, and add a camera: /camera/image_raw (rgb8) and /camera/camera_info in
     ``frame`` (the info in ``info_frame`` where given), one of each at the header stamp and log
@@ -76,9 +96,13 @@ def add_camera(src: Path, dst: Path, frame: str, stamps_of: str, size: tuple[int
         try:
             conns = {}
             for c in reader.connections:
-                conns[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=reader.typestore) if ros1 else \
-                    writer.add_connection(c.topic, c.msgtype, typestore=reader.typestore,
-                                          offered_qos_profiles=c.ext.offered_qos_profiles)
+                conns[c.id] = (
+                    writer.add_connection(c.topic, c.msgtype, typestore=reader.typestore)
+                    if ros1
+                    else writer.add_connection(
+                        c.topic, c.msgtype, typestore=reader.typestore, offered_qos_profiles=c.ext.offered_qos_profiles
+                    )
+                )
             image_c = writer.add_connection(CAMERA[0], "sensor_msgs/msg/Image", typestore=cam_ts)
             info_c = writer.add_connection(CAMERA[1], "sensor_msgs/msg/CameraInfo", typestore=cam_ts)
             serialize = cam_ts.serialize_ros1 if ros1 else cam_ts.serialize_cdr

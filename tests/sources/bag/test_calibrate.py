@@ -132,8 +132,12 @@ def test_prep_bag_with_the_estimate(perturbed, calibrated, tmp_path):
     for name in ("tf", "est"):
         with h5py.File(min(glob.glob(str(tmp_path / name / "shard-*.h5")))) as f:
             ids = [s.decode() if isinstance(s, bytes) else s for s in f["frame_id"][()]]
-            got[name] = (f["laser_origin_level"][()], f["laser_depth_residual_m"][()],
-                         [json.loads(q)["flags"] for q in f["quality"][()]], ids)
+            got[name] = (
+                f["laser_origin_level"][()],
+                f["laser_depth_residual_m"][()],
+                [json.loads(q)["flags"] for q in f["quality"][()]],
+                ids,
+            )
     with h5py.File(perturbed["ground_truth"]) as gt:
         stamps = list(gt["image_stamp_ns"][()])
     origin, resid, flags, ids = got["est"]
@@ -164,8 +168,9 @@ def test_laser_extrinsics_refusals(perturbed, calibrated, tmp_path):
     assert "not JSON" in one_error_line(cli("prep-bag", *common, "--laser-extrinsics", bad, "--out", tmp_path / "r2"))
     partial = tmp_path / "partial.json"
     partial.write_text(json.dumps({"parent_frame": "base_link"}))
-    assert "child_frame" in one_error_line(cli("prep-bag", *common, "--laser-extrinsics", partial, "--out",
-                                               tmp_path / "r3"))
+    assert "child_frame" in one_error_line(
+        cli("prep-bag", *common, "--laser-extrinsics", partial, "--out", tmp_path / "r3")
+    )
     wrong_parent = tmp_path / "parent.json"
     wrong_parent.write_text(json.dumps({**rec, "parent_frame": "odom"}))
     line = one_error_line(cli("prep-bag", *common, "--laser-extrinsics", wrong_parent, "--out", tmp_path / "r4"))

@@ -42,10 +42,15 @@ def _image(array: np.ndarray, encoding: str, pad: int = 0, big: bool = False) ->
     return Image(header=HDR, height=h, width=w, encoding=encoding, is_bigendian=int(big), step=step, data=data.ravel())
 
 
-@pytest.mark.parametrize("encoding,array", [
-    ("rgb8", RGB), ("bgr8", RGB[..., ::-1]), ("rgba8", np.dstack([RGB, np.full(RGB.shape[:2], 9, np.uint8)])),
-    ("bgra8", np.dstack([RGB[..., ::-1], np.full(RGB.shape[:2], 9, np.uint8)])),
-])
+@pytest.mark.parametrize(
+    "encoding,array",
+    [
+        ("rgb8", RGB),
+        ("bgr8", RGB[..., ::-1]),
+        ("rgba8", np.dstack([RGB, np.full(RGB.shape[:2], 9, np.uint8)])),
+        ("bgra8", np.dstack([RGB[..., ::-1], np.full(RGB.shape[:2], 9, np.uint8)])),
+    ],
+)
 def test_colour_encodings_with_padded_rows(encoding, array):
     np.testing.assert_array_equal(decode_colour(_image(np.ascontiguousarray(array), encoding, pad=3)), RGB)
 
@@ -89,22 +94,37 @@ def test_depth_32fc1_nan_and_inf_invalid():
 def test_compressed_depth():
     mm = np.array([[0, 1234], [5000, 65535]], np.uint16)
     ok, png = cv2.imencode(".png", mm)
-    m = CompressedImage(header=HDR, format="16UC1; compressedDepth png",
-                        data=np.frombuffer(struct.pack("<iff", 0, 0, 0) + png.tobytes(), np.uint8))
+    m = CompressedImage(
+        header=HDR,
+        format="16UC1; compressedDepth png",
+        data=np.frombuffer(struct.pack("<iff", 0, 0, 0) + png.tobytes(), np.uint8),
+    )
     np.testing.assert_allclose(decode_depth(m), mm / 1000.0, rtol=1e-7)
     # 32FC1: inverse depth quantised, depth = a / (v - b)
     a, b = 100.0, -10.0
     v = np.array([[0, 40], [90, 190]], np.uint16)
     ok, png = cv2.imencode(".png", v)
-    m = CompressedImage(header=HDR, format="32FC1; compressedDepth png",
-                        data=np.frombuffer(struct.pack("<iff", 0, a, b) + png.tobytes(), np.uint8))
+    m = CompressedImage(
+        header=HDR,
+        format="32FC1; compressedDepth png",
+        data=np.frombuffer(struct.pack("<iff", 0, a, b) + png.tobytes(), np.uint8),
+    )
     np.testing.assert_allclose(decode_depth(m), [[0, 2.0], [1.0, 0.5]], rtol=1e-6)
 
 
 def _scan(n: int, **kw) -> object:
-    f = dict(header=HDR, angle_min=-1.0, angle_max=-1.0 + 0.01 * (n - 1), angle_increment=0.01, time_increment=1e-4,
-             scan_time=0.025, range_min=0.1, range_max=10.0, ranges=np.full(n, 2.0, np.float32),
-             intensities=np.zeros(0, np.float32))
+    f = dict(
+        header=HDR,
+        angle_min=-1.0,
+        angle_max=-1.0 + 0.01 * (n - 1),
+        angle_increment=0.01,
+        time_increment=1e-4,
+        scan_time=0.025,
+        range_min=0.1,
+        range_max=10.0,
+        ranges=np.full(n, 2.0, np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
     f.update(kw)
     return LaserScan(**f)
 
@@ -128,10 +148,19 @@ def test_scan_angles_must_fit_ranges():
 
 
 def _info(**kw) -> object:
-    f = dict(header=HDR, height=5, width=7, distortion_model="plumb_bob", d=np.array([0.1, -0.2, 0.001, 0.002, 0.03]),
-             k=np.array([100.0, 0, 3, 0, 101, 2, 0, 0, 1]), r=np.eye(3).ravel(),
-             p=np.array([90.0, 0, 3.5, 0, 0, 91, 2.5, 0, 0, 0, 1, 0]), binning_x=0, binning_y=0,
-             roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+    f = dict(
+        header=HDR,
+        height=5,
+        width=7,
+        distortion_model="plumb_bob",
+        d=np.array([0.1, -0.2, 0.001, 0.002, 0.03]),
+        k=np.array([100.0, 0, 3, 0, 101, 2, 0, 0, 1]),
+        r=np.eye(3).ravel(),
+        p=np.array([90.0, 0, 3.5, 0, 0, 91, 2.5, 0, 0, 0, 1, 0]),
+        binning_x=0,
+        binning_y=0,
+        roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+    )
     f.update(kw)
     return CameraInfo(**f)
 
@@ -155,8 +184,15 @@ def test_header_of_raw_both_serialisations():
     ts1 = get_typestore(Stores.ROS1_NOETIC)
     Image1 = ts1.types["sensor_msgs/msg/Image"]
     H1 = ts1.types["std_msgs/msg/Header"]
-    m1 = Image1(header=H1(seq=7, stamp=ts1.types["builtin_interfaces/msg/Time"](sec=12, nanosec=345), frame_id="cam"),
-                height=m.height, width=m.width, encoding="rgb8", is_bigendian=0, step=m.step, data=m.data)
+    m1 = Image1(
+        header=H1(seq=7, stamp=ts1.types["builtin_interfaces/msg/Time"](sec=12, nanosec=345), frame_id="cam"),
+        height=m.height,
+        width=m.width,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=m.step,
+        data=m.data,
+    )
     assert header_of_raw(bytes(ts1.serialize_ros1(m1, "sensor_msgs/msg/Image")), False) == (12_000_000_345, "cam")
 
 
@@ -171,8 +207,9 @@ def test_full_circle_scans_with_a_seam():
     assert rp.full_circle and is_full_circle(inc, 720)
     two_pi = scan_message(_scan(360, angle_min=0.0, angle_max=np.radians(359), angle_increment=np.radians(1)))
     assert two_pi.full_circle
-    fan = scan_message(_scan(1081, angle_min=np.radians(-135), angle_max=np.radians(135),
-                             angle_increment=np.radians(0.25)))
+    fan = scan_message(
+        _scan(1081, angle_min=np.radians(-135), angle_max=np.radians(135), angle_increment=np.radians(0.25))
+    )
     assert not fan.full_circle
     p = two_pi.points_laser()
     np.testing.assert_allclose(p[270], [0.0, -2.0, 0.0], atol=1e-9)  # 270 degrees: to the right (-y)

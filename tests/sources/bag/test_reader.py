@@ -90,14 +90,18 @@ def test_frames_match_truth(bags, truth, mesh_scene, fmt):
         P = fr.laser_points[ok] @ fr.T_cam_laser[:3, :3].T + fr.T_cam_laser[:3, 3]
         T = truth["T_world_camera"][n]
         d = _distance_to_mesh(mesh_scene, P @ T[:3, :3].T + T[:3, 3])
-        assert np.percentile(d, 99) < 1e-3, f"laser points off the surfaces by {np.percentile(d, 99) * 1000:.2f} mm (p99)"
+        assert np.percentile(d, 99) < 1e-3, (
+            f"laser points off the surfaces by {np.percentile(d, 99) * 1000:.2f} mm (p99)"
+        )
         # projected into the image they land where the true depth says (<= 1 px: 0.5 px at most)
         cam = fr.camera
         u, v = cam.fx * P[:, 0] / P[:, 2] + cam.cx, cam.fy * P[:, 1] / P[:, 2] + cam.cy
         inside = (P[:, 2] > 0) & (u > 1) & (u < cam.width - 2) & (v > 1) & (v < cam.height - 2)
         assert inside.sum() > 30
         ui, vi, z = np.rint(u[inside]).astype(int), np.rint(v[inside]).astype(int), P[inside, 2]
-        near = np.min([np.abs(truth["depth_m"][n][vi + dv, ui + du] - z) for dv in (-1, 0, 1) for du in (-1, 0, 1)], axis=0)
+        near = np.min(
+            [np.abs(truth["depth_m"][n][vi + dv, ui + du] - z) for dv in (-1, 0, 1) for du in (-1, 0, 1)], axis=0
+        )
         assert np.mean(near < 0.01 * z) > 0.98
         priors = fr.column_set(BagGravityColumns)
         for g in (priors.gravity_tf_cam, priors.gravity_imu_cam):
@@ -129,14 +133,16 @@ def _independent_extrusion(points_world: np.ndarray, T_world_cam: np.ndarray, ca
     jump = np.abs(np.diff(r)) / np.maximum(np.minimum(r[:-1], r[1:]), 1e-6)
     join = ok[:-1] & ok[1:] & (jump <= 0.1)
     A, B = points_world[:-1, :2][join], points_world[1:, :2][join]
-    vv, uu = np.mgrid[0:camera.height:step, 0:camera.width:step]
-    rays = np.stack([(uu - camera.cx) / camera.fx, (vv - camera.cy) / camera.fy, np.ones_like(uu, float)], -1).reshape(-1, 3)
+    vv, uu = np.mgrid[0 : camera.height : step, 0 : camera.width : step]
+    rays = np.stack([(uu - camera.cx) / camera.fx, (vv - camera.cy) / camera.fy, np.ones_like(uu, float)], -1).reshape(
+        -1, 3
+    )
     dw = rays @ T_world_cam[:3, :3].T
     c = T_world_cam[:2, 3]
     best = np.full(len(dw), np.inf)
     e = B - A
     for k in range(0, len(A), 256):
-        a, ee = A[k:k + 256], e[k:k + 256]
+        a, ee = A[k : k + 256], e[k : k + 256]
         # c + t d = a + s e  (2D): solve with cross products
         den = dw[:, None, 0] * ee[None, :, 1] - dw[:, None, 1] * ee[None, :, 0]
         ac = a[None] - c
@@ -154,8 +160,9 @@ def test_reference_is_the_extruded_real_scan(bags, truth, tmp_path):
     from laserline.records import RecordSet
     from laserline.sources.bag.prep import BagPrepOptions, prep_bag
 
-    opts = BagPrepOptions(BagOptions(TOPICS, floor_frame="base_link", every=7), resolution_deg=0.05, median_window=1,
-                          max_depth_m=30.0)
+    opts = BagPrepOptions(
+        BagOptions(TOPICS, floor_frame="base_link", every=7), resolution_deg=0.05, median_window=1, max_depth_m=30.0
+    )
     summary = prep_bag([bags["ros2"]], tmp_path / "r", opts, progress=False)
     assert summary.samples_written >= 2
     rs = RecordSet(tmp_path / "r", verify=True)
@@ -195,8 +202,12 @@ def test_formats_give_the_same_samples(bags, tmp_path):
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from laserline.cli import main; main()", *args], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-c", "from laserline.cli import main; main()", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def _one_line_error(p: subprocess.CompletedProcess, *needles: str) -> None:
@@ -210,8 +221,16 @@ TOPIC_ARGS = ("--image-topic", "/camera/color/image_raw", "--scan-topic", "/scan
 
 
 def test_missing_topic_lists_the_topics(bags, tmp_path):
-    p = _run("prep-bag", str(bags["ros1"]), "--image-topic", "/camera/rgb/image", "--scan-topic", "/scan", "--out",
-             str(tmp_path / "r"))
+    p = _run(
+        "prep-bag",
+        str(bags["ros1"]),
+        "--image-topic",
+        "/camera/rgb/image",
+        "--scan-topic",
+        "/scan",
+        "--out",
+        str(tmp_path / "r"),
+    )
     _one_line_error(p, "has no topic /camera/rgb/image", "/camera/color/image_raw (sensor_msgs/msg/Image")
     assert not (tmp_path / "r").exists()
 
@@ -246,7 +265,9 @@ def test_clocks_that_never_overlap(bags, tmp_path):
     def edit(t, m, log):
         if t == "/scan":
             st = m.header.stamp
-            m = dataclasses.replace(m, header=dataclasses.replace(m.header, stamp=dataclasses.replace(st, sec=st.sec - 3600)))
+            m = dataclasses.replace(
+                m, header=dataclasses.replace(m.header, stamp=dataclasses.replace(st, sec=st.sec - 3600))
+            )
         return m, log
 
     p = _run("prep-bag", str(_edited(bags, tmp_path, "clock", edit)), *TOPIC_ARGS, "--out", str(tmp_path / "r"))
@@ -299,8 +320,19 @@ def test_prep_bag_cli_resumes_and_predict_bag(bags, tmp_path):
     """prep-bag through the CLI (ROS1), run twice (the second reuses every shard); then a tiny
     model trained on it predicts the bag, frame by frame, with a video."""
     out = tmp_path / "r"
-    args = ("prep-bag", str(bags["ros1"]), *TOPIC_ARGS, "--depth-topic", "/camera/depth/image_rect_raw", "--out", str(out),
-            "--shard-size", "8", "--size", "64x48")
+    args = (
+        "prep-bag",
+        str(bags["ros1"]),
+        *TOPIC_ARGS,
+        "--depth-topic",
+        "/camera/depth/image_rect_raw",
+        "--out",
+        str(out),
+        "--shard-size",
+        "8",
+        "--size",
+        "64x48",
+    )
     p = _run(*args)
     assert p.returncode == 0, p.stderr
     p2 = _run(*args)
@@ -311,8 +343,22 @@ def test_prep_bag_cli_resumes_and_predict_bag(bags, tmp_path):
     refused = _run("predict", "--checkpoint", str(ck), "--bag", str(bags["ros1"]), *TOPIC_ARGS, "--out", str(out))
     _one_line_error(refused, "not an earlier predict --bag output")
     assert not list(out.glob("*.png"))
-    q = _run("predict", "--checkpoint", str(ck), "--bag", str(bags["ros1"]), *TOPIC_ARGS, "--out", str(tmp_path / "d"),
-             "--video", "--every", "4", "--obstacles", "--depth-topic", "/camera/depth/image_rect_raw")
+    q = _run(
+        "predict",
+        "--checkpoint",
+        str(ck),
+        "--bag",
+        str(bags["ros1"]),
+        *TOPIC_ARGS,
+        "--out",
+        str(tmp_path / "d"),
+        "--video",
+        "--every",
+        "4",
+        "--obstacles",
+        "--depth-topic",
+        "/camera/depth/image_rect_raw",
+    )
     assert q.returncode == 0, q.stderr
     with h5py.File(tmp_path / "d" / "obstacles.h5", "r") as f:
         n = len(f["frame_id"])
@@ -363,12 +409,17 @@ def test_frames_the_options_need_are_refused_clearly(bags):
 
 def _restamp(m, sec=None, frame_id=None):
     h = m.header
-    return dataclasses.replace(m, header=dataclasses.replace(
-        h, stamp=h.stamp if sec is None else dataclasses.replace(h.stamp, sec=sec), frame_id=frame_id or h.frame_id))
+    return dataclasses.replace(
+        m,
+        header=dataclasses.replace(
+            h, stamp=h.stamp if sec is None else dataclasses.replace(h.stamp, sec=sec), frame_id=frame_id or h.frame_id
+        ),
+    )
 
 
 def test_images_in_a_body_frame_are_refused(bags, tmp_path):
     """Images stamped in camera_link (x forward, z up) instead of the optical frame (REP 103)."""
+
     def edit(t, m, log):
         return (_restamp(m, frame_id="camera_link") if t.startswith("/camera/color") else m), log
 
@@ -391,7 +442,9 @@ def test_duplicate_stamps_and_a_sparse_map_frame(bags, tmp_path):
             static.extend(m.transforms)
         if t == "/tf" and len(seen) == 1:
             tr = m.transforms[0]
-            to_map = dataclasses.replace(tr, header=dataclasses.replace(tr.header, frame_id="map"), child_frame_id="odom")
+            to_map = dataclasses.replace(
+                tr, header=dataclasses.replace(tr.header, frame_id="map"), child_frame_id="odom"
+            )
             again = dataclasses.replace(static[0], header=dataclasses.replace(static[0].header, stamp=tr.header.stamp))
             m = dataclasses.replace(m, transforms=[*m.transforms, to_map, again])
         return m, log
@@ -405,8 +458,16 @@ def test_duplicate_stamps_and_a_sparse_map_frame(bags, tmp_path):
 def test_compressed_colour_and_32fc1_depth_read_as_the_raw_ones(tmp_path):
     """A bag with a PNG CompressedImage topic beside the raw one and 32FC1 depth (metres, NaN
     invalid): the compressed topic's frames equal the raw topic's, the depth the truth's."""
-    paths = synth_bag(tmp_path / "b", ("mcap",), seconds=0.3, seed=4, size=(96, 72), compressed=True,
-                      compressed_format="png", depth_encoding="32FC1")
+    paths = synth_bag(
+        tmp_path / "b",
+        ("mcap",),
+        seconds=0.3,
+        seed=4,
+        size=(96, 72),
+        compressed=True,
+        compressed_format="png",
+        depth_encoding="32FC1",
+    )
     raw = BagOptions(TOPICS, floor_frame="base_link")
     comp = BagOptions(dataclasses.replace(TOPICS, image="/camera/color/image_raw/compressed"), floor_frame="base_link")
     a, b = (BagFrameSource([index_bag(paths["mcap"], o)]) for o in (raw, comp))
@@ -537,6 +598,7 @@ def test_real_scan_quirks(bags, tmp_path):
 def test_inspect_lists_a_bag_whose_tf_cannot_be_used(bags, tmp_path):
     """A TF tree giving a frame two parents: inspect still lists the bag and says what is wrong;
     prep-bag refuses it in one line."""
+
     def edit(t, m, log):
         if t == "/tf_static":
             tr = m.transforms[0]

@@ -56,7 +56,9 @@ def test_real_frame_and_bad_frames_are_listed(kitti_base, tmp_path):
 def test_split_line_naming_a_missing_drive(kitti_base, tmp_path):
     split = tmp_path / "split.txt"
     split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0009_sync 3 l\n")
-    with pytest.raises(InputFileError, match="split.txt: names 1 drive\\(s\\) not under .*: 2011_09_26_drive_0009_sync"):
+    with pytest.raises(
+        InputFileError, match="split.txt: names 1 drive\\(s\\) not under .*: 2011_09_26_drive_0009_sync"
+    ):
         kitti_frames(kitti_base, split_file=split)
 
 
@@ -67,7 +69,9 @@ def test_right_camera_lines_are_left_out_and_counted(kitti_base, tmp_path):
     split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0001_sync 5 r\n")
     assert kitti_frames(kitti_base, split_file=split) == [("2011_09_26", "0001", 5)]
     assert right_camera_lines(split) == 1
-    r = CliRunner().invoke(main, ["prep-kitti", "--base", str(kitti_base), "--split-file", str(split), "--out", str(tmp_path / "o")])
+    r = CliRunner().invoke(
+        main, ["prep-kitti", "--base", str(kitti_base), "--split-file", str(split), "--out", str(tmp_path / "o")]
+    )
     assert r.exit_code == 0, r.output
     assert "1 split lines name the right camera" in r.output and "samples written 1" in r.output
 
@@ -75,26 +79,65 @@ def test_right_camera_lines_are_left_out_and_counted(kitti_base, tmp_path):
 def test_benchmark_ground_truth_option(kitti_base, tmp_path):
     bench = tmp_path / "bench" / "2011_09_26_drive_0001_sync" / "proj_depth" / "groundtruth" / "image_02"
     bench.mkdir(parents=True)
-    shutil.copy(shared_path("fixtures", "kitti", "depth_benchmark", "2011_09_26_drive_0001_sync", "image_02",
-                            "groundtruth_0000000005.png"), bench / "0000000005.png")
+    shutil.copy(
+        shared_path(
+            "fixtures",
+            "kitti",
+            "depth_benchmark",
+            "2011_09_26_drive_0001_sync",
+            "image_02",
+            "groundtruth_0000000005.png",
+        ),
+        bench / "0000000005.png",
+    )
     opts = KittiPrepOptions(gt="benchmark", benchmark_dir=str(tmp_path / "bench"))
-    summary = prep_kitti(kitti_base, tmp_path / "rec", [("2011_09_26", "0001", 5), ("2011_09_26", "0001", 7)], opts, progress=False)
+    summary = prep_kitti(
+        kitti_base, tmp_path / "rec", [("2011_09_26", "0001", 5), ("2011_09_26", "0001", 7)], opts, progress=False
+    )
     assert summary.samples_written == 1
     s = RecordSet(tmp_path / "rec").row(0)
     assert not np.array_equal(s["depth"] > 0, s["raw_depth"] > 0)  # annotated map, not the raw sweep
 
 
 def test_cli(kitti_base, tmp_path):
-    r = CliRunner().invoke(main, ["prep-kitti", "--base", str(kitti_base), "--date", "2011_09_26", "--drive", "1",
-                                  "--frames", "5", "--collapse", "nearest", "--out", str(tmp_path / "r")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-kitti",
+            "--base",
+            str(kitti_base),
+            "--date",
+            "2011_09_26",
+            "--drive",
+            "1",
+            "--frames",
+            "5",
+            "--collapse",
+            "nearest",
+            "--out",
+            str(tmp_path / "r"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "samples written 1" in r.output
     r = CliRunner().invoke(main, ["inspect", str(tmp_path / "r")])
     assert r.exit_code == 0 and "kitti-raw" in r.output
     assert (tmp_path / "r" / "previews" / "sample-00000.png").exists()
     (kitti_base / "2011_09_26" / "calib_velo_to_cam.txt").write_text("R: 1 0 0\n")
-    r = CliRunner().invoke(main, ["prep-kitti", "--base", str(kitti_base), "--date", "2011_09_26", "--drive", "1",
-                                  "--out", str(tmp_path / "r2")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-kitti",
+            "--base",
+            str(kitti_base),
+            "--date",
+            "2011_09_26",
+            "--drive",
+            "1",
+            "--out",
+            str(tmp_path / "r2"),
+        ],
+    )
     assert r.exit_code == 2 and "calib_velo_to_cam.txt: R has 3 numbers, expected 9" in r.output
     assert not (tmp_path / "r2").exists()  # nothing half-written
 

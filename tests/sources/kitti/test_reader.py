@@ -107,8 +107,14 @@ class TestVelodyneOnTheRealFrame:
         d = KittiDrive(shared_path("fixtures", "kitti", "raw"), "2011_09_26", "0001")
         W, H = d.calib.image_size
         depth = project_to_depth(d.velo(5)[:, :3], d.calib.P_image02_velo, W, H)
-        ref_path = shared_path("fixtures", "kitti", "depth_benchmark", "2011_09_26_drive_0001_sync", "image_02",
-                               "velodyne_raw_0000000005.png")
+        ref_path = shared_path(
+            "fixtures",
+            "kitti",
+            "depth_benchmark",
+            "2011_09_26_drive_0001_sync",
+            "image_02",
+            "velodyne_raw_0000000005.png",
+        )
         ref = cv2.imread(str(ref_path), cv2.IMREAD_UNCHANGED) / 256.0
         both = (depth > 0) & (ref > 0)
         # the benchmark compensates ego-motion, so only part of the pixels coincide exactly

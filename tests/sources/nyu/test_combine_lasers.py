@@ -24,8 +24,18 @@ HEIGHTS = ("0.8", "0.4")
 def combined_records(synth_set, tmp_path_factory):
     """2 synthetic frames, lasers at 0.8 m (base) and 0.4 m (overlay), combined; 64x48 copies; made through the CLI."""
     out = tmp_path_factory.mktemp("combined") / "r"
-    args = ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--frames", "1,2", "--out", str(out),
-            "--size", "64x48", "--combine-lasers"]
+    args = [
+        "prep-nyu",
+        "--mat",
+        str(synth_set / "nyu_depth_v2_labeled.mat"),
+        "--frames",
+        "1,2",
+        "--out",
+        str(out),
+        "--size",
+        "64x48",
+        "--combine-lasers",
+    ]
     for h in HEIGHTS:
         args += ["--height-m", h]
     r = CliRunner().invoke(main, args)
@@ -66,8 +76,12 @@ def test_the_stored_combination_replays_from_the_records_scans_bit_for_bit(combi
 
 def test_one_height_combined_is_that_lasers_reference(synth_set, tmp_path):
     out = tmp_path / "one"
-    prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(frames=(3,), sizes=((64, 48),), combine_lasers=True),
-             progress=False)
+    prep_nyu(
+        synth_set / "nyu_depth_v2_labeled.mat",
+        out,
+        NyuPrepOptions(frames=(3,), sizes=((64, 48),), combine_lasers=True),
+        progress=False,
+    )
     s = RecordSet(out).row(0)
     assert np.array_equal(s["reference_combined"], s["reference"])
     assert np.array_equal(s["reference_combined_64x48"], s["reference_64x48"])
@@ -84,8 +98,14 @@ def combined_checkpoint(combined_records, tmp_path_factory):
     pytest.importorskip("torch", reason="torch is the [train] extra: pip install -e '.[train]'")
     from laserline.model.train import CONFIGS, train
 
-    return train([str(combined_records)], tmp_path_factory.mktemp("m") / "m", CONFIGS["tiny"], iters=1, progress=False,
-                 reference="combined")
+    return train(
+        [str(combined_records)],
+        tmp_path_factory.mktemp("m") / "m",
+        CONFIGS["tiny"],
+        iters=1,
+        progress=False,
+        reference="combined",
+    )
 
 
 def test_training_on_combined_references(combined_records, combined_checkpoint, tiny_records, tmp_path):
@@ -103,7 +123,9 @@ def test_training_on_combined_references(combined_records, combined_checkpoint, 
         check_records_match(meta, RecordSet(tiny_records))
     with pytest.raises(LaserlineError, match="--combine-lasers"):
         train([str(tiny_records)], tmp_path / "m", CONFIGS["tiny"], iters=1, progress=False, reference="combined")
-    r = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(combined_checkpoint), "--records", str(combined_records)])
+    r = CliRunner().invoke(
+        main, ["evaluate", "--checkpoint", str(combined_checkpoint), "--records", str(combined_records)]
+    )
     assert r.exit_code == 0, r.output
 
 
@@ -126,17 +148,40 @@ def test_predict_combines_several_scan_files_as_the_records_do(combined_records,
 
     assert cv2.imwrite(str(tmp_path / "frame.png"), base["rgb"][..., ::-1])
     fx, fy, cx, cy = (float(v) for v in base["intrinsics"][[0, 1, 0, 1], [0, 1, 2, 2]])
-    args = ["predict", "--checkpoint", str(combined_checkpoint), "--image", str(tmp_path / "frame.png"),
-            "--intrinsics", f"{fx!r},{fy!r},{cx!r},{cy!r}", "--out", str(tmp_path / "img")]
+    args = [
+        "predict",
+        "--checkpoint",
+        str(combined_checkpoint),
+        "--image",
+        str(tmp_path / "frame.png"),
+        "--intrinsics",
+        f"{fx!r},{fy!r},{cx!r},{cy!r}",
+        "--out",
+        str(tmp_path / "img"),
+    ]
     for p in paths:
         args += ["--scan", str(p)]
     r = CliRunner().invoke(main, args)
-    assert r.exit_code == 2 and "--combine-lasers" in r.output and "Traceback" not in r.output  # two scans need the option
+    assert (
+        r.exit_code == 2 and "--combine-lasers" in r.output and "Traceback" not in r.output
+    )  # two scans need the option
     assert not (tmp_path / "img").exists()
     r = CliRunner().invoke(main, args + ["--combine-lasers"])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(combined_checkpoint), "--records", str(combined_records),
-                                  "--out", str(tmp_path / "rec"), "--limit", "1"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            "--checkpoint",
+            str(combined_checkpoint),
+            "--records",
+            str(combined_records),
+            "--out",
+            str(tmp_path / "rec"),
+            "--limit",
+            "1",
+        ],
+    )
     assert r.exit_code == 0, r.output
     from_image = cv2.imread(str(tmp_path / "img" / "frame_depth.png"), cv2.IMREAD_UNCHANGED)
     from_records = cv2.imread(str(sorted((tmp_path / "rec").glob("*[0-9].png"))[0]), cv2.IMREAD_UNCHANGED)
@@ -153,16 +198,47 @@ def test_scan_files_that_disagree_on_gravity_are_refused(combined_records, combi
     a = write_scan_file(tmp_path / "a.json", scan_from_columns(base), base["gravity_cam"])
     b = write_scan_file(tmp_path / "b.json", scan_from_columns(over), tilted)
     assert cv2.imwrite(str(tmp_path / "frame.png"), base["rgb"][..., ::-1])
-    r = CliRunner().invoke(main, ["predict", "--checkpoint", str(combined_checkpoint), "--image", str(tmp_path / "frame.png"),
-                                  "--scan", str(a), "--scan", str(b), "--combine-lasers", "--intrinsics", "nyu",
-                                  "--out", str(tmp_path / "o")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            "--checkpoint",
+            str(combined_checkpoint),
+            "--image",
+            str(tmp_path / "frame.png"),
+            "--scan",
+            str(a),
+            "--scan",
+            str(b),
+            "--combine-lasers",
+            "--intrinsics",
+            "nyu",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    )
     assert r.exit_code != 0 and "b.json" in r.output and "gravity" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "o").exists()
 
 
 def test_planes_too_close_to_combine_are_one_line_before_anything_is_written(synth_set, tmp_path):
-    r = CliRunner().invoke(main, ["prep-nyu", "--mat", str(synth_set / "nyu_depth_v2_labeled.mat"), "--frames", "1",
-                                  "--out", str(tmp_path / "r"), "--height-m", "0.8", "--height-m", "0.8005", "--combine-lasers"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "prep-nyu",
+            "--mat",
+            str(synth_set / "nyu_depth_v2_labeled.mat"),
+            "--frames",
+            "1",
+            "--out",
+            str(tmp_path / "r"),
+            "--height-m",
+            "0.8",
+            "--height-m",
+            "0.8005",
+            "--combine-lasers",
+        ],
+    )
     assert r.exit_code == 2 and "within 1 mm" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "r").exists()
 
@@ -173,8 +249,9 @@ def _refused(r, *needles):
         assert n in r.output, r.output
 
 
-def test_predict_refuses_a_reference_the_checkpoint_was_not_trained_on(combined_records, combined_checkpoint,
-                                                                       tiny_records, tiny_bag, tmp_path):
+def test_predict_refuses_a_reference_the_checkpoint_was_not_trained_on(
+    combined_records, combined_checkpoint, tiny_records, tiny_bag, tmp_path
+):
     """Issue 18, item 4: as evaluate refuses records without the checkpoint's reference, predict
     refuses one scan for a combined-reference network, --combine-lasers for a one-laser network,
     and a bag (one laser) for a combined one."""
@@ -190,14 +267,34 @@ def test_predict_refuses_a_reference_the_checkpoint_was_not_trained_on(combined_
     assert cv2.imwrite(str(tmp_path / "frame.png"), base["rgb"][..., ::-1])
     image = ["--image", str(tmp_path / "frame.png"), "--intrinsics", "nyu", "--out", str(tmp_path / "p")]
     run = lambda *a: CliRunner().invoke(main, ["predict", *map(str, a)])  # noqa: E731
-    _refused(run("--checkpoint", combined_checkpoint, *image, "--scan", high), "takes a combined reference",
-             "0.8, 0.4 m", "--combine-lasers")
-    _refused(run("--checkpoint", combined_checkpoint, *image, "--scan", high, "--combine-lasers"),
-             "1 scan(s)", "combines 2 lasers")
-    _refused(run("--checkpoint", single, *image, "--scan", high, "--scan", low, "--combine-lasers"),
-             "--combine-lasers", "takes one laser's reference")
-    bag = ["--bag", tiny_bag, "--image-topic", "/camera/color/image_raw", "--scan-topic", "/scan", "--floor-frame",
-           "base_link", "--out", tmp_path / "b"]
+    _refused(
+        run("--checkpoint", combined_checkpoint, *image, "--scan", high),
+        "takes a combined reference",
+        "0.8, 0.4 m",
+        "--combine-lasers",
+    )
+    _refused(
+        run("--checkpoint", combined_checkpoint, *image, "--scan", high, "--combine-lasers"),
+        "1 scan(s)",
+        "combines 2 lasers",
+    )
+    _refused(
+        run("--checkpoint", single, *image, "--scan", high, "--scan", low, "--combine-lasers"),
+        "--combine-lasers",
+        "takes one laser's reference",
+    )
+    bag = [
+        "--bag",
+        tiny_bag,
+        "--image-topic",
+        "/camera/color/image_raw",
+        "--scan-topic",
+        "/scan",
+        "--floor-frame",
+        "base_link",
+        "--out",
+        tmp_path / "b",
+    ]
     _refused(run("--checkpoint", combined_checkpoint, *bag), "takes a combined reference", "/scan")
     assert not (tmp_path / "p").exists() and not (tmp_path / "b").exists()
     ok = run("--checkpoint", combined_checkpoint, *image, "--scan", high, "--scan", low, "--combine-lasers")
@@ -211,11 +308,11 @@ def test_export_predicts_from_the_reference_the_checkpoint_takes(combined_record
 
     from laserline.geometry.camera import PinholeCamera
     from laserline.geometry.gravity import R_level_cam_from_gravity
+    from laserline.geometry.surface import depth_cloud_level
     from laserline.model.checkpoint import load_checkpoint
     from laserline.model.data import RecordsDataset
     from laserline.model.predictor import predict_depth
     from laserline.tasks.export import export_records
-    from laserline.geometry.surface import depth_cloud_level
 
     done = export_records(combined_records, [1], tmp_path / "e", combined_checkpoint, stride=8)
     got = np.asarray(o3d.io.read_point_cloud(str(done[0].files["prediction"])).points)
@@ -232,8 +329,9 @@ def test_export_predicts_from_the_reference_the_checkpoint_takes(combined_record
     assert got.shape == want.shape and np.allclose(got, want, atol=1e-5)
 
 
-def test_a_combined_network_is_not_scored_on_one_lasers_mounted_references(combined_records, combined_checkpoint,
-                                                                           tmp_path):
+def test_a_combined_network_is_not_scored_on_one_lasers_mounted_references(
+    combined_records, combined_checkpoint, tmp_path
+):
     """Issue 18, item 4: a sweep's mounted references are one laser's; a combined network is refused them."""
     from laserline.tasks.sweep import make_sweep
 

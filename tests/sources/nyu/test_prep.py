@@ -32,9 +32,27 @@ class TestPrepNyu:
         assert len(rs) == summary.samples_written == m.samples > 0
         assert summary.samples_written + len(summary.skipped) == summary.frames_requested
         s = rs.row(0)
-        for key in ("rgb", "depth", "raw_depth", "reference", "scan_ranges", "scan_ranges_filtered", "scan_angles",
-                    "laser_origin_level", "gravity_cam", "camera_height_m", "laser_height_m", "intrinsics",
-                    "frame_id", "scene", "quality", "rgb_320x256", "depth_320x256", "reference_320x256", "intrinsics_320x256"):
+        for key in (
+            "rgb",
+            "depth",
+            "raw_depth",
+            "reference",
+            "scan_ranges",
+            "scan_ranges_filtered",
+            "scan_angles",
+            "laser_origin_level",
+            "gravity_cam",
+            "camera_height_m",
+            "laser_height_m",
+            "intrinsics",
+            "frame_id",
+            "scene",
+            "quality",
+            "rgb_320x256",
+            "depth_320x256",
+            "reference_320x256",
+            "intrinsics_320x256",
+        ):
             assert key in s, key
         assert s["rgb"].shape == (480, 640, 3) and s["rgb_320x256"].shape == (256, 320, 3)
         assert s["reference"].shape == (480, 640) and (s["reference"] > 0).all()
@@ -52,7 +70,9 @@ class TestPrepNyu:
         R = R_level_cam_from_gravity(s["gravity_cam"])
         size = Size(320, 256)
         replay = RecordSet(out).reference_spec.make(scan_from_columns(s), cam, R, (size,))
-        assert np.array_equal(replay.resized[size], s["reference_320x256"]) and np.array_equal(replay.full, s["reference"])
+        assert np.array_equal(replay.resized[size], s["reference_320x256"]) and np.array_equal(
+            replay.full, s["reference"]
+        )
         again = render_reference_depth(scan_from_columns(s, filtered=True), cam.resize(size), R)
         assert np.max(np.abs(again - s["reference_320x256"])) < 1e-4
 
@@ -80,7 +100,14 @@ class TestPrepNyu:
 
     def test_same_inputs_same_bytes_with_any_worker_count(self, prepared, synth_set, tmp_path):
         out, _, opts = prepared
-        prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "again", opts, synth_set / "splits.mat", workers=2, progress=False)
+        prep_nyu(
+            synth_set / "nyu_depth_v2_labeled.mat",
+            tmp_path / "again",
+            opts,
+            synth_set / "splits.mat",
+            workers=2,
+            progress=False,
+        )
         assert shas(tmp_path / "again") == shas(out)
         assert (tmp_path / "again" / "manifest.json").read_text() == (out / "manifest.json").read_text()
 
@@ -107,7 +134,9 @@ class TestPrepNyu:
         train = read_nyu_splits(synth_set / "splits.mat")["train"]
         opts = NyuPrepOptions(split="test", frames=(int(train[0]) + 1,))
         with pytest.raises(LaserlineError, match=f"frame\\(s\\) {train[0] + 1} not in the test split"):
-            prep_nyu(synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "o", opts, synth_set / "splits.mat", progress=False)
+            prep_nyu(
+                synth_set / "nyu_depth_v2_labeled.mat", tmp_path / "o", opts, synth_set / "splits.mat", progress=False
+            )
         assert not (tmp_path / "o").exists()
 
 
@@ -151,7 +180,19 @@ class TestBadFrames:
 
 def test_killed_run_resumes_to_the_same_bytes(synth_set, tmp_path):
     mat, splits = synth_set / "nyu_depth_v2_labeled.mat", synth_set / "splits.mat"
-    args = ["prep-nyu", "--mat", str(mat), "--splits", str(splits), "--split", "all", "--shard-size", "1", "--height-m", "0.8"]
+    args = [
+        "prep-nyu",
+        "--mat",
+        str(mat),
+        "--splits",
+        str(splits),
+        "--split",
+        "all",
+        "--shard-size",
+        "1",
+        "--height-m",
+        "0.8",
+    ]
     ref, out, reused = kill_then_resume(args, tmp_path, kill_after_shard=1)
     assert 1 <= reused < 8
     assert shas(out) == shas(ref)

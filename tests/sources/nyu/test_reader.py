@@ -18,7 +18,16 @@ def frames(n=2, h=480, w=640):
         depth = np.tile(np.linspace(1, 5, w, dtype=np.float32), (h, 1)) + i
         raw = depth.copy()
         raw[:10] = 0
-        out.append(dict(rgb=rgb, depth_m=depth, raw_depth_m=raw, accel=np.arange(4.0) + i, scene=f"office_{i:04d}", scene_type="office"))
+        out.append(
+            dict(
+                rgb=rgb,
+                depth_m=depth,
+                raw_depth_m=raw,
+                accel=np.arange(4.0) + i,
+                scene=f"office_{i:04d}",
+                scene_type="office",
+            )
+        )
     return out
 
 

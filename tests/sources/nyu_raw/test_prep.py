@@ -23,8 +23,16 @@ def _copy(synth_raw, tmp_path):
 
 
 def _prep(root, out, split="train", sample=None, **kw):
-    return prep_nyu_raw(root, root / "nyu_depth_v2_labeled.mat", out, NyuPrepOptions(split=split, sizes=((64, 48),), shard_size=3),
-                        NyuRawOptions(sample=sample), root / "splits.mat", progress=False, **kw)
+    return prep_nyu_raw(
+        root,
+        root / "nyu_depth_v2_labeled.mat",
+        out,
+        NyuPrepOptions(split=split, sizes=((64, 48),), shard_size=3),
+        NyuRawOptions(sample=sample),
+        root / "splits.mat",
+        progress=False,
+        **kw,
+    )
 
 
 def test_train_records_hold_the_train_scenes_registered_with_both_gravities(synth_raw, tmp_path):
@@ -65,7 +73,11 @@ def test_bad_frames_and_scenes_are_listed_skips(synth_raw, tmp_path):
         p.unlink()
     s = _prep(root, tmp_path / "r")
     assert s.samples_written == 4
-    assert [k.reason for k in s.skipped] == ["bad_file"] and "truncated" in s.skipped[0].problem and pgm.name in s.skipped[0].problem
+    assert (
+        [k.reason for k in s.skipped] == ["bad_file"]
+        and "truncated" in s.skipped[0].problem
+        and pgm.name in s.skipped[0].problem
+    )
     assert s.skipped_scenes == [{"scene": scenes[1].name, "problem": "no accelerometer (a-*.dump) files"}]
     assert any(f"skipped scene {scenes[1].name}" in line for line in s.lines())
     m = RecordSet(tmp_path / "r").manifest
@@ -78,8 +90,19 @@ def test_bad_frames_and_scenes_are_listed_skips(synth_raw, tmp_path):
 
 
 def test_killed_run_resumes_to_the_same_bytes(synth_raw, tmp_path):
-    args = ["prep-nyu", "--raw", str(synth_raw), "--mat", str(synth_raw / "nyu_depth_v2_labeled.mat"), "--splits",
-            str(synth_raw / "splits.mat"), "--split", "train", "--shard-size", "1"]
+    args = [
+        "prep-nyu",
+        "--raw",
+        str(synth_raw),
+        "--mat",
+        str(synth_raw / "nyu_depth_v2_labeled.mat"),
+        "--splits",
+        str(synth_raw / "splits.mat"),
+        "--split",
+        "train",
+        "--shard-size",
+        "1",
+    ]
     ref, out, reused = kill_then_resume(args, tmp_path, kill_after_shard=2)
     assert 1 <= reused < 10
     assert shas(out) == shas(ref)
