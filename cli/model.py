@@ -155,12 +155,6 @@ def train_cmd(
     from laserline.model.distributed import dist_env
     from laserline.model.train import CONFIGS, iterations_for_epochs, train
 
-    cfg = CONFIGS[config_name]
-    cfg = replace(
-        cfg,
-        net=replace(cfg.net, use_reference=input_kind == "rgb+ref", global_skip=global_skip),
-        regression=loss_kind == "c+r",
-    )
     overrides = {
         "lr": lr,
         "lr_schedule": lr_schedule,
@@ -169,18 +163,8 @@ def train_cmd(
         "precision": precision,
         "sync_bn": sync_bn or None,
     }
-    cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
-    if iters is not None and epochs is not None:
-        raise click.UsageError("give --iters or --epochs, not both")
-    if epochs is not None and not math.isfinite(epochs):
-        raise click.BadParameter(f"{epochs} is not a number of passes", param_hint="--epochs")
-    check_device(device)
-    if overwrite and resume:
-        raise click.UsageError("--overwrite starts a new run; --resume continues one: give one of them")
-    if lr is not None and not (0 < lr < 1):
-        raise click.BadParameter(f"{lr} is not a learning rate in (0, 1)", param_hint="--lr")
-    if image_every and not tensorboard:
-        raise click.UsageError("--image-every draws into TensorBoard: give --tensorboard too")
+    cfg = _train_config(CONFIGS[config_name], input_kind, global_skip, loss_kind, overrides)
+    _check_train_options(iters, epochs, device, overwrite, resume, lr, image_every, tensorboard)
     if epochs is not None:
         iters = iterations_for_epochs(list(records), cfg, epochs)
     path = train(
@@ -208,6 +192,31 @@ def train_cmd(
         + (f"; best {out / 'best.pt'}" if val_records else "")
         + (f"; tensorboard {out / 'tensorboard'}" if tensorboard else "")
     )
+
+
+def _train_config(cfg, input_kind: str, global_skip: bool, loss_kind: str, overrides: dict):
+    """A named config with train's ablation switches and the options given (None: the config's own)."""
+    cfg = replace(
+        cfg,
+        net=replace(cfg.net, use_reference=input_kind == "rgb+ref", global_skip=global_skip),
+        regression=loss_kind == "c+r",
+    )
+    return replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def _check_train_options(iters, epochs, device, overwrite, resume, lr, image_every, tensorboard) -> None:
+    """train's options that only make sense together, or in a range click does not state."""
+    if iters is not None and epochs is not None:
+        raise click.UsageError("give --iters or --epochs, not both")
+    if epochs is not None and not math.isfinite(epochs):
+        raise click.BadParameter(f"{epochs} is not a number of passes", param_hint="--epochs")
+    check_device(device)
+    if overwrite and resume:
+        raise click.UsageError("--overwrite starts a new run; --resume continues one: give one of them")
+    if lr is not None and not (0 < lr < 1):
+        raise click.BadParameter(f"{lr} is not a learning rate in (0, 1)", param_hint="--lr")
+    if image_every and not tensorboard:
+        raise click.UsageError("--image-every draws into TensorBoard: give --tensorboard too")
 
 
 @main.command("evaluate")

@@ -172,17 +172,19 @@ def recovered(out: Path, laser: str, tolerance_m: float) -> dict[str, tuple[int,
     return result
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
+    """The command line: output folder, frame count, seed, training iterations and --reuse."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--frames", type=int, default=240)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--iters", type=int, default=300)
     ap.add_argument("--reuse", action="store_true", help="Keep data, records and checkpoints already in --out.")
-    a = ap.parse_args()
-    out: Path = a.out
-    t0 = time.perf_counter()
-    data, train_r, test_r = out / "synth", out / "records-train", out / "records-test"
+    return ap.parse_args()
+
+
+def prepare_data(a: argparse.Namespace, data: Path, train_r: Path, test_r: Path) -> None:
+    """Synthesise the rooms and prepare the train and test records (what --reuse finds is kept)."""
     if not (a.reuse and (data / "ground_truth.h5").exists()):
         laserline(
             "synth",
@@ -211,6 +213,10 @@ def main() -> None:
                 "--out",
                 str(target),
             )
+
+
+def train_models(a: argparse.Namespace, out: Path, train_r: Path) -> list[Path]:
+    """Train the tiny rgb and rgb+ref models (what --reuse finds is kept); their checkpoints."""
     checkpoints = []
     for name, kind in (("rgb", "rgb"), ("rgbref", "rgb+ref")):
         ck = out / f"tiny-{name}" / "checkpoint.pt"
@@ -232,13 +238,11 @@ def main() -> None:
                 "--overwrite",
             )
         checkpoints.append(ck)
-    protocol = ObstacleProtocol()
-    truth = SyntheticTruth(data, test_r)
-    results = {}
-    for variant, hook in (("simulated", None), ("exact", truth.laser)):
-        target = out / f"obstacles-{variant}"
-        run = run_obstacles(test_r, target, None, checkpoints, HEIGHTS_M, protocol, laser_scans=hook, progress=False)
-        results[variant] = (run, misses_by_kind(target, truth, protocol.tolerance_m))
+    return checkpoints
+
+
+def summary_lines(results: dict, test_r: Path) -> list[str]:
+    """The header line and, per laser variant, the table of every source's obstacle scores."""
     lines = [f"{len(results['exact'][0].samples)} test frames of {test_r}; {results['exact'][0].protocol}", ""]
     for variant, (run, _) in results.items():
         lines += [
@@ -256,9 +260,13 @@ def main() -> None:
                 f"{r['grid_recall']:.3f} | {r['grid_iou']:.3f} |"
             )
         lines.append("")
-    _, kinds = results["exact"]
+    return lines
+
+
+def kind_lines(kinds: dict[str, Counter]) -> list[str]:
+    """The table of each source's unsafe misses per kind of furniture (lasers exact)."""
     sources = [s for s in kinds if s != "truth"]
-    lines += [
+    lines = [
         "unsafe misses per kind of furniture (lasers exact; share of the truth's obstacle bearings on that kind):",
         "",
         "| nearest obstacle on | truth bins | " + " | ".join(sources) + " |",
@@ -266,7 +274,12 @@ def main() -> None:
     ]
     for kind, n in kinds["truth"].most_common():
         lines.append(f"| {kind} | {n} | " + " | ".join(f"{kinds[s][kind] / n:.2f}" for s in sources) + " |")
-    lines += [
+    return lines
+
+
+def recovery_lines(out: Path, tolerance_m: float) -> list[str]:
+    """The table of what each model recovers where the records' own 0.8 m laser misses (lasers exact)."""
+    lines = [
         "",
         "what the models recover where the records' own laser (0.8 m, the rgb+ref model's input) misses "
         "(lasers exact):",
@@ -274,8 +287,30 @@ def main() -> None:
         "| model | bins the 0.8 m laser misses | not missed by the model | seen within tau |",
         "|---|---|---|---|",
     ]
-    for s, (n, not_missed, seen) in recovered(out / "obstacles-exact", "laser_0.80m", protocol.tolerance_m).items():
+    for s, (n, not_missed, seen) in recovered(out / "obstacles-exact", "laser_0.80m", tolerance_m).items():
         lines.append(f"| {s} | {n} | {not_missed:.2f} | {seen:.2f} |")
+    return lines
+
+
+def main() -> None:
+    """Build the data and models, score the obstacles both ways, write and print the tables."""
+    a = parse_args()
+    out: Path = a.out
+    t0 = time.perf_counter()
+    data, train_r, test_r = out / "synth", out / "records-train", out / "records-test"
+    prepare_data(a, data, train_r, test_r)
+    checkpoints = train_models(a, out, train_r)
+    protocol = ObstacleProtocol()
+    truth = SyntheticTruth(data, test_r)
+    results = {}
+    for variant, hook in (("simulated", None), ("exact", truth.laser)):
+        target = out / f"obstacles-{variant}"
+        run = run_obstacles(test_r, target, None, checkpoints, HEIGHTS_M, protocol, laser_scans=hook, progress=False)
+        results[variant] = (run, misses_by_kind(target, truth, protocol.tolerance_m))
+    lines = summary_lines(results, test_r)
+    _, kinds = results["exact"]
+    lines += kind_lines(kinds)
+    lines += recovery_lines(out, protocol.tolerance_m)
     lines += ["", f"total time {time.perf_counter() - t0:.0f} s"]
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "misses_by_kind.json").write_text(json.dumps({k: dict(v) for k, v in kinds.items()}, indent=1))

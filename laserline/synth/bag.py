@@ -622,6 +622,45 @@ def _cast_depth(scene: MeshScene, T_world_cam: np.ndarray, rays_cam: np.ndarray)
     return np.where(np.isfinite(t), t, 0.0)
 
 
+def _check_synth_bag_options(
+    formats: tuple[str, ...],
+    seconds: float,
+    seed: int,
+    W: int,
+    H: int,
+    compressed_format: str,
+    image_encoding: str,
+    depth_encoding: str,
+    laser_tf_error: tuple[float, ...],
+    scan_range_noise_m: float,
+    too_close_rays: int,
+) -> None:
+    """ValueError naming the first of synth_bag's options out of its range."""
+    if not formats or any(f not in BAG_FORMATS for f in formats):
+        raise ValueError(f"formats {formats}: each must be one of {', '.join(BAG_FORMATS)}")
+    if not MIN_SECONDS <= seconds <= MAX_SECONDS:
+        raise ValueError(f"seconds {seconds} is not in [{MIN_SECONDS:g}, {MAX_SECONDS:g}]")
+    if int(seed) < 0:
+        raise ValueError(f"seed {seed} must be >= 0")
+    if not (16 <= W <= 4096 and 16 <= H <= 4096):
+        raise ValueError(f"size {W}x{H}: each side must be in [16, 4096]")
+    if image_encoding not in ("rgb8", "bgr8"):
+        raise ValueError(f"image_encoding {image_encoding!r} is not rgb8 or bgr8")
+    if depth_encoding not in ("16UC1", "32FC1"):
+        raise ValueError(f"depth_encoding {depth_encoding!r} is not 16UC1 or 32FC1")
+    if compressed_format not in ("jpeg", "png"):
+        raise ValueError(f"compressed_format {compressed_format!r} is not jpeg or png")
+    if (
+        len(laser_tf_error) != 6
+        or not np.isfinite(laser_tf_error).all()
+        or max(abs(v) for v in laser_tf_error[:3]) > 45
+        or max(abs(v) for v in laser_tf_error[3:]) > 1
+    ):
+        raise ValueError(f"laser_tf_error {laser_tf_error}: roll, pitch, yaw within 45 deg and x, y, z within 1 m")
+    if not 0 <= scan_range_noise_m <= 1 or not 0 <= too_close_rays <= 100:
+        raise ValueError("scan_range_noise_m must be in [0, 1] m and too_close_rays in [0, 100]")
+
+
 def synth_bag(
     out_dir: str | os.PathLike,
     formats: tuple[str, ...] = BAG_FORMATS,
@@ -646,30 +685,20 @@ def synth_bag(
     laser edge is wrong (laser_edge_as_written); the rays are cast from the true mount.
     OutputDirectoryError where out_dir cannot be made or already holds one of the outputs."""
     formats = tuple(dict.fromkeys(formats))
-    if not formats or any(f not in BAG_FORMATS for f in formats):
-        raise ValueError(f"formats {formats}: each must be one of {', '.join(BAG_FORMATS)}")
-    if not MIN_SECONDS <= seconds <= MAX_SECONDS:
-        raise ValueError(f"seconds {seconds} is not in [{MIN_SECONDS:g}, {MAX_SECONDS:g}]")
-    if int(seed) < 0:
-        raise ValueError(f"seed {seed} must be >= 0")
     W, H = (int(v) for v in size)
-    if not (16 <= W <= 4096 and 16 <= H <= 4096):
-        raise ValueError(f"size {W}x{H}: each side must be in [16, 4096]")
-    if image_encoding not in ("rgb8", "bgr8"):
-        raise ValueError(f"image_encoding {image_encoding!r} is not rgb8 or bgr8")
-    if depth_encoding not in ("16UC1", "32FC1"):
-        raise ValueError(f"depth_encoding {depth_encoding!r} is not 16UC1 or 32FC1")
-    if compressed_format not in ("jpeg", "png"):
-        raise ValueError(f"compressed_format {compressed_format!r} is not jpeg or png")
-    if (
-        len(laser_tf_error) != 6
-        or not np.isfinite(laser_tf_error).all()
-        or max(abs(v) for v in laser_tf_error[:3]) > 45
-        or max(abs(v) for v in laser_tf_error[3:]) > 1
-    ):
-        raise ValueError(f"laser_tf_error {laser_tf_error}: roll, pitch, yaw within 45 deg and x, y, z within 1 m")
-    if not 0 <= scan_range_noise_m <= 1 or not 0 <= too_close_rays <= 100:
-        raise ValueError("scan_range_noise_m must be in [0, 1] m and too_close_rays in [0, 100]")
+    _check_synth_bag_options(
+        formats,
+        seconds,
+        seed,
+        W,
+        H,
+        compressed_format,
+        image_encoding,
+        depth_encoding,
+        laser_tf_error,
+        scan_range_noise_m,
+        too_close_rays,
+    )
     out = Path(out_dir)
     targets = [out / BAG_NAMES[f] for f in formats] + [out / GROUND_TRUTH_NAME]
     for p in targets:

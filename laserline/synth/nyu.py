@@ -124,13 +124,8 @@ def synth_nyu(
     scene_type = ""
     for i in iterator:
         if i % frames_per_room == 0:
-            room = make_room(rng)
-            scale = 1.0 if lo_s == hi_s == 1.0 else float(np.exp(rng.uniform(np.log(lo_s), np.log(hi_s))))
-            if scale != 1.0:
-                room = scale_room(room, scale)
-            scene = MeshScene(build_meshes(room))
+            room, scene, scene_type = _next_room(rng, lo_s, hi_s)
             rooms_json.append(json.dumps(room, sort_keys=True))
-            scene_type = SCENE_TYPES[int(rng.integers(len(SCENE_TYPES)))]
         k = len(rooms_json) - 1
         view = _draw_view(room, scene, rng, hard_pose_fraction)
         gt["hard_pose"][i] = view.hard
@@ -138,13 +133,7 @@ def synth_nyu(
         depth = np.clip(depth, 0.0, NYU_MAX_DEPTH_M)
         raw = kinect_raw_depth(depth, rng)
         writer.write(i, rgb, depth, raw, _accel_from_view(view.view), f"{scene_type}_{k + 1:04d}", scene_type)
-        gt["gravity_cam"][i] = view.view.gravity_cam
-        gt["camera_height_m"][i] = view.view.camera_height_m
-        gt["R_world_cam"][i] = view.view.R_world_cam
-        gt["position_world"][i] = view.view.position_world
-        gt["room_index"][i] = k
-        for j, h in enumerate(laser_heights_m):
-            gt["laser_ranges_m"][i, j] = true_laser_ranges(room, view.view, h, sensor, scene)
+        _record_truth(gt, i, view.view, k, room, scene, laser_heights_m, sensor)
         room_of_frame.append(k)
     writer.close()
 
@@ -152,6 +141,37 @@ def synth_nyu(
     write_nyu_splits(out / "splits.mat", np.flatnonzero(~is_test), np.flatnonzero(is_test))
     _write_ground_truth(out / "ground_truth.h5", gt, rooms_json, laser_heights_m, sensor, seed)
     return out
+
+
+def _next_room(rng: np.random.Generator, lo_s: float, hi_s: float) -> tuple[dict, MeshScene, str]:
+    """A new room (scaled by a factor drawn log-uniformly in [lo_s, hi_s] unless both are 1),
+    its meshes and its NYU scene type, drawn from ``rng`` in that order."""
+    room = make_room(rng)
+    scale = 1.0 if lo_s == hi_s == 1.0 else float(np.exp(rng.uniform(np.log(lo_s), np.log(hi_s))))
+    if scale != 1.0:
+        room = scale_room(room, scale)
+    scene = MeshScene(build_meshes(room))
+    return room, scene, SCENE_TYPES[int(rng.integers(len(SCENE_TYPES)))]
+
+
+def _record_truth(
+    gt: dict[str, np.ndarray],
+    i: int,
+    view: RoomView,
+    room_index: int,
+    room: dict,
+    scene: MeshScene,
+    laser_heights_m: tuple[float, ...],
+    sensor: SensorModel,
+) -> None:
+    """Frame i's exact truth into ``gt``: gravity, camera height and pose, room, each true laser scan."""
+    gt["gravity_cam"][i] = view.gravity_cam
+    gt["camera_height_m"][i] = view.camera_height_m
+    gt["R_world_cam"][i] = view.R_world_cam
+    gt["position_world"][i] = view.position_world
+    gt["room_index"][i] = room_index
+    for j, h in enumerate(laser_heights_m):
+        gt["laser_ranges_m"][i, j] = true_laser_ranges(room, view, h, sensor, scene)
 
 
 @dataclass(frozen=True)

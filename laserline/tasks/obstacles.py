@@ -40,6 +40,7 @@ from ..geometry.obstacles import (
     depth_obstacle_map,
     scan_obstacle_map,
 )
+from ..geometry.reference import ReferenceSpec
 from ..geometry.scan import LaserScan
 from ..outputs import check_output_folder, output_folder
 from ..records import RecordSet
@@ -284,6 +285,37 @@ def _laser_maps(
     return scans, maps
 
 
+def _model_names(checkpoints: list[Path]) -> list[str]:
+    """The checkpoints' source names (their folders'); LaserlineError where two share one."""
+    names = [model_source_name(c) for c in checkpoints]
+    if len(set(names)) != len(names):
+        raise LaserlineError(
+            f"--checkpoint: two checkpoints share a folder name ({', '.join(names)}); their groups are named after it"
+        )
+    return names
+
+
+def _lasers(
+    spec: ReferenceSpec | None,
+    laser_scans: Callable[[int, str, float], LaserScan | None] | None,
+    i: int,
+    frame_id: str,
+    depth: np.ndarray,
+    cam: PinholeCamera,
+    gravity_cam: np.ndarray,
+    camera_height_m: float,
+    heights: list[float],
+) -> list[LaserScan | None]:
+    """Sample i's laser at each height (level frame; None: no return): ``laser_scans``' where
+    given, else simulated from its depth by the records' ReferenceSpec."""
+    if laser_scans is not None:
+        return [laser_scans(i, frame_id, h) for h in heights]
+    if not heights:
+        return []
+    simulated = spec.simulate_lasers(depth, cam, gravity_cam, camera_height_m, frame_id, tuple(heights), (), full=False)
+    return [None if m is None else m.scan for m in simulated]
+
+
 def run_obstacles(
     records: str | os.PathLike,
     out: str | os.PathLike,
@@ -312,11 +344,7 @@ def run_obstacles(
     spec = rs.reference_spec
     heights = _laser_heights(rs, records, laser_heights_m, laser_scans is not None)
     checkpoints = [Path(c) for c in checkpoints]
-    names = [model_source_name(c) for c in checkpoints]
-    if len(set(names)) != len(names):
-        raise LaserlineError(
-            f"--checkpoint: two checkpoints share a folder name ({', '.join(names)}); their groups are named after it"
-        )
+    names = _model_names(checkpoints)
     _check_out(out, records)
     models = _Models(checkpoints, rs, device, refine)
     laser_bins, bins, views = _bearing_bins(rs, records, chosen)
@@ -335,19 +363,7 @@ def run_obstacles(
         tables.frame_ids.append(str(s["frame_id"]))
         v_lo, v_hi = views[row]
         maps: dict[str, ObstacleMap] = {GROUND_TRUTH: depth_obstacle_map(depth, cam, g, ch, bins, grid, **band)}
-        if laser_scans is None:
-            lasers = (
-                [
-                    None if m_ is None else m_.scan
-                    for m_ in spec.simulate_lasers(
-                        depth, cam, g, ch, tables.frame_ids[-1], tuple(heights), (), full=False
-                    )
-                ]
-                if heights
-                else []
-            )
-        else:
-            lasers = [laser_scans(i, tables.frame_ids[-1], h) for h in heights]
+        lasers = _lasers(spec, laser_scans, i, tables.frame_ids[-1], depth, cam, g, ch, heights)
         scans, laser_maps = _laser_maps(heights, lasers, laser_bins, bins, grid, ch, protocol.range_m)
         maps.update(laser_maps)
         for h, laser in zip(heights, lasers):

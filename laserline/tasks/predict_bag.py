@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import FrameError, LaserlineError
 from ..geometry.camera import Size, resize_image
+from ..geometry.reference import ReferenceSpec
 from ..model.inference import DepthPredictor, open_predictor
 from ..outputs import OutputFolder, check_output_folder, output_folder, write_bytes_replacing
 from ..prep.summary import Timings
@@ -131,14 +132,7 @@ def predict_bag(
     cam = indexes[0].colour.camera
     full = Size(cam.width, cam.height)
     in_size = predictor.input_size(full)
-    maker = BagSampleMaker(
-        spec,
-        options.gravity,
-        resolution_deg,
-        (in_size,) if in_size != full else (),
-        with_depth=options.gravity == "depth",
-        full_reference=video or in_size == full,
-    )
+    maker = bag_sample_maker(spec, options, resolution_deg, in_size, full, video or in_size == full)
     t0 = time.perf_counter()
     written: list[Path] = []
     skipped: list[tuple[str, str]] = []
@@ -155,24 +149,11 @@ def predict_bag(
                     rows.append([fid, "", "", "", "", f"skipped: {error.reason}: {error.problem}"])
                     continue
                 maps = sample.lasers[0].maps
-                ref_in = maps.resized[in_size] if in_size != full else maps.full
-                rgb_in = resize_image(frame.rgb, in_size) if in_size != full else frame.rgb
-                depth = predictor.predict(rgb_in[None], ref_in[None], (cam.height, cam.width), refine)[0]
+                depth = predict_frame(predictor, frame, sample, in_size, full, refine)
                 name = fid.replace("/", "_")
                 folder.add(colour_png_path(f"{name}.png").as_posix())
                 written.append(pngs.submit(folder.add(f"{name}.png"), depth))
-                sync = frame.column_set(BagSyncColumns)
-                d_off = float(sync.depth_offset_s)
-                rows.append(
-                    [
-                        fid,
-                        fid.rsplit("/", 1)[1],
-                        f"{float(sync.scan_offset_s):+.4f}",
-                        f"{d_off:+.4f}" if np.isfinite(d_off) else "",
-                        f"{name}.png",
-                        "ok",
-                    ]
-                )
+                rows.append(_csv_row(fid, frame, f"{name}.png"))
                 if movie is not None:
                     movie.add(frame.rgb, maps.full, depth)
                 if maps_of is not None:
@@ -193,6 +174,40 @@ def predict_bag(
         h5 = maps_of.write() if maps_of is not None else None
         write_bytes_replacing(folder.add("frames.csv"), _frames_csv(rows))
     return BagPrediction(out, written, skipped, None if movie is None else movie.path, time.perf_counter() - t0, h5)
+
+
+def bag_sample_maker(
+    spec: ReferenceSpec, options: BagOptions, resolution_deg: float, in_size: Size, full: Size, full_reference: bool
+) -> BagSampleMaker:
+    """The sample maker of predict --bag (and view --bag): prep-bag's, with the reference at the
+    network's input size ``in_size`` (and at the camera's ``full`` size where ``full_reference``)."""
+    return BagSampleMaker(
+        spec,
+        options.gravity,
+        resolution_deg,
+        (in_size,) if in_size != full else (),
+        with_depth=options.gravity == "depth",
+        full_reference=full_reference,
+    )
+
+
+def predict_frame(
+    predictor: DepthPredictor, frame: Frame, sample: Sample, in_size: Size, full: Size, refine: bool
+) -> np.ndarray:
+    """(H, W) metres at the camera's ``full`` size: the network's depth for a bag frame (its image
+    and reference at the network's input size ``in_size``)."""
+    maps = sample.lasers[0].maps
+    ref_in = maps.resized[in_size] if in_size != full else maps.full
+    rgb_in = resize_image(frame.rgb, in_size) if in_size != full else frame.rgb
+    return predictor.predict(rgb_in[None], ref_in[None], (full.height, full.width), refine)[0]
+
+
+def _csv_row(frame_id: str, frame: Frame, png: str) -> list[str]:
+    """frames.csv's row of a predicted frame: its id, stamp, the scan's and depth's offsets (s), its PNG."""
+    sync = frame.column_set(BagSyncColumns)
+    d_off = float(sync.depth_offset_s)
+    depth_offset = f"{d_off:+.4f}" if np.isfinite(d_off) else ""
+    return [frame_id, frame_id.rsplit("/", 1)[1], f"{float(sync.scan_offset_s):+.4f}", depth_offset, png, "ok"]
 
 
 def prepared_frames(

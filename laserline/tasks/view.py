@@ -9,7 +9,7 @@ prediction folders, the index):
   ``ground_truth`` (where the source has depth), ``reference`` and ``prediction`` (with a model),
   metres;
 - ``level/laser/returns``: the laser's returns (Points3D, level frame); ``level/laser/surface``:
-  the filtered scan extruded along gravity from the floor up (Mesh3D; viz.export.extruded_surface);
+  the filtered scan extruded along gravity from the floor up (Mesh3D; geometry.surface.extruded_surface);
 - ``level/obstacles/<source>``: the obstacle map's nearest obstacle per bearing (Points3D on the
   floor; geometry.obstacles) and ``obstacles/<source>``: its occupancy grid (an image, rows = x
   ahead), for the laser and, with a model, the prediction;
@@ -34,16 +34,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LaserlineError
-from ..geometry.camera import PinholeCamera, Size, resize_image
+from ..geometry.camera import PinholeCamera, Size
 from ..geometry.gravity import R_level_cam_from_gravity
 from ..geometry.obstacles import BearingBins, GridSpec, depth_obstacle_map, scan_obstacle_map
 from ..geometry.scan import LaserScan, full_circle_bearings
+from ..geometry.surface import extruded_surface, scan_points
 from ..geometry.transforms import TransformError
 from ..model.inference import DepthPredictor, open_predictor
 from ..optional import import_optional
 from ..records import RecordSet
 from ..records.schema import scan_from_columns
-from ..viz.export import extruded_surface, scan_points
 
 __all__ = ["ViewFrame", "ViewResult", "view_records", "view_bags", "view_predictions", "spawn_viewer", "SURFACE_TOP_M"]
 
@@ -232,9 +232,8 @@ def view_bags(
     from ..geometry.reference import ReferenceSpec
     from ..sources.bag.frames import BagFrameSource
     from ..sources.bag.index import index_bag
-    from ..sources.bag.maker import BagSampleMaker
     from ..sources.bag.prep import check_bag_names
-    from .predict_bag import prepared_frames
+    from .predict_bag import bag_sample_maker, predict_frame, prepared_frames
 
     bags = check_bag_names(bags)
     predictor = None if model is None else open_predictor(model, device)
@@ -246,13 +245,7 @@ def view_bags(
     cam = indexes[0].colour.camera
     full = Size(cam.width, cam.height)
     in_size = full if predictor is None else predictor.input_size(full)
-    maker = BagSampleMaker(
-        spec,
-        options.gravity,
-        resolution_deg,
-        (in_size,) if in_size != full else (),
-        with_depth=options.gravity == "depth",
-    )
+    maker = bag_sample_maker(spec, options, resolution_deg, in_size, full, full_reference=True)
     n = len(source) if limit is None else min(limit, len(source))
     rec = _Recording(Path(out))
     shown = skipped = 0
@@ -265,11 +258,7 @@ def view_bags(
                 skipped += 1
                 continue
             maps = sample.lasers[0].maps
-            prediction = None
-            if predictor is not None:
-                ref_in = maps.resized[in_size] if in_size != full else maps.full
-                rgb_in = resize_image(frame.rgb, in_size) if in_size != full else frame.rgb
-                prediction = predictor.predict(rgb_in[None], ref_in[None], (cam.height, cam.width), refine)[0]
+            prediction = None if predictor is None else predict_frame(predictor, frame, sample, in_size, full, refine)
             stamp_ns = int(fid.rsplit("/", 1)[1])
             rec.stream.set_time("stamp", timestamp=stamp_ns * 1e-9)
             bag = by_name.get(frame.scene, 0)  # the frame's scene is its bag's name

@@ -1,4 +1,4 @@
-"""viz.export: the extruded reference surface in the level frame (the files: tests/tasks/test_export.py)."""
+"""geometry.surface: the extruded reference surface in the level frame (the files: tests/tasks/test_export.py)."""
 
 import numpy as np
 import pytest

@@ -36,89 +36,94 @@ class StaticTransformType(click.ParamType):
             self.fail(f"{value!r}: give 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres and degrees) ({exc})", param, ctx)
 
 
+# the topics read (prep-bag, predict --bag, view, calibrate)
+_TOPIC_OPTIONS = [
+    click.option(
+        "--image-topic",
+        default=None,
+        help="sensor_msgs/Image or CompressedImage of the colour camera "
+        "(default: the bag's only colour image topic with a camera_info beside it).",
+    ),
+    click.option(
+        "--camera-info-topic", default=None, help="Its CameraInfo (default: the image topic's sibling camera_info)."
+    ),
+    click.option(
+        "--scan-topic", default=None, help="sensor_msgs/LaserScan of the 2D laser (default: the bag's only one)."
+    ),
+    click.option(
+        "--depth-topic",
+        default=None,
+        help="Depth image (16UC1 mm / 32FC1 m) as ground truth; registered into the colour camera through TF.",
+    ),
+    click.option("--depth-camera-info-topic", default=None, help="Its CameraInfo (default: its sibling camera_info)."),
+    click.option("--imu-topic", default=None, help="sensor_msgs/Imu (for --gravity imu; stored beside otherwise)."),
+]
+
+# gravity, the floor, TF and synchronisation
+_FRAME_OPTIONS = [
+    click.option(
+        "--gravity",
+        type=click.Choice(["frame", "imu", "depth"]),
+        default="frame",
+        show_default=True,
+        help="frame: -z of --gravity-frame; imu: the IMU; depth: Gupta on the depth topic.",
+    ),
+    click.option(
+        "--gravity-frame", default=None, help="A TF frame whose +z is up (default base_footprint, else base_link)."
+    ),
+    click.option(
+        "--floor-frame",
+        default=None,
+        help="A TF frame whose z = 0 plane is the floor (default: base_footprint, REP 105).",
+    ),
+    click.option(
+        "--fixed-frame",
+        default=None,
+        help="The frame that does not move, through which scans are brought "
+        "to the image's instant (default odom where the camera hangs under it, else the TF root).",
+    ),
+    click.option(
+        "--camera-height-m",
+        type=float,
+        default=None,
+        help="The camera's known height (instead of the floor frame).",
+    ),
+    click.option(
+        "--max-dt-s",
+        type=float,
+        default=0.05,
+        show_default=True,
+        help="Pair each image with the scan/depth/IMU nearest its header.stamp within this.",
+    ),
+    click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Every N-th colour image."),
+    click.option("--start", "start_s", type=float, default=None, help="Seconds after the first colour image."),
+    click.option("--end", "end_s", type=float, default=None, help="Seconds after the first colour image."),
+    click.option(
+        "--image-rectified",
+        is_flag=True,
+        help="The image topic is already rectified (its camera is CameraInfo's P).",
+    ),
+    click.option("--no-deskew", is_flag=True, help="Place the whole scan at its header.stamp (not ray by ray)."),
+    click.option(
+        "--static-transform",
+        "static_transforms",
+        type=StaticTransformType(),
+        multiple=True,
+        help="A fixed transform the bag lacks: 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres, degrees; the "
+        "child frame's pose in the parent, as /tf_static carries it; repeatable).",
+    ),
+    click.option(
+        "--laser-extrinsics",
+        type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        default=None,
+        help="calibrate's extrinsics.json: the laser's mount used in place of the bag's TF edge.",
+    ),
+]
+
+
 def bag_topic_options(command):
     """The topic, TF and synchronisation options shared by prep-bag and predict --bag."""
-    options = [
-        click.option(
-            "--image-topic",
-            default=None,
-            help="sensor_msgs/Image or CompressedImage of the colour camera "
-            "(default: the bag's only colour image topic with a camera_info beside it).",
-        ),
-        click.option(
-            "--camera-info-topic", default=None, help="Its CameraInfo (default: the image topic's sibling camera_info)."
-        ),
-        click.option(
-            "--scan-topic", default=None, help="sensor_msgs/LaserScan of the 2D laser (default: the bag's only one)."
-        ),
-        click.option(
-            "--depth-topic",
-            default=None,
-            help="Depth image (16UC1 mm / 32FC1 m) as ground truth; registered into the colour camera through TF.",
-        ),
-        click.option(
-            "--depth-camera-info-topic", default=None, help="Its CameraInfo (default: its sibling camera_info)."
-        ),
-        click.option("--imu-topic", default=None, help="sensor_msgs/Imu (for --gravity imu; stored beside otherwise)."),
-        click.option(
-            "--gravity",
-            type=click.Choice(["frame", "imu", "depth"]),
-            default="frame",
-            show_default=True,
-            help="frame: -z of --gravity-frame; imu: the IMU; depth: Gupta on the depth topic.",
-        ),
-        click.option(
-            "--gravity-frame", default=None, help="A TF frame whose +z is up (default base_footprint, else base_link)."
-        ),
-        click.option(
-            "--floor-frame",
-            default=None,
-            help="A TF frame whose z = 0 plane is the floor (default: base_footprint, REP 105).",
-        ),
-        click.option(
-            "--fixed-frame",
-            default=None,
-            help="The frame that does not move, through which scans are brought "
-            "to the image's instant (default odom where the camera hangs under it, else the TF root).",
-        ),
-        click.option(
-            "--camera-height-m",
-            type=float,
-            default=None,
-            help="The camera's known height (instead of the floor frame).",
-        ),
-        click.option(
-            "--max-dt-s",
-            type=float,
-            default=0.05,
-            show_default=True,
-            help="Pair each image with the scan/depth/IMU nearest its header.stamp within this.",
-        ),
-        click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Every N-th colour image."),
-        click.option("--start", "start_s", type=float, default=None, help="Seconds after the first colour image."),
-        click.option("--end", "end_s", type=float, default=None, help="Seconds after the first colour image."),
-        click.option(
-            "--image-rectified",
-            is_flag=True,
-            help="The image topic is already rectified (its camera is CameraInfo's P).",
-        ),
-        click.option("--no-deskew", is_flag=True, help="Place the whole scan at its header.stamp (not ray by ray)."),
-        click.option(
-            "--static-transform",
-            "static_transforms",
-            type=StaticTransformType(),
-            multiple=True,
-            help="A fixed transform the bag lacks: 'PARENT CHILD X Y Z YAW PITCH ROLL' (metres, degrees; the "
-            "child frame's pose in the parent, as /tf_static carries it; repeatable).",
-        ),
-        click.option(
-            "--laser-extrinsics",
-            type=click.Path(exists=True, dir_okay=False, path_type=Path),
-            default=None,
-            help="calibrate's extrinsics.json: the laser's mount used in place of the bag's TF edge.",
-        ),
-    ]
-    for option in reversed(options):
+    for option in reversed([*_TOPIC_OPTIONS, *_FRAME_OPTIONS]):
         command = option(command)
     return command
 
