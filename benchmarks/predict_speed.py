@@ -61,6 +61,38 @@ print(json.dumps({"frames": len(r.written), "seconds": r.seconds}))
 """
 
 
+# Run inside a tree: the random-weight checkpoint of a config (seed 0), as that tree writes it (an older tree
+# cannot read a newer one's training settings); prints nothing.
+MAKE_CHECKPOINT = r"""
+import sys
+from dataclasses import replace
+from pathlib import Path
+root, name, path = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+sys.path.insert(0, str(root))
+import torch
+from laserline.geometry.reference import ReferenceSpec
+from laserline.model.checkpoint import Checkpoint, CheckpointMeta, RecordsExpectation, save_checkpoint
+from laserline.model.network import LaserlineNet
+from laserline.model.train import CONFIGS
+cfg = CONFIGS[name]
+torch.manual_seed(0)
+net = LaserlineNet(replace(cfg.net, bin_min=-1.0, bin_max=1.0)).eval()
+meta = CheckpointMeta(net.config, replace(cfg, net=net.config), 0, (), (), RecordsExpectation(None, None, cfg.size),
+                      ReferenceSpec(None), "laser")
+save_checkpoint(Checkpoint(meta, net.state_dict(), None), path)
+"""
+
+
+def checkpoint_of_tree(root: Path, name: str, path: Path) -> Path:
+    """The random-weight checkpoint of config ``name`` written by ``root``'s tree."""
+    r = subprocess.run(
+        [sys.executable, "-c", MAKE_CHECKPOINT, str(root), name, str(path)], capture_output=True, text=True
+    )
+    if r.returncode:
+        sys.exit(f"making a checkpoint in {root} failed:\n{r.stderr[-3000:]}")
+    return path
+
+
 def make_models(configs: list[str], folder: Path) -> dict[str, tuple[Path, Path, Path]]:
     """Per config: (checkpoint, its fixed-size .onnx, a --dynamic-size .onnx), random weights (seed 0)."""
     import torch
@@ -188,9 +220,10 @@ def main() -> None:
                     ck, fixed, _ = models[name]
                     runs = [("torch", REPO, ck, 0), ("onnxruntime", REPO, fixed, 0)]
                     if old_root is not None:
+                        old_ck = checkpoint_of_tree(old_root, name, work / f"{name}-{old_rev}.pt")
                         runs[:0] = [
-                            (f"torch @{old_rev}", old_root, ck, 0),
-                            (f"torch @{old_rev}, 1 thread", old_root, ck, 1),
+                            (f"torch @{old_rev}", old_root, old_ck, 0),
+                            (f"torch @{old_rev}, 1 thread", old_root, old_ck, 1),
                         ]
                     for label, root, model, threads in runs:
                         fps = bag_fps(root, model, bag, frames.get(name, 10), work, threads)

@@ -326,8 +326,8 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_ou
     "--threads",
     type=click.IntRange(1, 1024),
     default=None,
-    help="The network's CPU threads [default: with --bag every core but one (that one reads the frames and "
-    "writes the PNGs); else the library's, one per core].",
+    help="The network's CPU threads [default: one per core; on a machine other processes keep busy, 1 is "
+    "faster].",
 )
 @click.option(
     "--bag",
