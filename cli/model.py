@@ -326,8 +326,7 @@ def evaluate_cmd(checkpoints, records, sweep_dir, refine, exclude_input, json_ou
     "--threads",
     type=click.IntRange(1, 1024),
     default=None,
-    help="The network's CPU threads [default: one per core; on a machine other processes keep busy, 1 is "
-    "faster].",
+    help="The network's CPU threads [default: one per core; on a machine other processes keep busy, 1 is faster].",
 )
 @click.option(
     "--bag",
