@@ -84,6 +84,33 @@ print(json.dumps({"cpu_s": time.process_time() - t, "shards": shas}))
 """
 
 
+def column_differences(old: Path, new: Path) -> str:
+    """How two shards differ, column by column: the columns only one holds, and those whose values
+    differ (NaN equal to NaN)."""
+    import h5py
+    import hdf5plugin  # noqa: F401  (the shards' codecs)
+    import numpy as np
+
+    if not (old.exists() and new.exists()):
+        return f"only {'today' if new.exists() else 'the commit'} has it"
+    with h5py.File(old, "r") as fa, h5py.File(new, "r") as fb:
+        only_old, only_new = sorted(set(fa) - set(fb)), sorted(set(fb) - set(fa))
+        values = []
+        for k in sorted(set(fa) & set(fb)):
+            x, y = fa[k][()], fb[k][()]
+            same = x.shape == y.shape and x.dtype == y.dtype
+            if same:
+                same = np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+            if not same:
+                values.append(k)
+    parts = [
+        f"columns only today {only_new}" if only_new else "",
+        f"only at the commit {only_old}" if only_old else "",
+        f"values differ in {values}" if values else "every common column equal",
+    ]
+    return "; ".join(p for p in parts if p)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--commit", required=True, help="the older commit to compare with (any git revision)")
@@ -123,8 +150,9 @@ def main() -> None:
                 results[name] = json.loads(r.stdout.strip().splitlines()[-1])
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(old)], capture_output=True)
-    a, b = results["commit"]["shards"], results["today"]["shards"]
-    differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        a, b = results["commit"]["shards"], results["today"]["shards"]
+        differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        details = {k: column_differences(tmp / "out-commit" / k, tmp / "out-today" / k) for k in differ}
     groups = sorted({k.split("/")[0] for k in a})
     print(
         f"{len(a)} shards ({', '.join(groups)}"
@@ -132,6 +160,9 @@ def main() -> None:
         f"from {args.commit} and {len(b)} from today's tree"
     )
     print(f"identical bytes: {not differ}" + (f"; differ: {', '.join(differ)}" if differ else ""))
+    for what in sorted(set(details.values())):
+        shards = [k for k, v in details.items() if v == what]
+        print(f"  {len(shards)} shard(s) ({', '.join(sorted({k.split('/')[0] for k in shards}))}): {what}")
     print(
         f"CPU of the prep runs (one run each, indicative): {args.commit} {results['commit']['cpu_s']:.1f} s, "
         f"today {results['today']['cpu_s']:.1f} s"
