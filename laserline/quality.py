@@ -40,7 +40,7 @@ class Flag(str, Enum):
 
 
 class SkipReason(str, Enum):
-    """Why a frame was not written (``manifest["shards"][k]["skipped"][j]["reason"]``)."""
+    """Why a frame was not written (``Manifest.shards[k].skipped[j].reason``)."""
 
     BAD_FILE = "bad_file"  # a missing, truncated or corrupt input file
     NO_VALID_DEPTH = "no_valid_depth"  # under 1 % of the pixels have depth
