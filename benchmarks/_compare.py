@@ -4,12 +4,15 @@ the answers of two record sets compared."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -149,3 +152,65 @@ def stage_table(before: dict[str, float], after: dict[str, float], frames: int) 
 
 def _ratio(b: float, a: float) -> str:
     return f"{b / a:5.1f}x" if a else "    -"
+
+
+def prep_arguments(description: str) -> argparse.Namespace:
+    """The options prep_nyu.py and prep_kitti.py share."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--frames", type=int, default=32)
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--shard-size", type=int, default=16)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--before", default=BEFORE_ISSUE11, help="the older commit to compare with (any git revision)")
+    ap.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        default="cpu",
+        help="what the one-worker runs count: each process's CPU time (default; robust to other jobs "
+        "on the machine, leaves out waiting for the disk) or wall time",
+    )
+    return ap.parse_args()
+
+
+@dataclass
+class PrepMeasurement:
+    """One benchmark run of a prep job: per-stage medians and totals (seconds) of the older tree
+    ("before") and today's, today's I/O alone, today's run with several workers, the two trees'
+    answers compared and their bytes per sample."""
+
+    rev: str
+    before: dict[str, float]
+    after: dict[str, float]
+    total_before_s: float
+    total_after_s: float
+    io_s: float
+    many_s: float
+    answers: Answers
+    bytes_per_sample: dict[str, float]
+
+
+def measure_prep(job: str, args: argparse.Namespace, make_data: Callable[[Path], None]) -> PrepMeasurement:
+    """``job`` ("nyu" | "kitti") of benchmarks/_prep_child.py on the data ``make_data(folder)``
+    writes: one worker, the older tree and today's alternating ``--repeats`` times, today's I/O
+    alone beside them, then today's tree with ``--workers``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        make_data(tmp / "data")
+        with older_tree(args.before, tmp) as (old, rev):
+            runs: dict[str, list[dict]] = {"before": [], "today": [], "io": []}
+            for rep in range(args.repeats):
+                for name, root in (("before", old), ("today", REPO)):
+                    runs[name].append(
+                        run_child(root, job, tmp / "data", tmp / f"{name}-{rep}", args.clock, 1, args.shard_size)
+                    )
+                runs["io"].append(
+                    run_child(REPO, f"io-{job}", tmp / "data", tmp / f"io-{rep}", args.clock, 1, args.shard_size)
+                )
+        many = run_child(REPO, job, tmp / "data", tmp / "many", "wall", args.workers, args.shard_size)
+        answers = compare_answers(tmp / "before-0", tmp / "today-0")
+        size = {name: bytes_per_sample(tmp / f"{name}-0", runs[name][0]["samples"]) for name in ("before", "today")}
+    before, after = (median_stages([r["stages"] for r in runs[k]]) for k in ("before", "today"))
+    total_b, total_a = (statistics.median(r["total_s"] for r in runs[k]) for k in ("before", "today"))
+    io = statistics.median(r["io_s"] for r in runs["io"])
+    return PrepMeasurement(rev, before, after, total_b, total_a, io, many["total_s"], answers, size)

@@ -16,64 +16,21 @@ answers moved (gravity, camera height, reference) between the two trees' shards.
 
 from __future__ import annotations
 
-import argparse
 import os
-import statistics
 import sys
-import tempfile
-from pathlib import Path
 
-from _compare import (
-    BEFORE_ISSUE11,
-    REPO,
-    bytes_per_sample,
-    compare_answers,
-    median_stages,
-    older_tree,
-    run_child,
-    stage_table,
-)
+from _compare import REPO, measure_prep, prep_arguments, stage_table
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--frames", type=int, default=32)
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    ap.add_argument("--shard-size", type=int, default=16)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--before", default=BEFORE_ISSUE11, help="the older commit to compare with (any git revision)")
-    ap.add_argument(
-        "--clock",
-        choices=("cpu", "wall"),
-        default="cpu",
-        help="what the one-worker runs count: each process's CPU time (default; robust to other jobs "
-        "on the machine, leaves out waiting for the disk) or wall time",
-    )
-    args = ap.parse_args()
+    args = prep_arguments(__doc__.split("\n")[0])
     sys.path.insert(0, str(REPO))
     from laserline.synth.nyu import synth_nyu
 
     n = args.frames
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        synth_nyu(tmp / "data" / "nyu", frames=n, seed=args.seed)
-        with older_tree(args.before, tmp) as (old, rev):
-            runs: dict[str, list[dict]] = {"before": [], "today": [], "io": []}
-            for rep in range(args.repeats):
-                for name, root in (("before", old), ("today", REPO)):
-                    runs[name].append(
-                        run_child(root, "nyu", tmp / "data", tmp / f"{name}-{rep}", args.clock, 1, args.shard_size)
-                    )
-                runs["io"].append(
-                    run_child(REPO, "io-nyu", tmp / "data", tmp / f"io-{rep}", args.clock, 1, args.shard_size)
-                )
-        many = run_child(REPO, "nyu", tmp / "data", tmp / "many", "wall", args.workers, args.shard_size)
-        answers = compare_answers(tmp / "before-0", tmp / "today-0")
-        size = {name: bytes_per_sample(tmp / f"{name}-0", runs[name][0]["samples"]) for name in ("before", "today")}
-    before, after = (median_stages([r["stages"] for r in runs[k]]) for k in ("before", "today"))
-    total_b, total_a = (statistics.median(r["total_s"] for r in runs[k]) for k in ("before", "today"))
-    io = statistics.median(r["io_s"] for r in runs["io"])
+    m = measure_prep("nyu", args, lambda data: synth_nyu(data / "nyu", frames=args.frames, seed=args.seed))
+    before, after, rev, size, answers = m.before, m.after, m.rev, m.bytes_per_sample, m.answers
+    total_b, total_a, io = m.total_before_s, m.total_after_s, m.io_s
     print(
         f"{n} synthetic frames at 640x480, laser 0.80 m, shard size {args.shard_size}, {os.cpu_count()} cores, "
         f"{args.repeats} interleaved repeats, {args.clock} time, one thread; before = {rev}"
@@ -95,8 +52,8 @@ def main() -> None:
     )
     print(f"answers, after vs before: {answers.line('before', 'after')}")
     print(
-        f"{args.workers} workers (today): {n / many['total_s']:.2f} frames/s, {1000 * many['total_s'] / n:.0f} ms "
-        f"per frame wall; 1449 labeled frames projected {1449 * many['total_s'] / n:.0f} s"
+        f"{args.workers} workers (today): {n / m.many_s:.2f} frames/s, {1000 * m.many_s / n:.0f} ms "
+        f"per frame wall; 1449 labeled frames projected {1449 * m.many_s / n:.0f} s"
     )
 
 
