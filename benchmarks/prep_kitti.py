@@ -37,7 +37,7 @@ def main() -> None:
     print("\n".join(stage_table(before, after, n)))
     print(
         f"one worker, {args.clock}: before {1000 * total_b / n:.0f} ms per frame, after {1000 * total_a / n:.0f} ms "
-        f"(goal <= 60 ms per frame per core: {total_a / n / 0.060:.2f} of it)"
+        f"(issue 31's goal <= 40 ms per frame per core: {total_a / n / 0.040:.2f} of it)"
     )
     print(
         f"I/O only (today's tree): {1000 * io / n:.0f} ms per frame; prep / I/O: before {total_b / io:.1f}x, "

@@ -39,15 +39,15 @@ def main() -> None:
     print("\n".join(stage_table(before, after, n)))
     print(
         f"one worker, {args.clock}: before {1000 * total_b / n:.0f} ms per frame, after {1000 * total_a / n:.0f} ms "
-        f"(goal <= 75 ms per frame per core: {total_a / n / 0.075:.2f} of it)"
+        f"(issue 31's goal <= 50 ms per frame per core: {total_a / n / 0.050:.2f} of it)"
     )
     print(
         f"I/O only (today's tree: read + write, no geometry): {1000 * io / n:.0f} ms per frame; "
-        f"prep / I/O: before {total_b / io:.1f}x, after {total_a / io:.1f}x (goal <= 1.5x)"
+        f"prep / I/O: before {total_b / io:.1f}x, after {total_a / io:.1f}x (issue 31's goal <= 3x)"
     )
     print(
         f"writing a sample: before {1000 * before.get('write', 0) / n:.1f} ms, after "
-        f"{1000 * after.get('write', 0) / n:.1f} ms (goal <= 20 ms); disk per sample: before "
+        f"{1000 * after.get('write', 0) / n:.1f} ms; disk per sample: before "
         f"{size['before'] / 1e6:.3f} MB, after {size['today'] / 1e6:.3f} MB"
     )
     print(f"answers, after vs before: {answers.line('before', 'after')}")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from laserline.core.frame import Frame, FrameSource, clean_depth
+from laserline.core.frame import Frame, FrameSource, clean_depth, rgb_from_bgr
 from laserline.geometry.camera import PinholeCamera
 
 CAM = PinholeCamera(50.0, 50.0, 15.5, 11.5, 32, 24)
@@ -66,3 +66,13 @@ def test_every_reader_is_a_frame_source(synth_set, tmp_path):
     f = sub.frame(1)
     assert isinstance(f, Frame) and f.frame_id == "00002" and f.depth_m.dtype == np.float32
     assert np.array_equal(f.depth_m, nyu.frame(1).depth_m)
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_rgb_from_bgr_is_the_reversed_channels_in_new_memory(channels):
+    bgr = np.random.default_rng(1).integers(0, 256, (37, 53, channels), dtype=np.uint8)
+    rgb = rgb_from_bgr(bgr)
+    np.testing.assert_array_equal(rgb, bgr[..., 2::-1])
+    assert rgb.shape == (37, 53, 3) and rgb.flags.c_contiguous and not np.shares_memory(rgb, bgr)
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        rgb_from_bgr(bgr[..., 0])

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ...core.frame import rgb_from_bgr
 from ...geometry.camera import PinholeCamera
 
 __all__ = [
@@ -121,16 +122,15 @@ def _pixels(msg, channels: int, dtype: np.dtype) -> np.ndarray:
         raise MessageError(
             f"{msg.encoding} image {w}x{h}: step {step} and {data.size} data bytes do not hold {w * bpp} bytes a row"
         )
-    padded = np.zeros(h * step, np.uint8)
-    padded[: min(data.size, h * step)] = data[: h * step]
-    rows = padded.reshape(h, step)[:, : w * bpp]
+    if data.size >= h * step:
+        rows = data[: h * step].reshape(h, step)
+    else:  # the last row's padding left out: every pixel is there
+        rows = np.zeros(h * step, np.uint8)
+        rows[: data.size] = data
+        rows = rows.reshape(h, step)
     dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    out = (
-        np.ascontiguousarray(rows).view(dt).reshape(h, w, channels)
-        if channels > 1
-        else np.ascontiguousarray(rows).view(dt).reshape(h, w)
-    )
-    return out.astype(np.dtype(dtype).newbyteorder("="))
+    pixels = rows[:, : w * bpp].view(dt).reshape((h, w, channels) if channels > 1 else (h, w))
+    return np.array(pixels, np.dtype(dtype).newbyteorder("="))  # one copy: the image owns its memory
 
 
 def _is_compressed(msg) -> bool:
@@ -146,16 +146,16 @@ def decode_colour(msg) -> np.ndarray:
         bgr = cv2.imdecode(np.frombuffer(bytes(np.asarray(msg.data, np.uint8)), np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
             raise MessageError(f"compressed image ({msg.format!r}) does not decode")
-        return np.ascontiguousarray(bgr[..., ::-1])
+        return rgb_from_bgr(bgr)
     enc = str(msg.encoding)
     if enc == "rgb8":
         return _pixels(msg, 3, np.uint8)
     if enc == "bgr8":
-        return np.ascontiguousarray(_pixels(msg, 3, np.uint8)[..., ::-1])
+        return rgb_from_bgr(_pixels(msg, 3, np.uint8))
     if enc == "rgba8":
         return np.ascontiguousarray(_pixels(msg, 4, np.uint8)[..., :3])
     if enc == "bgra8":
-        return np.ascontiguousarray(_pixels(msg, 4, np.uint8)[..., 2::-1])
+        return rgb_from_bgr(_pixels(msg, 4, np.uint8))
     if enc == "mono8":
         return np.repeat(_pixels(msg, 1, np.uint8)[..., None], 3, axis=2)
     if enc == "mono16":
@@ -184,7 +184,7 @@ def decode_depth(msg) -> np.ndarray:
         return img.astype(np.float32) / 1000.0
     enc = str(msg.encoding)
     if enc in ("16UC1", "mono16"):
-        return _pixels(msg, 1, np.uint16).astype(np.float32) / 1000.0
+        return np.divide(_pixels(msg, 1, np.uint16), np.float32(1000.0), dtype=np.float32)
     if enc == "32FC1":
         d = _pixels(msg, 1, np.float32)
         return np.where(np.isfinite(d) & (d > 0), d, 0).astype(np.float32)

@@ -29,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...core.frame import Frame, clean_depth
+from ...core.frame import Frame, clean_depth, rgb_from_bgr
 from ...errors import FrameError, InputFileError, LaserlineError
 from ...geometry.camera import PinholeCamera
 from ...geometry.gravity import gravity_from_roll_pitch
@@ -208,7 +208,7 @@ class KittiDrive:
         w, h = self.calib.image_size
         if bgr.shape[:2] != (h, w):
             raise InputFileError(p, f"image is {bgr.shape[1]}x{bgr.shape[0]}, calibration S_rect_02 says {w}x{h}")
-        return bgr[..., ::-1].copy()
+        return rgb_from_bgr(bgr)
 
     def oxts_roll_pitch(self, frame: int) -> tuple[float, float] | None:
         """(roll, pitch) in radians from the frame's OXTS line, or None where there is none."""

@@ -14,6 +14,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import h5py
 import numpy as np
 import scipy.io
@@ -167,9 +168,9 @@ class NyuLabeled:
         k = int(self.indices[i])
         self._h5()  # the file opened (and checked) before its datasets are read
         try:
-            rgb = np.ascontiguousarray(self._dataset("images")[k].T)  # (H, W, 3)
-            depth = np.ascontiguousarray(self._dataset("depths")[k].T)
-            raw = np.ascontiguousarray(self._dataset("rawDepths")[k].T) if self.has_raw else depth
+            rgb = matlab_image(self._dataset("images")[k])  # (H, W, 3)
+            depth = matlab_image(self._dataset("depths")[k])
+            raw = matlab_image(self._dataset("rawDepths")[k]) if self.has_raw else depth
         except (OSError, KeyError) as exc:
             raise InputFileError(self.path, f"cannot read frame {k}: {exc}") from exc
         if rgb.dtype != np.uint8:
@@ -185,6 +186,23 @@ class NyuLabeled:
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+# the element types cv2.transpose takes (numpy's own transposed copy is a strided loop: 1.8 ms
+# against 0.09 for NYU's 640x480 colour image)
+_CV_TRANSPOSE_TYPES = {np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64)}
+
+
+def matlab_image(stored: np.ndarray) -> np.ndarray:
+    """An image as MATLAB's v7.3 file stores it, (W, H) or (C, W, H) (the axes reversed), as a
+    C-ordered (H, W) or (H, W, C) array in new memory: ``np.ascontiguousarray(stored.T)``'s
+    values, transposed by OpenCV where it takes the element type."""
+    a = np.asarray(stored)
+    if a.dtype not in _CV_TRANSPOSE_TYPES or a.ndim not in (2, 3) or (a.ndim == 3 and not 1 <= a.shape[0] <= 4):
+        return np.ascontiguousarray(a.T)
+    if a.ndim == 2:
+        return cv2.transpose(np.ascontiguousarray(a))
+    return cv2.merge([cv2.transpose(np.ascontiguousarray(c)) for c in a]).reshape(a.shape[2], a.shape[1], a.shape[0])
 
 
 def read_nyu_splits(path: str | os.PathLike, n_frames: int | None = None) -> dict[str, np.ndarray]:

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 import scipy.io
 
-from ...core.frame import Frame, clean_depth
+from ...core.frame import Frame, clean_depth, rgb_from_bgr
 from ...errors import FrameError, InputFileError
 from ...geometry.camera import PinholeCamera
 from ...quality import Flag, SkipReason
@@ -224,7 +224,7 @@ def _read_frame(files: SunFrameFiles, depth: str) -> Frame:
     return Frame(
         files.key,
         scene,
-        np.ascontiguousarray(bgr[..., ::-1]),
+        rgb_from_bgr(bgr),
         truth,
         truth.copy() if depth == "raw" else clean_depth(raw)[0],
         camera,

@@ -55,6 +55,19 @@ def test_colour_encodings_with_padded_rows(encoding, array):
     np.testing.assert_array_equal(decode_colour(_image(np.ascontiguousarray(array), encoding, pad=3)), RGB)
 
 
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8"])
+def test_colour_without_the_last_rows_padding_and_in_its_own_memory(encoding):
+    array = RGB if encoding == "rgb8" else np.ascontiguousarray(RGB[..., ::-1])
+    m = _image(array, encoding, pad=3)
+    m.data = m.data[:-3]  # a writer may leave the last row's padding out: every pixel is still there
+    np.testing.assert_array_equal(decode_colour(m), RGB)
+    m = _image(array, encoding)
+    got = decode_colour(m)
+    got[0, 0] = 255 - got[0, 0]  # the decoded image is its own: writing it leaves the message as it was
+    assert not np.shares_memory(got, m.data) and got.flags.c_contiguous
+    np.testing.assert_array_equal(decode_colour(m), RGB)
+
+
 def test_mono8_and_unknown_encoding():
     grey = RGB[..., 0]
     np.testing.assert_array_equal(decode_colour(_image(np.ascontiguousarray(grey), "mono8")), np.dstack([grey] * 3))

@@ -4,7 +4,7 @@ import pytest
 import scipy.io
 
 from laserline.errors import InputFileError
-from laserline.sources.nyu.reader import NyuLabeled, read_nyu_splits, write_labeled_mat, write_nyu_splits
+from laserline.sources.nyu.reader import NyuLabeled, matlab_image, read_nyu_splits, write_labeled_mat, write_nyu_splits
 
 from ...conftest import shared_path
 
@@ -140,3 +140,26 @@ class TestSplits:
         scipy.io.savemat(tmp_path / "m.mat", {"trainNdxs": np.array([[1]])})
         with pytest.raises(InputFileError, match="testNdxs missing"):
             read_nyu_splits(tmp_path / "m.mat")
+
+
+@pytest.mark.parametrize(
+    "shape,dtype",
+    [
+        ((3, 64, 48), np.uint8),  # NYU's images, (C, W, H)
+        ((64, 48), np.float32),  # depths
+        ((64, 48), np.float64),
+        ((1, 5, 7), np.uint16),
+        ((4, 6, 3), np.float32),
+        ((5, 6, 7), np.uint8),  # more channels than OpenCV's merge is asked for: numpy's copy
+        ((64, 48), np.int64),  # a type cv2.transpose does not take
+        ((64, 48), bool),
+        ((1, 1), np.float32),
+    ],
+)
+def test_matlab_image_is_the_transposed_copy(shape, dtype):
+    stored = (np.random.default_rng(2).random(shape) * 200).astype(dtype)
+    for a in (stored, stored[..., ::2]):  # and a strided view
+        got = matlab_image(a)
+        want = np.ascontiguousarray(a.T)
+        assert got.shape == want.shape and got.dtype == want.dtype and got.flags.c_contiguous
+        np.testing.assert_array_equal(got, want)
