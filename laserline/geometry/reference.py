@@ -15,6 +15,7 @@ import numpy as np
 
 from .camera import PinholeCamera, Size
 from .scan import LaserScan, SensorModel, filter_scan, simulate_scan_from_depth
+from .scratch import scratch
 
 __all__ = ["render_reference_depth", "ReferenceSpec", "ReferenceMaps", "as_float32_exact"]
 
@@ -364,13 +365,15 @@ class _ChordBins:
         return cls(A, E, width, table, per_bin, simple_bin, *split)
 
     def nearest_hits(self, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-        """(H*W,) float64 depth of each ray's nearest chord hit (inf where none), rays (dx, dy) (H, W)."""
+        """(H*W,) float64 depth of each ray's nearest chord hit (inf where none), rays (dx, dy) (H, W).
+        This thread's scratch array (geometry.scratch): valid until the next call."""
         A, E, table, per_bin = self.A, self.E, self.table, self.per_bin
         bins = len(per_bin)
-        bearing = np.arctan2(dy, dx)
-        work = bearing + np.pi  # (per-pixel temporaries reused in place: fewer fresh megabytes)
+        bearing = np.arctan2(dy, dx, out=scratch("reference.bearing", dx.shape))
+        work = np.add(bearing, np.pi, out=scratch("reference.work", dx.shape))  # (temporaries reused in place)
         work /= self.width
-        pixel_bin = work.astype(np.int64)  # >= 0: truncation is floor
+        pixel_bin = scratch("reference.pixel_bin", dx.shape, np.int64)
+        np.copyto(pixel_bin, work, casting="unsafe")  # >= 0: truncation is floor
         pixel_bin[pixel_bin >= bins] = 0  # bearing +pi is -pi
         fdx, fdy, fbin = dx.ravel(), dy.ravel(), pixel_bin.ravel()
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -382,7 +385,7 @@ class _ChordBins:
             den = work.ravel()
             np.take(ey, fbin, out=den)
             den *= fdx
-            fbest = np.take(ex, fbin)
+            fbest = np.take(ex, fbin, out=scratch("reference.best", fbin.shape))
             fbest *= fdy
             np.subtract(den, fbest, out=den)  # fdx ey - fdy ex
             np.take(cross, fbin, out=fbest)
