@@ -261,10 +261,20 @@ def render_reference_depth(
 
 def _level_rays_xy(camera: PinholeCamera, R: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """(H, W) level-frame x and y of each pixel's ray (camera z = 1): linear in the pixel's
-    x = (u - cx)/fx and y = (v - cy)/fy, so two broadcasts instead of a matrix product each."""
+    x = (u - cx)/fx and y = (v - cy)/fy, so two broadcasts instead of a matrix product each.
+    This thread's scratch arrays (geometry.scratch): valid until the next call."""
     x, y = camera.normalized_coordinates()
-    dx = (R[0, 0] * x).astype(dtype)[None, :] + (R[0, 1] * y + R[0, 2]).astype(dtype)[:, None]
-    dy = (R[1, 0] * x).astype(dtype)[None, :] + (R[1, 1] * y + R[1, 2]).astype(dtype)[:, None]
+    shape, name = (len(y), len(x)), np.dtype(dtype).name
+    dx = np.add(
+        (R[0, 0] * x).astype(dtype)[None, :],
+        (R[0, 1] * y + R[0, 2]).astype(dtype)[:, None],
+        out=scratch(f"reference.rays_x.{name}", shape, dtype),
+    )
+    dy = np.add(
+        (R[1, 0] * x).astype(dtype)[None, :],
+        (R[1, 1] * y + R[1, 2]).astype(dtype)[:, None],
+        out=scratch(f"reference.rays_y.{name}", shape, dtype),
+    )
     return dx, dy
 
 
@@ -376,6 +386,8 @@ class _ChordBins:
         np.copyto(pixel_bin, work, casting="unsafe")  # >= 0: truncation is floor
         pixel_bin[pixel_bin >= bins] = 0  # bearing +pi is -pi
         fdx, fdy, fbin = dx.ravel(), dy.ravel(), pixel_bin.ravel()
+        # (every bin index is in range, so np.take's "clip" mode changes nothing; it lets take write
+        # into the reused arrays directly, where "raise" buffers a fresh copy)
         with np.errstate(divide="ignore", invalid="ignore"):
             # every pixel first takes its bin's first chord, as if the bin were simple (the hit's s is
             # in [0, 1] there: the chord covers the bin); per-bin constants, then one ratio a pixel
@@ -383,23 +395,25 @@ class _ChordBins:
             ax, ay, ex, ey = A[first, 0], A[first, 1], E[first, 0], E[first, 1]
             cross = ax * ey - ay * ex
             den = work.ravel()
-            np.take(ey, fbin, out=den)
+            np.take(ey, fbin, out=den, mode="clip")
             den *= fdx
-            fbest = np.take(ex, fbin, out=scratch("reference.best", fbin.shape))
+            fbest = np.take(ex, fbin, out=scratch("reference.best", fbin.shape), mode="clip")
             fbest *= fdy
             np.subtract(den, fbest, out=den)  # fdx ey - fdy ex
-            np.take(cross, fbin, out=fbest)
+            np.take(cross, fbin, out=fbest, mode="clip")
             fbest /= den
-            fbest[~(fbest > 0)] = np.inf
+            mask = scratch("reference.mask", fbin.shape, bool)
+            fbest[np.logical_not(np.greater(fbest, 0, out=mask), out=mask)] = np.inf
             # a bin where the polyline turns from one chord to the next: the side of the joint's bearing
-            sp = np.flatnonzero(self.split_bin[fbin])
+            sp = np.flatnonzero(np.take(self.split_bin, fbin, out=mask, mode="clip"))
             kb = fbin[sp]
             c = np.where(bearing.ravel()[sp] < self.split_bearing[kb], self.below[kb], self.above[kb])
             px, py = fdx[sp], fdy[sp]
             ax, ay, ex, ey = A[c, 0], A[c, 1], E[c, 0], E[c, 1]
             t = (ax * ey - ay * ex) / (px * ey - py * ex)
             fbest[sp] = np.where(t > 0, t, np.inf)
-            idx = np.flatnonzero(~(self.simple_bin | self.split_bin)[fbin])  # the others try each chord of their bin
+            tried = ~(self.simple_bin | self.split_bin)  # per bin: the others try each chord of their bin
+            idx = np.flatnonzero(np.take(tried, fbin, out=mask, mode="clip"))
             fbest[idx] = np.inf
             count = per_bin[fbin[idx]]
             idx, count = idx[count > 0], count[count > 0]
