@@ -38,12 +38,17 @@ def clean_depth(depth_m: np.ndarray) -> tuple[np.ndarray, int]:
     return d, count
 
 
+_CV_COLOUR_TYPES = {np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32)}  # what cv2.cvtColor takes
+
+
 def rgb_from_bgr(bgr: np.ndarray) -> np.ndarray:
     """(H, W, 3) RGB of an (H, W, 3) BGR or (H, W, 4) BGRA image (OpenCV's order), in new memory:
     the same values as ``bgr[..., 2::-1]`` copied, by OpenCV's channel swap (a reversed last axis
     copied by numpy is a strided loop, 2.7 ms against 0.04 at 1242x375)."""
     if bgr.ndim != 3 or bgr.shape[2] not in (3, 4):
         raise ValueError(f"expected an (H, W, 3) or (H, W, 4) image, got shape {bgr.shape}")
+    if bgr.size == 0 or bgr.dtype not in _CV_COLOUR_TYPES:  # what OpenCV's swap does not take
+        return np.ascontiguousarray(bgr[..., 2::-1])
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB if bgr.shape[2] == 3 else cv2.COLOR_BGRA2RGB)
 
 

@@ -220,6 +220,11 @@ def render_reference_depth(
         raise ValueError("scan ranges must be positive")
     origin = np.asarray(scan.origin_level, dtype=np.float64)
     R = np.asarray(R_level_cam, dtype=np.float64)
+    if not (np.isfinite(R).all() and np.isfinite(origin).all()):
+        raise ValueError("R_level_cam and the scan's origin must be finite (NaN or inf: no gravity?)")
+    intrinsics = np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float64)
+    if not (np.isfinite(intrinsics).all() and camera.fx != 0 and camera.fy != 0):
+        raise ValueError(f"the camera's fx, fy, cx, cy must be finite and fx, fy nonzero, got {intrinsics.tolist()}")
     if np.hypot(origin[0], origin[1]) > 1e-9:
         return _render_off_axis(scan, camera, R, min_depth_m, max_depth_m)
     # Per-pixel work is float32: a bearing off by ~1e-7 rad only picks the neighbouring chord
@@ -386,8 +391,9 @@ class _ChordBins:
         np.copyto(pixel_bin, work, casting="unsafe")  # >= 0: truncation is floor
         pixel_bin[pixel_bin >= bins] = 0  # bearing +pi is -pi
         fdx, fdy, fbin = dx.ravel(), dy.ravel(), pixel_bin.ravel()
-        # (every bin index is in range, so np.take's "clip" mode changes nothing; it lets take write
-        # into the reused arrays directly, where "raise" buffers a fresh copy)
+        # (finite rays, which render_reference_depth checks, give every bin index in range, so
+        # np.take's "clip" mode changes nothing; it lets take write into the reused arrays
+        # directly, where "raise" buffers a fresh copy)
         with np.errstate(divide="ignore", invalid="ignore"):
             # every pixel first takes its bin's first chord, as if the bin were simple (the hit's s is
             # in [0, 1] there: the chord covers the bin); per-bin constants, then one ratio a pixel

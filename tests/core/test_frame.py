@@ -76,3 +76,12 @@ def test_rgb_from_bgr_is_the_reversed_channels_in_new_memory(channels):
     assert rgb.shape == (37, 53, 3) and rgb.flags.c_contiguous and not np.shares_memory(rgb, bgr)
     with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
         rgb_from_bgr(bgr[..., 0])
+
+
+@pytest.mark.parametrize("dtype", [np.int8, np.int32, np.float64, ">u2", np.uint16, np.float32])
+def test_rgb_from_bgr_of_other_types_and_empty_images(dtype):
+    bgr = (np.random.default_rng(3).random((5, 6, 3)) * 100).astype(dtype)
+    for image in (bgr, bgr[:0], bgr[:, ::2]):
+        rgb = rgb_from_bgr(image)
+        assert rgb.shape == image.shape and rgb.dtype.kind == image.dtype.kind and rgb.flags.c_contiguous
+        np.testing.assert_array_equal(rgb, image[..., ::-1])

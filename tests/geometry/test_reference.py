@@ -50,6 +50,20 @@ class TestRenderReferenceDepth:
         assert ref.shape == (480, 640) and np.isfinite(ref).all()
         assert np.max(np.abs(ref - cast)) <= 1e-3
 
+    @pytest.mark.parametrize("origin", [(0.0, 0.0, -0.6), (0.1, 0.1, -0.6)])  # on the axis and off it
+    def test_rays_that_are_not_finite_are_refused(self, origin):
+        rng = np.random.default_rng(5)
+        scan = random_scan(rng, full=True)
+        scan = LaserScan(scan.angle_min_rad, scan.angle_increment_rad, scan.ranges_m, np.array(origin), 0.8, True)
+        R = R_level_cam_from_gravity([0, 1, 0])
+        bad_R = R.copy()
+        bad_R[0, 0] = np.nan  # a gravity of NaN gives such a rotation
+        with pytest.raises(ValueError, match="must be finite"):
+            render_reference_depth(scan, NYU_COLOR_CAMERA, bad_R)
+        bad_camera = PinholeCamera(float("nan"), 500.0, 320.0, 240.0, 64, 48)
+        with pytest.raises(ValueError, match="fx, fy nonzero"):
+            render_reference_depth(scan, bad_camera, R)
+
     def test_any_resolution(self):
         scan = random_scan(np.random.default_rng(0))
         R = R_level_cam_from_gravity([0, 0.9, 0.1])

@@ -198,7 +198,12 @@ def matlab_image(stored: np.ndarray) -> np.ndarray:
     C-ordered (H, W) or (H, W, C) array in new memory: ``np.ascontiguousarray(stored.T)``'s
     values, transposed by OpenCV where it takes the element type."""
     a = np.asarray(stored)
-    if a.dtype not in _CV_TRANSPOSE_TYPES or a.ndim not in (2, 3) or (a.ndim == 3 and not 1 <= a.shape[0] <= 4):
+    if (
+        a.size == 0
+        or a.dtype not in _CV_TRANSPOSE_TYPES
+        or a.ndim not in (2, 3)
+        or (a.ndim == 3 and not 1 <= a.shape[0] <= 4)
+    ):
         return np.ascontiguousarray(a.T)
     if a.ndim == 2:
         return cv2.transpose(np.ascontiguousarray(a))

@@ -154,6 +154,8 @@ class TestSplits:
         ((64, 48), np.int64),  # a type cv2.transpose does not take
         ((64, 48), bool),
         ((1, 1), np.float32),
+        ((0, 5), np.float32),  # empty: numpy's copy (OpenCV gives None)
+        ((3, 0, 4), np.uint8),
     ],
 )
 def test_matlab_image_is_the_transposed_copy(shape, dtype):
