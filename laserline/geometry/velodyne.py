@@ -32,10 +32,13 @@ def project_to_depth(points: np.ndarray, P_image_velo: np.ndarray, width: int, h
     matches the official benchmark's velodyne_raw maps best on the fixture frame (monodepth2's
     round-then-minus-one and floor both match fewer pixels); the nearest point wins a pixel.
     """
-    X = np.asarray(np.asarray(points)[:, :3], dtype=np.float64)  # x, y, z only (not the reflectance), contiguous
-    uvw = X @ P_image_velo[:, :3].T + P_image_velo[:, 3]
-    front = uvw[:, 2] > 0
+    X = np.asarray(np.asarray(points)[:, :3], dtype=np.float64)  # x, y, z only (not the reflectance)
+    uvw = X @ P_image_velo[:, :3].T
+    # The translation is added to the points in front only, in place (the same sums): about half
+    # of a sweep is behind the camera, and a new (N, 3) array of the sums costs more than the product.
+    front = uvw[:, 2] + P_image_velo[2, 3] > 0
     uvw = np.compress(front, uvw, axis=0)  # = uvw[front], several times faster
+    uvw += P_image_velo[:, 3]
     z = uvw[:, 2]
     u = np.round(uvw[:, 0] / z).astype(np.int64)
     v = np.round(uvw[:, 1] / z).astype(np.int64)
@@ -104,8 +107,9 @@ def ring_nearest_polar(
 ) -> int:
     """The ring whose median polar angle is nearest centre_deg (among points in mask)."""
     sel = np.ones(len(rings), bool) if mask is None else np.asarray(mask, bool)
-    pol = polar_angles_deg(np.compress(sel, np.asarray(points), axis=0))  # the points in the mask only
-    ring_of = np.asarray(rings)[sel]
+    inside = np.flatnonzero(sel)  # (indices: a boolean index, or np.compress of a strided view, is slower)
+    pol = polar_angles_deg(np.asarray(points)[inside])  # the points in the mask only
+    ring_of = np.asarray(rings)[inside]
     best, best_d = -1, np.inf
     for k in np.unique(ring_of):
         d = abs(float(np.median(pol[ring_of == k])) - centre_deg)

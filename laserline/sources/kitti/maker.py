@@ -79,33 +79,19 @@ class KittiSampleMaker:
                 rings = recover_rings(pts)
                 ring = ring_nearest_polar(pts, rings, self.polar_deg, band)
                 chosen = band & (rings == ring)  # the window keeps the ring's stray points out
-                scan = scan_from_ring(
-                    pts[chosen] @ T_level_velo[:3, :3].T + origin,
-                    origin,
-                    a0,
-                    inc,
-                    count,
-                    height_m=self.velodyne_height_m,
-                )
             else:
                 chosen = band
-                scan = scan_from_points(
-                    pts[band] @ T_level_velo[:3, :3].T + origin,
-                    origin,
-                    a0,
-                    inc,
-                    count,
-                    self.collapse,
-                    self.velodyne_height_m,
-                )
+            # (by index: a boolean index, or np.compress of the reader's strided view, is slower)
+            chosen_pts = pts[np.flatnonzero(chosen)]
+            chosen_level = chosen_pts @ T_level_velo[:3, :3].T + origin
+            if self.collapse == "ring":
+                scan = scan_from_ring(chosen_level, origin, a0, inc, count, height_m=self.velodyne_height_m)
+            else:
+                scan = scan_from_points(chosen_level, origin, a0, inc, count, self.collapse, self.velodyne_height_m)
             # the input laser's own pixels, projected as the ground truth is (evaluate --exclude-input-pixels)
             cam = frame.camera
-            laser_pixels = (
-                project_to_depth(
-                    pts[chosen], cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3], cam.width, cam.height
-                )
-                > 0
-            )
+            P_image_velo = cam.K @ np.asarray(frame.T_cam_laser, np.float64)[:3]
+            laser_pixels = project_to_depth(chosen_pts, P_image_velo, cam.width, cam.height) > 0
         with timings.stage("render"):
             maps = self.spec.make_or_skip(fid, scan, frame.camera, R, self.sizes)
         quality = Quality(

@@ -376,7 +376,9 @@ class KittiFrameSource:
         except InputFileError as exc:
             raise FrameError(fid, SkipReason.BAD_FILE, str(exc)) from exc
         W, H = d.calib.image_size
-        points = velo[:, :3].astype(np.float64)
+        # x, y, z of the (N, 4) sweep: the whole array cast at once, then viewed (casting the three
+        # columns alone is a strided loop, seven times slower); BLAS takes the view as it is
+        points = velo.astype(np.float64)[:, :3]
         raw, _ = clean_depth(project_to_depth(points, d.calib.P_image02_velo, W, H))
         if self.gt == "benchmark":
             depth = self._benchmark_depth(fid, date, drive_name, frame, W, H)
