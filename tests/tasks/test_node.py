@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import signal
@@ -10,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,21 @@ from tests.subprocess_cli import CLI  # noqa: E402
 
 TOPICS = ("/camera/color/image_raw", "/camera/color/camera_info", "/scan", "/odom")
 FLOOR = ("--floor-frame", "base_link")
-_DOMAINS = iter(range(1 + os.getpid() % 60, 232))  # a fresh ROS_DOMAIN_ID per test (0..232 are valid)
+
+
+def _domain_ids() -> Iterator[int]:
+    """A fresh ROS_DOMAIN_ID per test (1..231 of the valid 0..232): each pytest-xdist worker
+    (PYTEST_XDIST_WORKER gwN of PYTEST_XDIST_WORKER_COUNT) takes a block of its own, entered at an
+    offset from the process id (another test session at the same time)."""
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    workers = max(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")), 1)
+    size = max(231 // workers, 1)
+    block = range(1 + (worker % workers) * size, 1 + (worker % workers + 1) * size)
+    start = os.getpid() % size
+    return itertools.cycle([*block[start:], *block[:start]])
+
+
+_DOMAINS = _domain_ids()
 
 
 @pytest.fixture
