@@ -34,12 +34,11 @@ def _domain_ids() -> Iterator[int]:
     """A fresh ROS_DOMAIN_ID per test (1..231 of the valid 0..232): each pytest-xdist worker
     (PYTEST_XDIST_WORKER gwN of PYTEST_XDIST_WORKER_COUNT) takes a block of its own, entered at an
     offset from the process id (another test session at the same time)."""
-    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
-    workers = max(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")), 1)
-    size = max(231 // workers, 1)
-    block = range(1 + (worker % workers) * size, 1 + (worker % workers + 1) * size)
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+    size = 231 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    block = list(range(1 + worker * size, 1 + (worker + 1) * size))
     start = os.getpid() % size
-    return itertools.cycle([*block[start:], *block[:start]])
+    return itertools.cycle(block[start:] + block[:start])
 
 
 _DOMAINS = _domain_ids()
