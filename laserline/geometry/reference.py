@@ -297,22 +297,29 @@ def _render_off_axis(
 
     A chord that lies behind another over the whole part of a bin it covers is left out of that
     bin (see _prune_hidden): most bins then hold one chord covering all of it, whose pixels
-    take its hit with no test, and only the rest try each of their bin's chords.
+    take its hit with no test, and only the rest try each of their bin's chords. Which bin (or
+    side of a joint) a pixel falls in is found by rows where the view allows it (every ray
+    within 85 deg of one horizontal direction: _ChordBins.nearest_hits_by_rows), else from
+    each pixel's bearing (_ChordBins.nearest_hits); both give the same hits.
     """
     r = np.asarray(scan.ranges_m, dtype=np.float64)
     O = np.asarray(scan.origin_level, dtype=np.float64)[:2]
     theta = scan.angle_min_rad + scan.angle_increment_rad * np.arange(len(r))
     P = O + np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+    dx, dy = _level_rays_xy(camera, R)
+    bearings = _view_bearings(dx, dy)
+    view = _view_turns(bearings)
     global _last_chords
     key = (P.tobytes(), bool(scan.full_circle))
     last = _last_chords  # (one read: another thread may replace it)
-    if last is not None and last[0] == key:  # the same scan rendered again (at another size)
+    if last is not None and last[0] == key and _covers(last[1].view, view):  # the same scan again (another size)
         chords = last[1]
     else:
-        chords = _ChordBins.of_polyline(P, scan.full_circle)
+        chords = _ChordBins.of_polyline(P, scan.full_circle, view)
         _last_chords = (key, chords)
-    dx, dy = _level_rays_xy(camera, R)
-    fbest = chords.nearest_hits(dx, dy)
+    fbest = None if bearings is None else chords.nearest_hits_by_rows(camera, R, dx, dy, bearings)
+    if fbest is None:  # a view the row sweep does not take (see there): every pixel's bearing
+        fbest = chords.nearest_hits(dx, dy)
     if not scan.full_circle:
         _edge_arc_hits(fbest, dx.ravel(), dy.ravel(), O, r[0], r[-1], theta[0], theta[-1])
     best = fbest.reshape(dx.shape)
@@ -323,15 +330,57 @@ def _render_off_axis(
 
 
 # The chord bins of the last polyline rendered off the axis, (key, _ChordBins): a scan's reference
-# at full size and at each of the sizes shares them (they depend on the scan alone, not the camera).
+# at full size and at each of the sizes shares them (they depend on the scan and the view's
+# bearings, in whole 32nds of a turn: each size of one camera has the same).
 _last_chords: tuple | None = None
+
+_TURN_PARTS = 32  # a view's bearings are rounded out to whole 32nds of a turn (11.25 deg)
+
+
+def _view_bearings(dx: np.ndarray, dy: np.ndarray) -> tuple[float, float] | None:
+    """(lowest, highest) bearing, rad, of an image's level rays (dx, dy) (H, W), unwrapped (the
+    highest may pass pi); None where the rays do not all lie within 85 deg of one horizontal
+    direction (a view of the sky or the floor, or one wider than 170 deg). The rays are an
+    affine image of the pixel grid, so their bearings' range is the image corners'."""
+    corners_x, corners_y = dx[[0, 0, -1, -1], [0, -1, 0, -1]], dy[[0, 0, -1, -1], [0, -1, 0, -1]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        norm = np.hypot(corners_x, corners_y)
+        mx, my = np.sum(corners_x / norm), np.sum(corners_y / norm)
+        m_norm = np.hypot(mx, my)
+        mx, my = mx / m_norm, my / m_norm
+        if not np.all((corners_x * mx + corners_y * my) / norm > np.cos(np.radians(85.0))):
+            return None
+    rel = np.arctan2(corners_y * mx - corners_x * my, corners_x * mx + corners_y * my)  # about the mean
+    middle = float(np.arctan2(my, mx))
+    return middle + float(rel.min()), middle + float(rel.max())
+
+
+def _view_turns(bearings: tuple[float, float] | None) -> tuple[int, int] | None:
+    """A view's bearings (_view_bearings) rounded out to whole 32nds of a turn: (lo, hi), the view
+    from lo / 32 to hi / 32 turns; None stays None (all bearings)."""
+    if bearings is None:
+        return None
+    part = 2 * np.pi / _TURN_PARTS
+    return int(np.floor(bearings[0] / part)), int(np.ceil(bearings[1] / part))
+
+
+def _covers(have: tuple[int, int] | None, need: tuple[int, int] | None) -> bool:
+    """Whether chord bins built for view ``have`` (None: all bearings) serve view ``need``."""
+    if have is None:
+        return True
+    if need is None:
+        return False
+    shift = _TURN_PARTS * round((have[0] - need[0]) / _TURN_PARTS)  # the same bearings a turn apart
+    return have[0] <= need[0] + shift and need[1] + shift <= have[1]
 
 
 @dataclass(frozen=True)
 class _ChordBins:
     """The chords A -> A + E of a polyline seen from the level frame's origin, binned by camera
     bearing: ``table`` (bins, slots) chord indices (-1 = empty slot), ``per_bin`` counts, the
-    bins one chord covers alone (``simple_bin``) and the bins split at a joint (_split_bins)."""
+    bins one chord covers alone (``simple_bin``) and the bins split at a joint (_split_bins).
+    ``view``: the bearings (_view_turns) whose bins are filled, None for all; the bins beyond
+    are left empty (no pixel of the view falls in them)."""
 
     A: np.ndarray
     E: np.ndarray
@@ -343,9 +392,10 @@ class _ChordBins:
     split_bearing: np.ndarray
     below: np.ndarray
     above: np.ndarray
+    view: tuple[int, int] | None = None
 
     @classmethod
-    def of_polyline(cls, P: np.ndarray, full_circle: bool) -> _ChordBins:
+    def of_polyline(cls, P: np.ndarray, full_circle: bool, view: tuple[int, int] | None = None) -> _ChordBins:
         if full_circle:
             A, B = P, np.roll(P, -1, axis=0)
         else:
@@ -361,9 +411,22 @@ class _ChordBins:
         width = 2 * np.pi / bins
         k0 = np.floor((lo + np.pi) / width).astype(np.int64)
         k1 = np.floor((hi + np.pi) / width).astype(np.int64)
-        counts = k1 - k0 + 1
-        chord = np.repeat(np.arange(len(A)), counts)
-        unwrapped = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(k0, counts)
+        chords = np.arange(len(A))
+        first, span = 0, bins  # the bins filled: first .. first + span - 1, modulo the bin count
+        if view is not None:  # the view's bins, two bins' margin each side (a bin's every chord, as for all)
+            first = int(np.floor((view[0] * 2 * np.pi / _TURN_PARTS + np.pi) / width)) - 2
+            span = min(bins, int(np.floor((view[1] * 2 * np.pi / _TURN_PARTS + np.pi) / width)) + 3 - first)
+            if span < bins:  # the chords with a bin there (k0 in 0 .. bins, k1 - k0 below 2 bins)
+                start = first + bins * np.arange(-3, 3)[:, None]
+                chords = np.flatnonzero(np.any((k0 < start + span) & (k1 >= start), axis=0))
+        counts = k1[chords] - k0[chords] + 1
+        chord = np.repeat(chords, counts)
+        unwrapped = (
+            np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(k0[chords], counts)
+        )
+        if span < bins:
+            inside = (unwrapped - first) % bins < span
+            chord, unwrapped = chord[inside], unwrapped[inside]
         keep, full = _prune_hidden(A, E, lo, hi, chord, unwrapped, width)
         chord, unwrapped, full = chord[keep], unwrapped[keep], full[keep]
         binned = unwrapped % bins
@@ -377,7 +440,69 @@ class _ChordBins:
         simple_bin = np.zeros(bins, bool)  # one chord, covering the whole bin
         simple_bin[binned[full & (per_bin[binned] == 1)]] = True
         split = _split_bins(A, B, a, b, wrap, table, per_bin, width)
-        return cls(A, E, width, table, per_bin, simple_bin, *split)
+        return cls(A, E, width, table, per_bin, simple_bin, *split, view=view)
+
+    def visible_pieces(self, k_lo: int, k_hi: int) -> tuple[np.ndarray, np.ndarray]:
+        """The chord each pixel of bins k_lo .. k_hi (unwrapped: taken modulo the bin count, so
+        the run may cross bearing +-pi) takes, as bearing-ordered pieces: (start bearings (P+1,)
+        rad, increasing; chords (P,)): piece i holds bearings [start_i, start_i+1) and chord i,
+        or -1 where its pixels must try each chord of their bin. A simple bin is one piece, a
+        split bin two (below and above its joint); neighbours of one chord are merged."""
+        bins = len(self.per_bin)
+        k = np.arange(k_lo, k_hi + 1)
+        km = k % bins
+        simple, split = self.simple_bin[km], self.split_bin[km]
+        below = np.where(simple, self.table[km, 0], np.where(split, self.below[km], -1))
+        above = np.where(split, self.above[km], -2)  # -2: no second piece
+        starts = np.stack([k * self.width - np.pi, self.split_bearing[km] + 2 * np.pi * (k // bins)], 1).ravel()
+        chords = np.stack([below, above], 1).ravel()
+        keep = chords != -2
+        starts, chords = starts[keep], chords[keep]
+        new = np.r_[True, chords[1:] != chords[:-1]]
+        return np.r_[starts[new], (k_hi + 1) * self.width - np.pi], chords[new]
+
+    def nearest_hits_by_rows(
+        self, camera: PinholeCamera, R: np.ndarray, dx: np.ndarray, dy: np.ndarray, bearings: tuple[float, float]
+    ) -> np.ndarray | None:
+        """``nearest_hits`` by rows: the same answer, without a bearing per pixel; None where the
+        view is not one it takes (then ``nearest_hits``). This thread's scratch array.
+        bearings: the view's (_view_bearings, not None: every ray within 85 deg of one horizontal
+        direction, never straight up or down), whose bins these chord bins must fill.
+
+        Each row's pixels fall into runs, one per piece (visible_pieces) of the view's bins
+        (_row_runs). A pixel takes its piece's chord's hit, computed as ``nearest_hits``
+        computes it; the pixels of pieces without a single chord (and of the runs before the
+        first piece and after the last) go to ``nearest_hits``. Only a pixel within rounding of
+        a piece's start (~1e-12 rad) can take the neighbouring piece's chord, where both
+        chords' hits meet."""
+        k_lo = int(np.floor((bearings[0] + np.pi) / self.width)) - 1  # one bin's margin each side
+        k_hi = int(np.floor((bearings[1] + np.pi) / self.width)) + 1
+        starts, chords = self.visible_pieces(k_lo, k_hi)
+        dummy = len(self.A)  # the pixels no single chord holds: a chord of zeros (hit NaN), then tried
+        runs = _row_runs(camera, R, dx, dy, starts, np.r_[dummy, np.where(chords < 0, dummy, chords), dummy])
+        if runs is None:
+            return None
+        pixel_chord, run_chords = runs
+        # per pixel, as nearest_hits computes a simple bin's hit: cross(A, E) / (dx ey - dy ex)
+        A, E = self.A, self.E
+        ey, ex = np.r_[E[:, 1], 0.0], np.r_[E[:, 0], 0.0]
+        cross = np.r_[A[:, 0] * E[:, 1] - A[:, 1] * E[:, 0], 0.0]
+        fdx, fdy = dx.ravel(), dy.ravel()
+        n = len(fdx)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = np.take(ey, pixel_chord, out=scratch("reference.rows.den", n), mode="clip")
+            den *= fdx
+            fbest = np.take(ex, pixel_chord, out=scratch("reference.rows.best", n), mode="clip")
+            fbest *= fdy
+            np.subtract(den, fbest, out=den)
+            np.take(cross, pixel_chord, out=fbest, mode="clip")
+            fbest /= den
+            mask = scratch("reference.rows.mask", n, bool)
+            fbest[np.logical_not(np.greater(fbest, 0, out=mask), out=mask)] = np.inf
+        if (run_chords == dummy).any():  # those pixels try each chord of their bin
+            idx = np.flatnonzero(np.equal(pixel_chord, dummy, out=mask))
+            fbest[idx] = self.nearest_hits(fdx[idx][None, :], fdy[idx][None, :])
+        return fbest
 
     def nearest_hits(self, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
         """(H*W,) float64 depth of each ray's nearest chord hit (inf where none), rays (dx, dy) (H, W).
@@ -435,6 +560,71 @@ class _ChordBins:
                 ok = (t > 0) & (s >= -1e-9) & (s <= 1 + 1e-9) & (t < fbest[idx])
                 fbest[idx[ok]] = t[ok]
         return fbest
+
+
+def _row_runs(
+    camera: PinholeCamera, R: np.ndarray, dx: np.ndarray, dy: np.ndarray, starts: np.ndarray, values: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Each pixel's value of the bearing interval it falls in: ((H*W,) int64 values, a scratch
+    array; the values of the intervals that hold a pixel in some row), or None where the view is
+    not one this takes. starts: (P+1,) increasing bearings, rad, within the view's
+    (_view_bearings) and a bin or two beyond; values: (P+2,) int, of the intervals below the
+    first start, between each two and above the last.
+
+    Along an image row the level ray is d(u) = (R00 x_u + c0, R10 x_u + c1): a line that never
+    passes the camera's vertical (every ray is within 85 deg of one horizontal direction), so
+    its bearing rises (or falls) with u in every row, and a pixel's bearing is below beta iff
+    cross(n_beta, d(u)) < 0, linear in u: a row's pixels below each start, and with them its run
+    of each interval, in closed form (H x P numbers where a bearing a pixel takes H x W)."""
+    H, W = dx.shape
+    _, y = camera.normalized_coordinates()
+    cos_b, sin_b = np.cos(starts), np.sin(starts)
+    slope = (cos_b * R[1, 0] - sin_b * R[0, 0]) / camera.fx  # cross(n_beta, d(u)) = slope (u - cx) + c_v(beta)
+    if not np.all(slope != 0):
+        return None
+    falling = dx[:, 0] * dy[:, -1] - dy[:, 0] * dx[:, -1] < 0
+    if not (falling == falling[0]).all():  # (only rows of one bearing, rounded either way)
+        return None
+    # the pixels below a start: u < u* where the slope is positive, u > u* where negative; with
+    # v = u* there and (W - 1) - u* here, their count is ceil(v) clipped to 0 .. W
+    rising = slope > 0
+    g0, g1 = sin_b / slope, -cos_b / slope  # u* = cx + c0_v g0 + c1_v g1
+    sign = np.where(rising, 1.0, -1.0)
+    coefficients = np.stack([sign * g0, sign * g1, np.where(rising, camera.cx, (W - 1) - camera.cx)])
+    zero, whole = np.zeros((3, 1)), np.array([[0.0], [0.0], [W]])  # columns that make 0 and W
+    if falling[0]:  # the intervals from the highest down: a row's pixels above each start, from its left
+        columns, values = [whole, coefficients[:, ::-1], zero], values[::-1]
+    else:
+        columns = [zero, coefficients, whole]
+    n_runs = len(values)  # (temporaries of H x P in this thread's reused arrays: scratch)
+    edges = np.matmul(
+        np.stack([R[0, 1] * y + R[0, 2], R[1, 1] * y + R[1, 2], np.ones(H)], axis=1),
+        np.concatenate(columns, axis=1),
+        out=scratch("reference.rows.edges", (H, n_runs + 1)),
+    )
+    np.ceil(edges, out=edges)
+    np.clip(edges, 0, W, out=edges)
+    if falling[0]:
+        np.subtract(W, edges, out=edges)
+    counts = np.subtract(edges[:, 1:], edges[:, :-1], out=scratch("reference.rows.counts", (H, n_runs)))
+    if (counts < 0).any():  # the starts increase, but rounding may not say so
+        np.maximum.accumulate(edges, axis=1, out=edges)
+        np.subtract(edges[:, 1:], edges[:, :-1], out=counts)
+    # a run's value from its first pixel on, as the sum of the changes from one run to the next
+    # (an empty run starts where the next does: its change and the next one's add up there)
+    first = scratch("reference.rows.first", counts.shape, np.int64)  # each run's first pixel
+    np.add(edges[:, :-1], W * np.arange(H)[:, None], out=first, casting="unsafe")  # (whole numbers)
+    value = scratch("reference.rows.value", counts.shape, np.int64)
+    np.copyto(value, values)  # (every row's)
+    flat = value.ravel()
+    change = scratch("reference.rows.change", flat.shape, np.int64)
+    change[0] = flat[0]
+    np.subtract(flat[1:], flat[:-1], out=change[1:])
+    pixel_value = scratch("reference.rows.pixel_value", H * W + 1, np.int64)  # (+1: the last row's end)
+    pixel_value.fill(0)
+    np.add.at(pixel_value, first.ravel(), change)
+    held = np.greater(counts, 0, out=scratch("reference.rows.held", counts.shape, bool)).any(axis=0)
+    return np.cumsum(pixel_value[:-1], out=pixel_value[:-1]), values[held]
 
 
 def _edge_arc_hits(

@@ -3,6 +3,9 @@
 - render_reference_depth against a float64 brute force over every chord and edge arc, at random
   gravity (within 30 deg of down), laser origins on and off the camera's vertical axis, scans
   partial and full-circle; and the render / back-project round trip.
+- the off-axis render's two ways to a pixel's bin, by rows (over the view's bins alone) and by each
+  pixel's bearing (over every bin): the same depths, bit for bit, in views of any heading, tilt,
+  roll and width.
 - gupta_normals: normals turn with the camera (world normals of a piecewise planar room do not
   depend on the camera's orientation).
 - gravity (gupta_gravity, estimate_gravity) under a horizontal image flip.
@@ -17,6 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from laserline.geometry import reference
 from laserline.geometry.camera import PinholeCamera
 from laserline.geometry.gravity import (
     R_level_cam_from_gravity,
@@ -231,6 +235,71 @@ class TestBruteForce:
         d = np.array([[1.0, 0.3, 0.0]])
         t = brute_force_depth(scan, d)[0]
         assert np.linalg.norm(t * d[0, :2] - O[:2]) == pytest.approx(5.0, abs=1e-6)
+
+
+def yaw_level(yaw_rad: float, g: np.ndarray, roll_rad: float) -> np.ndarray:
+    """R_level_cam of a camera rolled about its optical axis, then tilted (gravity g), then turned
+    to heading yaw_rad about the vertical (any heading: the view may straddle bearing +-pi)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    cr, sr = np.cos(roll_rad), np.sin(roll_rad)
+    roll = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    return turn @ R_level_cam_from_gravity(g) @ roll
+
+
+any_views = st.builds(
+    yaw_level,
+    st.floats(-np.pi, np.pi),
+    st.builds(gravity_near_down, st.floats(0.0, 70.0), st.floats(0.0, 2 * np.pi)),
+    st.floats(-np.pi, np.pi),
+)
+any_cameras = st.builds(
+    lambda w, h, f, dcx, dcy: PinholeCamera(f, f, (w - 1) / 2 + dcx, (h - 1) / 2 + dcy, w, h),
+    st.integers(1, 64),
+    st.integers(1, 48),
+    st.floats(4.0, 200.0),
+    st.floats(-20.0, 20.0),
+    st.floats(-20.0, 20.0),
+)
+
+
+def render_by_bearings(scan: LaserScan, camera: PinholeCamera, R: np.ndarray) -> np.ndarray:
+    """The render with every bin filled and every pixel's bin taken from its own bearing (no view:
+    neither the view's bins alone nor the row sweep)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(reference, "_view_bearings", lambda dx, dy: None)
+        return render_reference_depth(scan, camera, R, MIN_D, MAX_D)
+
+
+class TestOffAxisBinsByRows:
+    @_settings(150)
+    @given(scan=scans(off_axis=True), camera=any_cameras, R=any_views)
+    def test_rows_and_bearings_give_the_same_depths(self, scan, camera, R):
+        np.testing.assert_array_equal(
+            render_reference_depth(scan, camera, R, MIN_D, MAX_D), render_by_bearings(scan, camera, R)
+        )
+
+    def test_the_rows_take_a_street_view_and_leave_a_view_straight_down(self):
+        n = 1800
+        r = 8.0 + 3.0 * np.sin(np.arange(n) * 0.05)
+        scan = LaserScan(-np.pi, 2 * np.pi / n, r, np.array([-0.27, 0.0, 0.08]), 1.73, True)
+        cam = PinholeCamera(721.5, 721.5, 609.6, 172.9, 1242, 375)  # KITTI's colour camera
+        r_np = np.asarray(r)
+        theta = scan.angle_min_rad + scan.angle_increment_rad * np.arange(n)
+        P = scan.origin_level[:2] + np.c_[r_np * np.cos(theta), r_np * np.sin(theta)]
+        level = R_level_cam_from_gravity([0.0, 1.0, 0.0])
+        dx, dy = reference._level_rays_xy(cam, level)
+        bearings = reference._view_bearings(dx, dy)
+        assert np.degrees(bearings[1] - bearings[0]) == pytest.approx(81.5, abs=0.5)  # fx 721.5 over 1242 px
+        in_view = reference._ChordBins.of_polyline(P, True, reference._view_turns(bearings))
+        by_rows = in_view.nearest_hits_by_rows(cam, level, dx, dy, bearings).copy()
+        assert in_view.per_bin.sum() < 0.4 * reference._ChordBins.of_polyline(P, True).per_bin.sum()
+        np.testing.assert_array_equal(by_rows, reference._ChordBins.of_polyline(P, True).nearest_hits(dx, dy))
+        down = R_level_cam_from_gravity([0.0, 0.0, 1.0])  # the optical axis along gravity: rays all around
+        assert reference._view_bearings(*reference._level_rays_xy(cam, down)) is None
+        np.testing.assert_array_equal(
+            render_reference_depth(scan, cam, down, MIN_D, MAX_D), render_by_bearings(scan, cam, down)
+        )
 
 
 class TestRenderReferenceDepthProperties:
