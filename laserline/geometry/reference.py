@@ -300,7 +300,8 @@ def _render_off_axis(
     take its hit with no test, and only the rest try each of their bin's chords. Which bin (or
     side of a joint) a pixel falls in is found by rows where the view allows it (every ray
     within 85 deg of one horizontal direction: _ChordBins.nearest_hits_by_rows), else from
-    each pixel's bearing (_ChordBins.nearest_hits); both give the same hits.
+    each pixel's bearing (_ChordBins.nearest_hits): the same hits (the pixels within rounding of
+    a bin's edge or a joint take the second way).
     """
     r = np.asarray(scan.ranges_m, dtype=np.float64)
     O = np.asarray(scan.origin_level, dtype=np.float64)[:2]
@@ -472,14 +473,13 @@ class _ChordBins:
         Each row's pixels fall into runs, one per piece (visible_pieces) of the view's bins
         (_row_runs). A pixel takes its piece's chord's hit, computed as ``nearest_hits``
         computes it; the pixels of pieces without a single chord (and of the runs before the
-        first piece and after the last) go to ``nearest_hits``. Only a pixel within rounding of
-        a piece's start (~1e-12 rad) can take the neighbouring piece's chord, where both
-        chords' hits meet."""
+        first piece and after the last), and those within 1e-4 pixel of a piece's start, go to
+        ``nearest_hits``: where a pixel's bin is a matter of rounding, its bearing decides."""
         k_lo = int(np.floor((bearings[0] + np.pi) / self.width)) - 1  # one bin's margin each side
         k_hi = int(np.floor((bearings[1] + np.pi) / self.width)) + 1
         starts, chords = self.visible_pieces(k_lo, k_hi)
         dummy = len(self.A)  # the pixels no single chord holds: a chord of zeros (hit NaN), then tried
-        runs = _row_runs(camera, R, dx, dy, starts, np.r_[dummy, np.where(chords < 0, dummy, chords), dummy])
+        runs = _row_runs(camera, R, dx, dy, starts, np.r_[dummy, np.where(chords < 0, dummy, chords), dummy], dummy)
         if runs is None:
             return None
         pixel_chord, run_chords = runs
@@ -563,13 +563,22 @@ class _ChordBins:
 
 
 def _row_runs(
-    camera: PinholeCamera, R: np.ndarray, dx: np.ndarray, dy: np.ndarray, starts: np.ndarray, values: np.ndarray
+    camera: PinholeCamera,
+    R: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    starts: np.ndarray,
+    values: np.ndarray,
+    unsure: int,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Each pixel's value of the bearing interval it falls in: ((H*W,) int64 values, a scratch
-    array; the values of the intervals that hold a pixel in some row), or None where the view is
-    not one this takes. starts: (P+1,) increasing bearings, rad, within the view's
-    (_view_bearings) and a bin or two beyond; values: (P+2,) int, of the intervals below the
-    first start, between each two and above the last.
+    array; the values that some pixel takes), or None where the view is not one this takes.
+    starts: (P+1,) increasing bearings, rad, within the view's (_view_bearings) and a bin or two
+    beyond; values: (P+2,) int, of the intervals below the first start, between each two and
+    above the last. A pixel within 1e-4 pixel of a start (a ray along a bin's edge or through a
+    joint, as an axis-aligned camera's whole-number cx makes a column of them) takes ``unsure``:
+    which side of the start its computed bearing lies on is rounding, and the caller's per-pixel
+    bearing decides it as the bearings do.
 
     Along an image row the level ray is d(u) = (R00 x_u + c0, R10 x_u + c1): a line that never
     passes the camera's vertical (every ray is within 85 deg of one horizontal direction), so
@@ -602,6 +611,17 @@ def _row_runs(
         np.concatenate(columns, axis=1),
         out=scratch("reference.rows.edges", (H, n_runs + 1)),
     )
+    at_start = edges[:, 1:-1]  # u* (or (W - 1) - u*, where the slope is negative) of each start
+    off = np.rint(at_start, out=scratch("reference.rows.off", at_start.shape))
+    np.subtract(at_start, off, out=off)
+    near = np.flatnonzero(np.less(np.abs(off, out=off), 1e-4, out=scratch("reference.rows.near", off.shape, bool)))
+    if len(near):
+        row, k = np.divmod(near, off.shape[1])
+        u = np.rint(at_start.ravel()[near]).astype(np.int64)
+        u = np.where((rising[::-1] if falling[0] else rising)[k], u, (W - 1) - u)
+        unsure_pixels = (row * W + u)[(u >= 0) & (u < W)]
+    else:
+        unsure_pixels = near
     np.ceil(edges, out=edges)
     np.clip(edges, 0, W, out=edges)
     if falling[0]:
@@ -624,7 +644,11 @@ def _row_runs(
     pixel_value.fill(0)
     np.add.at(pixel_value, first.ravel(), change)
     held = np.greater(counts, 0, out=scratch("reference.rows.held", counts.shape, bool)).any(axis=0)
-    return np.cumsum(pixel_value[:-1], out=pixel_value[:-1]), values[held]
+    pixel_value = np.cumsum(pixel_value[:-1], out=pixel_value[:-1])
+    if len(unsure_pixels) == 0:
+        return pixel_value, values[held]
+    pixel_value[unsure_pixels] = unsure
+    return pixel_value, np.r_[values[held], unsure]
 
 
 def _edge_arc_hits(

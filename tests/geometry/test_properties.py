@@ -279,6 +279,29 @@ class TestOffAxisBinsByRows:
             render_reference_depth(scan, camera, R, MIN_D, MAX_D), render_by_bearings(scan, camera, R)
         )
 
+    @pytest.mark.parametrize(
+        "angle_min, R, cx",
+        [
+            (0.0, R_level_cam_from_gravity([0.0, 1.0, 0.0]), 200.0),  # forward: column 200 along bearing 0
+            (-np.pi, np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), 200.0),  # backward: bearing pi
+            (-np.pi, np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), 120.0),
+        ],
+        ids=["forward", "backward", "backward-off-centre"],
+    )
+    def test_a_column_of_rays_along_a_bin_edge_takes_the_bearings_side(self, angle_min, R, cx):
+        # An axis-aligned camera whose cx is a whole number: a whole column of rays lies exactly on a
+        # bin's edge (bearing 0, or pi), where a 360 deg scan given as a partial one (its first and
+        # last beams at one bearing, 5.8 and 5.5 m apart) has its seam. Which side a ray takes is
+        # rounding; the rows leave those pixels to their bearings, bit for bit.
+        n = 1000
+        r = 5.0 + 0.5 * np.cos(np.arange(n) * 2 * np.pi / (n - 1) * 3) + np.linspace(0.3, 0.0, n)
+        scan = LaserScan(angle_min, 2 * np.pi / (n - 1), r, np.array([-0.27, 0.0, 0.08]), 1.73, False)
+        cam = PinholeCamera(400.0, 400.0, cx, 100.0, 401, 201)
+        reference._last_chords = None
+        np.testing.assert_array_equal(
+            render_reference_depth(scan, cam, R, MIN_D, MAX_D), render_by_bearings(scan, cam, R)
+        )
+
     def test_the_rows_take_a_street_view_and_leave_a_view_straight_down(self):
         n = 1800
         r = 8.0 + 3.0 * np.sin(np.arange(n) * 0.05)
