@@ -617,7 +617,7 @@ def _row_runs(
     near = np.flatnonzero(np.less(np.abs(off, out=off), 1e-4, out=scratch("reference.rows.near", off.shape, bool)))
     if len(near):
         row, k = np.divmod(near, off.shape[1])
-        u = np.rint(at_start.ravel()[near]).astype(np.int64)
+        u = np.rint(at_start[row, k]).astype(np.int64)  # (at_start is a view: no ravel's copy)
         u = np.where((rising[::-1] if falling[0] else rising)[k], u, (W - 1) - u)
         unsure_pixels = (row * W + u)[(u >= 0) & (u < W)]
     else:
