@@ -103,7 +103,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    w, h = (int(v) for v in args.size.split("x"))
+    if args.frames < 1 or args.repeats < 1 or not 0 < args.bag_seconds < 3600:
+        ap.error("--frames and --repeats must be at least 1, --bag-seconds between 0 and 3600 (exclusive)")
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        ap.error(f"--size must be WIDTHxHEIGHT, got {args.size!r}")
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        ap.error(f"--size must be 16..4096 pixels each way, got {args.size!r}")
     cv2.setNumThreads(1)
     threadpool_limits(1)
     with tempfile.TemporaryDirectory() as tmp:

@@ -35,8 +35,8 @@ def _domain_ids() -> Iterator[int]:
     (PYTEST_XDIST_WORKER gwN of PYTEST_XDIST_WORKER_COUNT) takes a block of its own, entered at an
     offset from the process id (another test session at the same time)."""
     worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
-    size = 231 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    block = list(range(1 + worker * size, 1 + (worker + 1) * size))
+    size = max(1, 231 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))  # (over 231 workers: shared ids)
+    block = [1 + (worker * size + i) % 231 for i in range(size)]
     start = os.getpid() % size
     return itertools.cycle(block[start:] + block[:start])
 
